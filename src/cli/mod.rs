@@ -1,0 +1,43 @@
+//! The `metagrain` command line: each subcommand parses its arguments,
+//! calls one library function and prints. Units at this edge: lengths in
+//! millimetres, angles in degrees, `A` in units of `R`; SI inside.
+
+mod geometry_cmds;
+
+use clap::{Parser, Subcommand};
+
+/// metagrain: finite-element virtual shear experiments on 2D rubber metagrains.
+///
+/// Units on the command line: lengths in mm, angles in degrees, the design
+/// amplitude A in units of the grain radius R (A = 0.16 means 0.16 R).
+/// Results are reported in SI units (Pa, N per metre of depth).
+#[derive(Debug, Parser)]
+#[command(name = "metagrain", version, about, long_about)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Mesh one grain and print its quality summary.
+    Mesh(geometry_cmds::MeshArgs),
+    /// Draw the shear cell: every grain with its void, the platen disks, the walls.
+    Cell(geometry_cmds::CellArgs),
+}
+
+/// Runs the command line; returns the process exit code.
+pub fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Mesh(a) => geometry_cmds::mesh(a),
+        Command::Cell(a) => geometry_cmds::cell(a),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,27 @@
+//! Geometry of the experiment: the metagrain design and its void curve
+//! (PROTOCOL.md section 1), the adaptive discretisation of that curve, the
+//! hexagonal shear-cell layout (section 2) and per-grain orientations
+//! (section 6). Knows nothing of meshes, finite elements or storage.
+//!
+//! Lengths are in metres; angles in radians unless a name says `_deg`.
+//! The design amplitude `A` is dimensionless, in units of the grain radius `R`.
+
+mod design;
+mod lattice;
+mod orientation;
+mod polyline;
+
+pub use design::{Design, GrainShape, DEFAULT_RADIUS_M, MAX_LOBES, VOID_AREA_FRACTION};
+pub use lattice::{CellLayout, Disk, NAMED_SIZES};
+pub use orientation::{Orientations, OrientationProtocol};
+pub use polyline::{polygon_area, CurveTolerance};
+
+/// A point or vector of the plane, in metres.
+pub type Point = [f64; 2];
+
+/// Rotates `p` by `angle` radians counter-clockwise about the origin.
+#[inline]
+pub fn rotate(p: Point, angle: f64) -> Point {
+    let (s, c) = angle.sin_cos();
+    [c * p[0] - s * p[1], s * p[0] + c * p[1]]
+}

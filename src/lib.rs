@@ -1,0 +1,16 @@
+//! metagrain: finite-element virtual shear experiments on 2D rubber
+//! "metagrains" (annular grains whose void is an area-preserving sinusoidal
+//! perturbation of a circle), and a resumable campaign runner around them.
+//!
+//! SI units inside (metres, pascals, seconds, newtons per metre of depth);
+//! specs and reports may give the design amplitude `A` in units of `R`, as
+//! PROTOCOL.md does. See README.md for the conventions and the architecture.
+
+pub mod cli;
+pub mod error;
+pub mod geometry;
+pub mod io;
+pub mod mesh;
+pub mod report;
+
+pub use error::{Error, Result};
