@@ -3,7 +3,10 @@
 use std::process::Command;
 
 fn metagrain(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_metagrain")).args(args).output().expect("runs");
+    let out = Command::new(env!("CARGO_BIN_EXE_metagrain"))
+        .args(args)
+        .output()
+        .expect("runs");
     (
         out.status.code().unwrap_or(-1),
         String::from_utf8_lossy(&out.stdout).into_owned(),
@@ -16,7 +19,13 @@ fn mesh_json_has_the_documented_keys() {
     let (code, out, err) = metagrain(&["mesh", "--lobes", "42", "--amplitude", "0.30", "--json"]);
     assert_eq!(code, 0, "{err}");
     let v: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
-    for key in ["nodes", "triangles", "min_angle_deg", "void_area_rel_error", "outer_boundary_nodes"] {
+    for key in [
+        "nodes",
+        "triangles",
+        "min_angle_deg",
+        "void_area_rel_error",
+        "outer_boundary_nodes",
+    ] {
         assert!(v.get(key).is_some(), "missing {key} in {v}");
     }
     assert!(v["min_angle_deg"].as_f64().unwrap() >= 20.0);
@@ -30,7 +39,16 @@ fn mesh_and_cell_write_their_files() {
     let svg = dir.join("peanut mesh.svg");
     let vtu = dir.join("peanut.vtu");
     let (code, out, err) = metagrain(&[
-        "mesh", "--lobes", "2", "--amplitude", "0.16", "--theta", "30", "--svg", svg.to_str().unwrap(), "--vtu",
+        "mesh",
+        "--lobes",
+        "2",
+        "--amplitude",
+        "0.16",
+        "--theta",
+        "30",
+        "--svg",
+        svg.to_str().unwrap(),
+        "--vtu",
         vtu.to_str().unwrap(),
     ]);
     assert_eq!(code, 0, "{err}");
@@ -38,7 +56,19 @@ fn mesh_and_cell_write_their_files() {
     assert!(std::fs::read_to_string(&svg).unwrap().contains("<svg"));
     assert!(std::fs::read_to_string(&vtu).unwrap().contains("UnstructuredGrid"));
     let cell = dir.join("cell.svg");
-    let (code, out, err) = metagrain(&["cell", "--grains", "5", "--lobes", "4", "--amplitude", "0.16", "--seed", "3", "--svg", cell.to_str().unwrap()]);
+    let (code, out, err) = metagrain(&[
+        "cell",
+        "--grains",
+        "5",
+        "--lobes",
+        "4",
+        "--amplitude",
+        "0.16",
+        "--seed",
+        "3",
+        "--svg",
+        cell.to_str().unwrap(),
+    ]);
     assert_eq!(code, 0, "{err}");
     assert!(out.starts_with("5 grains (2 columns x 3 rows)"), "{out}");
     let drawing = std::fs::read_to_string(&cell).unwrap();
@@ -53,7 +83,17 @@ fn bad_input_is_refused_with_the_field_the_value_and_what_is_accepted() {
     let (code, _, err) = metagrain(&["mesh", "--lobes", "2", "--amplitude", "0.6"]);
     assert_eq!(code, 2);
     assert!(err.contains("invalid amplitude A = 0.6: A < 0.489898"), "{err}");
-    let (code, _, err) = metagrain(&["cell", "--columns", "2", "--rows", "2", "--theta", "0", "--svg", "/nonexistent/x.svg"]);
+    let (code, _, err) = metagrain(&[
+        "cell",
+        "--columns",
+        "2",
+        "--rows",
+        "2",
+        "--theta",
+        "0",
+        "--svg",
+        "/nonexistent/x.svg",
+    ]);
     assert_eq!(code, 2);
     assert!(err.contains("invalid rows = 2: an odd integer"), "{err}");
     let (code, _, err) = metagrain(&["mesh", "--size", "-1"]);
@@ -67,5 +107,8 @@ fn bad_input_is_refused_with_the_field_the_value_and_what_is_accepted() {
 fn help_explains_units() {
     let (code, out, _) = metagrain(&["mesh", "--help"]);
     assert_eq!(code, 0);
-    assert!(out.contains("in units of R") && out.contains("in mm") && out.contains("degrees"), "{out}");
+    assert!(
+        out.contains("in units of R") && out.contains("in mm") && out.contains("degrees"),
+        "{out}"
+    );
 }

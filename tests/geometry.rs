@@ -35,24 +35,41 @@ fn exact_void_area_is_preserved_for_every_design_of_interest() {
                 0.5 * r * r * 2.0 * PI / n as f64
             })
             .sum();
-        assert!(((quad - g.void_area_target()) / g.void_area_target()).abs() < 1e-12, "{}", d.label());
+        assert!(
+            ((quad - g.void_area_target()) / g.void_area_target()).abs() < 1e-12,
+            "{}",
+            d.label()
+        );
     }
 }
 
 #[test]
 fn void_polygon_area_converges_at_second_order() {
-    for d in [Design::DONUT, Design::peanut(), Design::new(42, 0.30).unwrap(), Design::new(2, 0.02).unwrap()] {
+    for d in [
+        Design::DONUT,
+        Design::peanut(),
+        Design::new(42, 0.30).unwrap(),
+        Design::new(2, 0.02).unwrap(),
+    ] {
         let g = GrainShape::with_default_radius(d);
         let mut errs = Vec::new();
         for k in 0..4 {
             let s = 2f64.powi(-k);
-            let tol = CurveTolerance { max_segment_m: 0.5e-3 * s, chord_tol_m: 4e-6 * s * s, max_turn_rad: 0.35 };
+            let tol = CurveTolerance {
+                max_segment_m: 0.5e-3 * s,
+                chord_tol_m: 4e-6 * s * s,
+                max_turn_rad: 0.35,
+            };
             let (_, pts) = g.void_polygon(0.0, &tol).unwrap();
             errs.push(((polygon_area(&pts) - g.void_area_target()) / g.void_area_target()).abs());
         }
         for w in errs.windows(2) {
             let order = (w[0] / w[1]).log2();
-            assert!(order > 1.5, "{}: area errors {errs:?}, observed order {order}", d.label());
+            assert!(
+                order > 1.5,
+                "{}: area errors {errs:?}, observed order {order}",
+                d.label()
+            );
         }
         assert!(errs[3] < 2e-4, "{}: {errs:?}", d.label());
     }
@@ -62,7 +79,11 @@ fn void_polygon_area_converges_at_second_order() {
 fn void_polygon_vertices_lie_on_the_curve_and_include_every_tip() {
     let g = GrainShape::with_default_radius(Design::new(42, 0.30).unwrap());
     let theta = 0.123;
-    let tol = CurveTolerance { max_segment_m: 1e-4, chord_tol_m: 1e-6, max_turn_rad: 0.35 };
+    let tol = CurveTolerance {
+        max_segment_m: 1e-4,
+        chord_tol_m: 1e-6,
+        max_turn_rad: 0.35,
+    };
     let (phis, pts) = g.void_polygon(theta, &tol).unwrap();
     for (phi, p) in phis.iter().zip(&pts) {
         let r = p[0].hypot(p[1]);
@@ -89,12 +110,28 @@ fn message(e: Error) -> String {
 #[test]
 fn invalid_designs_are_rejected_with_the_parameter_named() {
     let cases: [(u32, f64, &str); 7] = [
-        (0, 0.1, "invalid design (N_lobe, A) = (0, 0.1): N_lobe = 0 together with A = 0"),
-        (3, 0.0, "invalid design (N_lobe, A) = (3, 0): N_lobe = 0 together with A = 0"),
-        (2, -0.1, "invalid amplitude A = -0.1: a finite number >= 0, in units of R"),
+        (
+            0,
+            0.1,
+            "invalid design (N_lobe, A) = (0, 0.1): N_lobe = 0 together with A = 0",
+        ),
+        (
+            3,
+            0.0,
+            "invalid design (N_lobe, A) = (3, 0): N_lobe = 0 together with A = 0",
+        ),
+        (
+            2,
+            -0.1,
+            "invalid amplitude A = -0.1: a finite number >= 0, in units of R",
+        ),
         (2, f64::NAN, "invalid amplitude A = NaN"),
         (2, f64::INFINITY, "invalid amplitude A = inf"),
-        (4, 0.49, "invalid amplitude A = 0.49: A < 0.489898 (for larger A, r0 - A <= 0 and the void crosses itself)"),
+        (
+            4,
+            0.49,
+            "invalid amplitude A = 0.49: A < 0.489898 (for larger A, r0 - A <= 0 and the void crosses itself)",
+        ),
         (300, 0.1, "invalid lobes N_lobe = 300: an integer from 0 to 256"),
     ];
     for (n, a, expected) in cases {
@@ -140,9 +177,17 @@ fn the_39_grain_cell_is_a_touching_non_overlapping_hexagonal_packing() {
     // Platen disks touch the bottom and top rows.
     for (platen, row) in [(cell.bottom_platen(), 0usize), (cell.top_platen(), 6)] {
         assert_eq!(platen.len(), 7);
-        for g in c.iter().enumerate().filter(|(i, _)| cell.grain_rows()[*i] == row).map(|(_, p)| *p) {
+        for g in c
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| cell.grain_rows()[*i] == row)
+            .map(|(_, p)| *p)
+        {
             let nearest = platen.iter().map(|k| d(k.centre, g)).fold(f64::INFINITY, f64::min);
-            assert!((nearest - 2.0 * r).abs() < 1e-12 * r, "grain at {g:?}: nearest disk at {nearest}");
+            assert!(
+                (nearest - 2.0 * r).abs() < 1e-12 * r,
+                "grain at {g:?}: nearest disk at {nearest}"
+            );
         }
     }
     assert!((cell.height_m() - 8.0 * 3f64.sqrt() * r).abs() < 1e-15);
@@ -152,13 +197,25 @@ fn the_39_grain_cell_is_a_touching_non_overlapping_hexagonal_packing() {
 fn named_sizes_and_counts() {
     for (n, c, r) in NAMED_SIZES {
         let cell = CellLayout::named(n, 1.0).unwrap();
-        assert_eq!((cell.columns, cell.rows, cell.n_grains(), cell.grain_centres().len()), (c, r, n, n));
+        assert_eq!(
+            (cell.columns, cell.rows, cell.n_grains(), cell.grain_centres().len()),
+            (c, r, n, n)
+        );
     }
     let any = CellLayout::new(3, 5, 1.0).unwrap();
     assert_eq!(any.n_grains(), 3 * 3 + 2 * 2);
-    assert!(CellLayout::new(3, 4, 1.0).unwrap_err().to_string().contains("invalid rows = 4: an odd integer"));
-    assert!(CellLayout::new(0, 1, 1.0).unwrap_err().to_string().contains("invalid columns = 0"));
-    assert!(CellLayout::named(7, 1.0).unwrap_err().to_string().contains("1, 5, 39, 137"));
+    assert!(CellLayout::new(3, 4, 1.0)
+        .unwrap_err()
+        .to_string()
+        .contains("invalid rows = 4: an odd integer"));
+    assert!(CellLayout::new(0, 1, 1.0)
+        .unwrap_err()
+        .to_string()
+        .contains("invalid columns = 0"));
+    assert!(CellLayout::named(7, 1.0)
+        .unwrap_err()
+        .to_string()
+        .contains("1, 5, 39, 137"));
 }
 
 #[test]

@@ -24,18 +24,31 @@ fn every_design_of_interest_meshes_with_min_angle_20_and_void_area_within_0_1_pe
         let m = mesh(n, a, DEFAULT_SIZE_M);
         let q = m.quality();
         assert!(q.min_angle_deg >= 20.0, "N={n} A={a}: min angle {}", q.min_angle_deg);
-        assert!(q.void_area_rel_error.abs() < 1e-3, "N={n} A={a}: void area error {}", q.void_area_rel_error);
+        assert!(
+            q.void_area_rel_error.abs() < 1e-3,
+            "N={n} A={a}: void area error {}",
+            q.void_area_rel_error
+        );
         // Every triangle counter-clockwise; the triangles tile the annulus
         // between the two polygons exactly.
-        assert!((0..m.triangles.len()).all(|t| m.triangle_area(t) > 0.0), "N={n} A={a}: a triangle is not CCW");
+        assert!(
+            (0..m.triangles.len()).all(|t| m.triangle_area(t) > 0.0),
+            "N={n} A={a}: a triangle is not CCW"
+        );
         let outer = polygon_area(&m.outer_polygon());
         let void = polygon_area(&m.void_polygon());
-        assert!(((outer - void) - m.area()).abs() < 1e-9 * m.area(), "N={n} A={a}: triangles do not tile the annulus");
+        assert!(
+            ((outer - void) - m.area()).abs() < 1e-9 * m.area(),
+            "N={n} A={a}: triangles do not tile the annulus"
+        );
         // Outer boundary nodes lie on the circle of radius R or on its chords.
         let r = DEFAULT_RADIUS_M;
         for &i in &m.outer_loop {
             let d = m.nodes[i][0].hypot(m.nodes[i][1]);
-            assert!(d <= r * (1.0 + 1e-12) && d > r * (1.0 - 2e-3), "N={n} A={a}: outer node at radius {d}");
+            assert!(
+                d <= r * (1.0 + 1e-12) && d > r * (1.0 - 2e-3),
+                "N={n} A={a}: outer node at radius {d}"
+            );
         }
     }
 }
@@ -62,7 +75,10 @@ fn quality_at_the_extremes_and_the_donut() {
             (b[0] - a[0]).hypot(b[1] - a[1])
         })
         .fold(0.0, f64::max);
-    assert!(longest <= lobe_width / 3.0 * (1.0 + 1e-9), "longest void segment {longest}");
+    assert!(
+        longest <= lobe_width / 3.0 * (1.0 + 1e-9),
+        "longest void segment {longest}"
+    );
 }
 
 #[test]
@@ -100,7 +116,9 @@ fn a_rotated_mesh_is_the_reference_mesh_rotated_node_by_node() {
     // The rotated void vertices lie on the void curve of orientation theta:
     // the reference void polygon's vertices come right after the outer circle.
     let shape = reference.shape;
-    let (phis, _) = shape.void_polygon(0.0, &reference.params.void_tolerance(&shape)).unwrap();
+    let (phis, _) = shape
+        .void_polygon(0.0, &reference.params.void_tolerance(&shape))
+        .unwrap();
     let n_outer = reference.params.outer_segments(shape.radius_m);
     for (k, phi) in phis.iter().enumerate() {
         let p = rotated.nodes[n_outer + k];
@@ -123,8 +141,14 @@ fn meshing_is_deterministic() {
     // in a campaign store depends on it.
     let m = mesh(2, 0.16, DEFAULT_SIZE_M);
     let moment: f64 = m.nodes.iter().map(|p| p[0] * p[0] + 2.0 * p[1] * p[1]).sum();
-    assert_eq!((m.nodes.len(), m.triangles.len(), m.outer_loop.len(), m.void_loop.len()), PEANUT_COUNTS);
-    assert!((moment - PEANUT_MOMENT).abs() < 1e-12 * PEANUT_MOMENT, "moment {moment:e}");
+    assert_eq!(
+        (m.nodes.len(), m.triangles.len(), m.outer_loop.len(), m.void_loop.len()),
+        PEANUT_COUNTS
+    );
+    assert!(
+        (moment - PEANUT_MOMENT).abs() < 1e-12 * PEANUT_MOMENT,
+        "moment {moment:e}"
+    );
 }
 
 const PEANUT_COUNTS: (usize, usize, usize, usize) = (863, 1444, 78, 204);
@@ -133,11 +157,20 @@ const PEANUT_MOMENT: f64 = 1.743943570339918e-2;
 #[test]
 fn invalid_mesh_parameters_are_rejected() {
     let shape = GrainShape::with_default_radius(Design::DONUT);
-    let e = GrainMesh::reference(&shape, &MeshParams::with_size(0.0)).unwrap_err().to_string();
-    assert!(e.starts_with("invalid mesh size = 0 mm: a length > 0 and at most R/2 = 2.5 mm"), "{e}");
-    let e = GrainMesh::reference(&shape, &MeshParams::with_size(3e-3)).unwrap_err().to_string();
+    let e = GrainMesh::reference(&shape, &MeshParams::with_size(0.0))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.starts_with("invalid mesh size = 0 mm: a length > 0 and at most R/2 = 2.5 mm"),
+        "{e}"
+    );
+    let e = GrainMesh::reference(&shape, &MeshParams::with_size(3e-3))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("invalid mesh size = 3 mm"), "{e}");
-    let e = GrainMesh::reference(&shape, &MeshParams::with_size(f64::NAN)).unwrap_err().to_string();
+    let e = GrainMesh::reference(&shape, &MeshParams::with_size(f64::NAN))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("invalid mesh size"), "{e}");
 }
 
@@ -171,7 +204,10 @@ fn vtu_parses_back_with_the_right_counts() {
             Event::Text(t) => {
                 if let Some(name) = &current {
                     let text = String::from_utf8(t.to_vec()).unwrap();
-                    arrays.entry(name.clone()).or_default().extend(text.split_whitespace().map(|v| v.parse::<f64>().unwrap()));
+                    arrays
+                        .entry(name.clone())
+                        .or_default()
+                        .extend(text.split_whitespace().map(|v| v.parse::<f64>().unwrap()));
                 }
             }
             Event::End(e) if e.name().as_ref() == b"DataArray" => current = None,
@@ -185,7 +221,10 @@ fn vtu_parses_back_with_the_right_counts() {
     assert_eq!(arrays["connectivity"].len(), 3 * m.triangles.len());
     assert_eq!(arrays["offsets"].last().copied(), Some(3.0 * m.triangles.len() as f64));
     assert!(arrays["types"].iter().all(|&t| t == 5.0));
-    assert_eq!(arrays["boundary"].iter().filter(|&&b| b == 1.0).count(), m.outer_loop.len());
+    assert_eq!(
+        arrays["boundary"].iter().filter(|&&b| b == 1.0).count(),
+        m.outer_loop.len()
+    );
     let area: f64 = arrays["area_m2"].iter().sum();
     assert!((area - m.area()).abs() < 1e-9 * m.area());
     // Coordinates round-trip to the printed precision.

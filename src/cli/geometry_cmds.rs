@@ -84,19 +84,35 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
         v["mesh_s"] = mesh_s.into();
         println!("{v}");
     } else {
-        println!("grain          {} (R = {} mm, theta = {} deg)", shape.design.label(), a.design.radius, a.theta);
+        println!(
+            "grain          {} (R = {} mm, theta = {} deg)",
+            shape.design.label(),
+            a.design.radius,
+            a.theta
+        );
         println!("nodes          {}", q.nodes);
         println!("triangles      {}", q.triangles);
         println!("min angle      {:.2} deg", q.min_angle_deg);
-        println!("worst aspect   {:.3} (radius ratio R/2r, 1 = equilateral)", q.max_radius_ratio);
-        println!("edges          {:.4} to {:.4} mm", q.min_edge_m * 1e3, q.max_edge_m * 1e3);
+        println!(
+            "worst aspect   {:.3} (radius ratio R/2r, 1 = equilateral)",
+            q.max_radius_ratio
+        );
+        println!(
+            "edges          {:.4} to {:.4} mm",
+            q.min_edge_m * 1e3,
+            q.max_edge_m * 1e3
+        );
         println!(
             "void area      {:.6} mm^2 (target 0.36 pi R^2 = {:.6} mm^2, rel. error {:+.3e})",
             q.void_area_m2 * 1e6,
             shape.void_area_target() * 1e6,
             q.void_area_rel_error
         );
-        println!("solid area     {:.6} mm^2 (rel. error {:+.3e})", q.solid_area_m2 * 1e6, q.solid_area_rel_error);
+        println!(
+            "solid area     {:.6} mm^2 (rel. error {:+.3e})",
+            q.solid_area_m2 * 1e6,
+            q.solid_area_rel_error
+        );
         println!("outer boundary {} nodes", q.outer_boundary_nodes);
         println!("void boundary  {} nodes", q.void_boundary_nodes);
         println!("meshed in      {:.3} s", mesh_s);
@@ -131,11 +147,20 @@ pub struct CellArgs {
 }
 
 /// Resolves `--grains` or `--columns/--rows` into a layout.
-pub fn layout_from(grains: Option<usize>, columns: Option<usize>, rows: Option<usize>, radius_m: f64) -> Result<CellLayout> {
+pub fn layout_from(
+    grains: Option<usize>,
+    columns: Option<usize>,
+    rows: Option<usize>,
+    radius_m: f64,
+) -> Result<CellLayout> {
     match (grains, columns, rows) {
         (Some(n), _, _) => CellLayout::named(n, radius_m),
         (None, Some(c), Some(r)) => CellLayout::new(c, r, radius_m),
-        _ => Err(Error::invalid("--grains", "(missing)", "a named size, or --columns and --rows")),
+        _ => Err(Error::invalid(
+            "--grains",
+            "(missing)",
+            "a named size, or --columns and --rows",
+        )),
     }
 }
 
@@ -163,6 +188,10 @@ pub fn cell(a: CellArgs) -> Result<()> {
     );
     let deg = orientations.degrees();
     let shown: Vec<String> = deg.iter().take(8).map(|d| format!("{d:.3}")).collect();
-    println!("theta (deg)    {}{}", shown.join(" "), if deg.len() > 8 { " ..." } else { "" });
+    println!(
+        "theta (deg)    {}{}",
+        shown.join(" "),
+        if deg.len() > 8 { " ..." } else { "" }
+    );
     Ok(())
 }

@@ -29,7 +29,10 @@ pub struct Design {
 
 impl Design {
     /// The reference design ("donut"): a circular void of radius `0.6 R`.
-    pub const DONUT: Design = Design { lobes: 0, amplitude_r: 0.0 };
+    pub const DONUT: Design = Design {
+        lobes: 0,
+        amplitude_r: 0.0,
+    };
 
     /// Validates and builds a design. `amplitude_r` is `A / R`.
     ///
@@ -88,7 +91,10 @@ impl Design {
 
     /// The "peanut", `N_lobe = 2, A = 0.16`.
     pub fn peanut() -> Self {
-        Design { lobes: 2, amplitude_r: 0.16 }
+        Design {
+            lobes: 2,
+            amplitude_r: 0.16,
+        }
     }
 
     /// Number of lobes `N_lobe`.
@@ -153,7 +159,10 @@ impl GrainShape {
 
     /// A grain of `design` at the default radius `R = 5 mm`.
     pub fn with_default_radius(design: Design) -> Self {
-        GrainShape { design, radius_m: DEFAULT_RADIUS_M }
+        GrainShape {
+            design,
+            radius_m: DEFAULT_RADIUS_M,
+        }
     }
 
     /// `r0` in metres.

@@ -42,15 +42,27 @@ impl CellLayout {
     /// A cell of `columns x rows` grains of radius `radius_m`.
     pub fn new(columns: usize, rows: usize, radius_m: f64) -> Result<Self> {
         if columns == 0 || columns > MAX_DIM {
-            return Err(Error::invalid("columns", columns, format!("an integer from 1 to {MAX_DIM}")));
+            return Err(Error::invalid(
+                "columns",
+                columns,
+                format!("an integer from 1 to {MAX_DIM}"),
+            ));
         }
         if rows % 2 == 0 || rows > MAX_DIM {
-            return Err(Error::invalid("rows", rows, format!("an odd integer from 1 to {MAX_DIM}")));
+            return Err(Error::invalid(
+                "rows",
+                rows,
+                format!("an odd integer from 1 to {MAX_DIM}"),
+            ));
         }
         if !radius_m.is_finite() || radius_m <= 0.0 {
             return Err(Error::invalid("radius R", radius_m, "a finite length > 0 in metres"));
         }
-        Ok(CellLayout { columns, rows, radius_m })
+        Ok(CellLayout {
+            columns,
+            rows,
+            radius_m,
+        })
     }
 
     /// The cell of a named system size (1, 5, 39 or 137 grains).
@@ -127,7 +139,10 @@ impl CellLayout {
 
     fn platen_at(&self, y: f64) -> Vec<Disk> {
         (0..=self.columns)
-            .map(|k| Disk { centre: [2.0 * k as f64 * self.radius_m, y], radius_m: self.radius_m })
+            .map(|k| Disk {
+                centre: [2.0 * k as f64 * self.radius_m, y],
+                radius_m: self.radius_m,
+            })
             .collect()
     }
 }

@@ -13,7 +13,7 @@ mod polyline;
 
 pub use design::{Design, GrainShape, DEFAULT_RADIUS_M, MAX_LOBES, VOID_AREA_FRACTION};
 pub use lattice::{CellLayout, Disk, NAMED_SIZES};
-pub use orientation::{Orientations, OrientationProtocol};
+pub use orientation::{OrientationProtocol, Orientations};
 pub use polyline::{polygon_area, CurveTolerance};
 
 /// A point or vector of the plane, in metres.

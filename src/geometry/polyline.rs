@@ -123,7 +123,10 @@ impl GrainShape {
         let ddr = -self.amplitude_m() * n * n * (n * (phi - theta)).cos();
         let speed2 = r * r + dr * dr;
         let kappa = (r * r + 2.0 * dr * dr - r * ddr).abs() / speed2.powf(1.5);
-        let spacing = tol.max_segment_m.min((8.0 * tol.chord_tol_m / kappa).sqrt()).min(tol.max_turn_rad / kappa);
+        let spacing = tol
+            .max_segment_m
+            .min((8.0 * tol.chord_tol_m / kappa).sqrt())
+            .min(tol.max_turn_rad / kappa);
         speed2.sqrt() / spacing
     }
 
@@ -154,7 +157,11 @@ pub(crate) fn point_segment_distance(p: Point, a: Point, b: Point) -> f64 {
     let ab = [b[0] - a[0], b[1] - a[1]];
     let ap = [p[0] - a[0], p[1] - a[1]];
     let l2 = ab[0] * ab[0] + ab[1] * ab[1];
-    let t = if l2 > 0.0 { ((ap[0] * ab[0] + ap[1] * ab[1]) / l2).clamp(0.0, 1.0) } else { 0.0 };
+    let t = if l2 > 0.0 {
+        ((ap[0] * ab[0] + ap[1] * ab[1]) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     let d = [ap[0] - t * ab[0], ap[1] - t * ab[1]];
     d[0].hypot(d[1])
 }

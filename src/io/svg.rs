@@ -83,7 +83,10 @@ impl SvgCanvas {
     pub fn text(&mut self, p: Point, size_mm: f64, text: &str) {
         let (x, y) = self.map(p);
         let esc = text.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;");
-        let _ = writeln!(self.body, "<text x=\"{x:.4}\" y=\"{y:.4}\" font-family=\"sans-serif\" font-size=\"{size_mm}\">{esc}</text>");
+        let _ = writeln!(
+            self.body,
+            "<text x=\"{x:.4}\" y=\"{y:.4}\" font-family=\"sans-serif\" font-size=\"{size_mm}\">{esc}</text>"
+        );
     }
 
     /// The finished document, displayed at most 200 mm wide (and at most ten

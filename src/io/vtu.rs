@@ -44,7 +44,12 @@ impl UnstructuredGrid<'_> {
         s.push_str("<?xml version=\"1.0\"?>\n");
         s.push_str("<VTKFile type=\"UnstructuredGrid\" version=\"0.1\" byte_order=\"LittleEndian\">\n");
         s.push_str("  <UnstructuredGrid>\n");
-        let _ = writeln!(s, "    <Piece NumberOfPoints=\"{}\" NumberOfCells=\"{}\">", self.points.len(), self.cells.len());
+        let _ = writeln!(
+            s,
+            "    <Piece NumberOfPoints=\"{}\" NumberOfCells=\"{}\">",
+            self.points.len(),
+            self.cells.len()
+        );
         s.push_str("      <Points>\n        <DataArray type=\"Float64\" NumberOfComponents=\"3\" format=\"ascii\">\n");
         for p in self.points {
             let _ = writeln!(s, "          {:e} {:e} 0", p[0], p[1]);

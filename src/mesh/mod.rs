@@ -38,14 +38,21 @@ pub struct MeshParams {
 
 impl Default for MeshParams {
     fn default() -> Self {
-        MeshParams { size_m: DEFAULT_SIZE_M, lobe_resolution: 3.0, refine_angle_deg: 28.0 }
+        MeshParams {
+            size_m: DEFAULT_SIZE_M,
+            lobe_resolution: 3.0,
+            refine_angle_deg: 28.0,
+        }
     }
 }
 
 impl MeshParams {
     /// Parameters with element size `size_m` and the other defaults.
     pub fn with_size(size_m: f64) -> Self {
-        MeshParams { size_m, ..Default::default() }
+        MeshParams {
+            size_m,
+            ..Default::default()
+        }
     }
 
     /// Checks ranges: `size_m` finite and in `(0, R/2]`, `lobe_resolution >= 1`,
@@ -66,7 +73,11 @@ impl MeshParams {
             ));
         }
         if !self.lobe_resolution.is_finite() || self.lobe_resolution < 1.0 || self.lobe_resolution > 50.0 {
-            return Err(Error::invalid("lobe resolution", self.lobe_resolution, "a number from 1 to 50"));
+            return Err(Error::invalid(
+                "lobe resolution",
+                self.lobe_resolution,
+                "a number from 1 to 50",
+            ));
         }
         if !(GUARANTEED_MIN_ANGLE_DEG..=32.0).contains(&self.refine_angle_deg) {
             return Err(Error::invalid(
@@ -92,7 +103,11 @@ impl MeshParams {
             let lobe_width = std::f64::consts::PI * shape.r0_m() / n as f64;
             seg = seg.min(s * lobe_width / self.lobe_resolution);
         }
-        CurveTolerance { max_segment_m: seg, chord_tol_m: 0.4e-6 * s * s, max_turn_rad: 20f64.to_radians() }
+        CurveTolerance {
+            max_segment_m: seg,
+            chord_tol_m: 0.4e-6 * s * s,
+            max_turn_rad: 20f64.to_radians(),
+        }
     }
 
     /// Number of segments of the outer circle: `ceil(2 pi R / size)`, at least 16.

@@ -34,8 +34,16 @@ impl GrainMesh {
             points: &self.nodes,
             cells: &cells,
             cell_type: VTK_TRIANGLE,
-            point_data: vec![DataArray { name: "boundary", components: 1, values: &tag }],
-            cell_data: vec![DataArray { name: "area_m2", components: 1, values: &areas }],
+            point_data: vec![DataArray {
+                name: "boundary",
+                components: 1,
+                values: &tag,
+            }],
+            cell_data: vec![DataArray {
+                name: "area_m2",
+                components: 1,
+                values: &areas,
+            }],
         }
         .to_xml()
     }

@@ -47,12 +47,20 @@ impl GrainMesh {
             min_edge = min_edge.min(a.min(b).min(c));
             max_edge = max_edge.max(a.max(b).max(c));
             // Angles by the law of cosines, clamped against round-off.
-            let ang = |opp: f64, s1: f64, s2: f64| ((s1 * s1 + s2 * s2 - opp * opp) / (2.0 * s1 * s2)).clamp(-1.0, 1.0).acos();
+            let ang = |opp: f64, s1: f64, s2: f64| {
+                ((s1 * s1 + s2 * s2 - opp * opp) / (2.0 * s1 * s2))
+                    .clamp(-1.0, 1.0)
+                    .acos()
+            };
             let smallest = ang(a, b, c).min(ang(b, c, a)).min(ang(c, a, b));
             min_angle = min_angle.min(smallest.to_degrees());
             let s = 0.5 * (a + b + c);
             let area = (s * (s - a) * (s - b) * (s - c)).max(0.0).sqrt();
-            let ratio = if area > 0.0 { (a * b * c / (4.0 * area)) / (2.0 * area / s) } else { f64::INFINITY };
+            let ratio = if area > 0.0 {
+                (a * b * c / (4.0 * area)) / (2.0 * area / s)
+            } else {
+                f64::INFINITY
+            };
             max_ratio = max_ratio.max(ratio);
         }
         let void_area = polygon_area(&self.void_polygon());

@@ -82,7 +82,15 @@ pub(super) fn mesh_annulus(shape: &GrainShape, params: &MeshParams) -> Result<Gr
     let triangles: Vec<[usize; 3]> = raw_tris.iter().map(|t| t.map(|v| map[v])).collect();
     let (outer_loop, void_loop) = boundary_loops(&nodes, &triangles, n_outer)?;
 
-    Ok(GrainMesh { nodes, triangles, outer_loop, void_loop, theta: 0.0, shape: *shape, params: *params })
+    Ok(GrainMesh {
+        nodes,
+        triangles,
+        outer_loop,
+        void_loop,
+        theta: 0.0,
+        shape: *shape,
+        params: *params,
+    })
 }
 
 /// Finds the two boundary loops of an annular triangulation. Returns the
@@ -100,7 +108,9 @@ fn boundary_loops(nodes: &[Point], triangles: &[[usize; 3]], void_start: usize) 
     let mut next: HashMap<usize, usize> = HashMap::new();
     for &(a, b) in &directed {
         if !directed.contains(&(b, a)) && next.insert(a, b).is_some() {
-            return Err(Error::Mesh(format!("node {a} starts two boundary edges: the domain is not a manifold")));
+            return Err(Error::Mesh(format!(
+                "node {a} starts two boundary edges: the domain is not a manifold"
+            )));
         }
     }
     let follow = |start: usize| -> Result<Vec<usize>> {

@@ -8,7 +8,12 @@ use crate::mesh::MeshParams;
 
 /// Draws the cell `layout` of grains of `shape` at `orientations` (radians,
 /// one per grain in lattice order) as an SVG document.
-pub fn cell_svg(layout: &CellLayout, shape: &GrainShape, orientations: &Orientations, mesh: &MeshParams) -> Result<String> {
+pub fn cell_svg(
+    layout: &CellLayout,
+    shape: &GrainShape,
+    orientations: &Orientations,
+    mesh: &MeshParams,
+) -> Result<String> {
     let r = layout.radius_m;
     let lx = layout.width_m();
     let pitch = layout.row_pitch_m();
@@ -33,7 +38,12 @@ pub fn cell_svg(layout: &CellLayout, shape: &GrainShape, orientations: &Orientat
         let v: Vec<_> = void_ref.iter().map(place).collect();
         c.rings(&[&o, &v], "#f3e6c8", "#333", 0.04);
         // A tick from the centre along theta shows the orientation.
-        c.line(*centre, [centre[0] + 0.45 * r * theta.cos(), centre[1] + 0.45 * r * theta.sin()], "#1f5fbf", 0.08);
+        c.line(
+            *centre,
+            [centre[0] + 0.45 * r * theta.cos(), centre[1] + 0.45 * r * theta.sin()],
+            "#1f5fbf",
+            0.08,
+        );
     }
     for d in layout.bottom_platen().iter().chain(layout.top_platen().iter()) {
         c.circle(d.centre, d.radius_m, "#bbb", "#333", 0.04);
