@@ -120,7 +120,8 @@ impl MeshParams {
 ///
 /// Nodes are numbered: the outer-circle vertices first (counter-clockwise
 /// from polar angle 0), then the void polygon's vertices, then the points the
-/// refinement added. Triangles are counter-clockwise.
+/// refinement added. Triangles are counter-clockwise. Every boundary node
+/// lies on the exact boundary curve (to round-off).
 #[derive(Debug, Clone, PartialEq)]
 pub struct GrainMesh {
     /// Node coordinates (m), about the grain centre.
@@ -133,6 +134,13 @@ pub struct GrainMesh {
     /// The void boundary, counter-clockwise about the grain centre (the solid
     /// on the right), closing node not repeated.
     pub void_loop: Vec<usize>,
+    /// Polar angle (radians, reference frame, increasing from 0) of each node
+    /// of `outer_loop`: every outer node lies exactly on the circle of radius R.
+    pub outer_phi: Vec<f64>,
+    /// Curve parameter `phi` (radians, reference frame, increasing from 0) of
+    /// each node of `void_loop`: node `k` is the void point `r(phi_k)`
+    /// at `theta = 0`, rotated with the mesh.
+    pub void_phi: Vec<f64>,
     /// The orientation (radians) this mesh was rotated to; 0 for a reference mesh.
     pub theta: f64,
     /// The grain shape meshed.
