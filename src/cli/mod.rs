@@ -2,6 +2,7 @@
 //! calls one library function and prints. Units at this edge: lengths in
 //! millimetres, angles in degrees, `A` in units of `R`; SI inside.
 
+mod bench_cmd;
 mod geometry_cmds;
 
 use clap::{Parser, Subcommand};
@@ -24,6 +25,8 @@ enum Command {
     Mesh(geometry_cmds::MeshArgs),
     /// Draw the shear cell: every grain with its void, the platen disks, the walls.
     Cell(geometry_cmds::CellArgs),
+    /// Time the solver's pieces (medians of repeated runs) and print a table.
+    Bench(bench_cmd::BenchArgs),
 }
 
 /// Runs the command line; returns the process exit code.
@@ -32,6 +35,7 @@ pub fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Mesh(a) => geometry_cmds::mesh(a),
         Command::Cell(a) => geometry_cmds::cell(a),
+        Command::Bench(a) => bench_cmd::bench(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,0 +1,100 @@
+//! `metagrain bench`: timings of the pieces of the solver, as medians of
+//! repeated runs, with ratios measured in the same run.
+
+use std::time::Instant;
+
+use crate::error::Result;
+use crate::fem::sparse::{self, Cholesky, SolveWorkspace, Variant};
+use crate::fem::{Damping, ElementOrder, GrainModel, Material};
+use crate::geometry::{Design, GrainShape};
+use crate::mesh::{GrainMesh, MeshParams};
+
+/// One row of the FE benchmark: one design, one element order.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct FemRow {
+    /// Design label.
+    pub design: String,
+    /// Element order (1 or 2).
+    pub order: u32,
+    /// Degrees of freedom of one grain.
+    pub dofs: usize,
+    /// Non-zeros of the Cholesky factor.
+    pub factor_nnz: usize,
+    /// Meshing (s).
+    pub mesh_s: f64,
+    /// Assembly of K and M (s).
+    pub assemble_s: f64,
+    /// Symbolic analysis (s).
+    pub symbolic_s: f64,
+    /// Numeric supernodal factorisation of the Newmark matrix (s).
+    pub factor_s: f64,
+    /// The same with the simplicial variant (s).
+    pub factor_simplicial_s: f64,
+    /// One solve with the factorisation (s).
+    pub solve_s: f64,
+}
+
+/// Median of `repeats` timings of `f` (s).
+pub fn median_time(repeats: usize, mut f: impl FnMut()) -> f64 {
+    let mut t: Vec<f64> = (0..repeats.max(1))
+        .map(|_| {
+            let s = Instant::now();
+            f();
+            s.elapsed().as_secs_f64()
+        })
+        .collect();
+    t.sort_by(f64::total_cmp);
+    t[t.len() / 2]
+}
+
+/// The FE benchmark: the donut and `A = 0.30, N_lobe = 42` at the default
+/// mesh, both element orders, protocol `dt` and damping.
+pub fn fem(repeats: usize) -> Result<Vec<FemRow>> {
+    let mut rows = Vec::new();
+    for design in [Design::DONUT, Design::new(42, 0.30)?] {
+        let shape = GrainShape::with_default_radius(design);
+        let params = MeshParams::default();
+        let mut mesh = None;
+        let mesh_s = median_time(repeats, || mesh = Some(GrainMesh::reference(&shape, &params)));
+        let mesh = mesh.expect("ran")?;
+        for order in [ElementOrder::Linear, ElementOrder::Quadratic] {
+            let mat = Material::default();
+            let mut model = None;
+            let assemble_s = median_time(repeats, || model = Some(GrainModel::new(&mesh, order, &mat)));
+            let model = model.expect("ran")?;
+            let (dt, d) = (4e-5, Damping::default());
+            let lower = model.combination_lower(1.0 + 2.0 * d.beta_s / dt, 4.0 / (dt * dt));
+            let symbolic_s = median_time(repeats, || {
+                let _ = sparse::analyse(&lower);
+            });
+            let factor_s = median_time(repeats, || {
+                let _ = model.newmark_factor(dt, d);
+            });
+            let simplicial = sparse::analyse_variant(&lower, Variant::Simplicial)?;
+            let factor_simplicial_s = median_time(repeats, || {
+                let _ = Cholesky::factorize(simplicial.clone(), &lower);
+            });
+            let factor = model.newmark_factor(dt, d)?;
+            let mut ws = SolveWorkspace::new(&factor.cholesky, 1);
+            let b: Vec<f64> = (0..model.n_dofs()).map(|i| (i % 7) as f64).collect();
+            let mut x = b.clone();
+            let solve_s = median_time(repeats * 4, || {
+                x.copy_from_slice(&b);
+                factor.cholesky.solve_in_place(&mut x, &mut ws);
+            });
+            rows.push(FemRow {
+                design: design.label(),
+                order: order.as_int(),
+                dofs: model.n_dofs(),
+                factor_nnz: factor.cholesky.factor_nnz(),
+                mesh_s,
+                assemble_s,
+                symbolic_s,
+                factor_s,
+                factor_simplicial_s,
+                solve_s,
+            });
+        }
+    }
+    Ok(rows)
+}

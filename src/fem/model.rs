@@ -1,0 +1,384 @@
+//! One grain's FE model in its reference orientation: the space, the
+//! assembled `K` and `M` (same sparsity pattern), the pattern's symbolic
+//! Cholesky analysis, and the factorised Newmark matrix as a cacheable value.
+
+use faer::sparse::Triplet;
+
+use super::element::{self, MAX_ELEMENT_DOFS};
+use super::material::{Material, Plane};
+use super::quadrature::SEGMENT_GAUSS_3;
+use super::space::{ElementOrder, FeSpace};
+use super::sparse::{self, Cholesky, Csc, Symbolic};
+use crate::error::{Error, Result};
+use crate::geometry::Point;
+use crate::mesh::GrainMesh;
+
+/// Everything a grain model depends on, as exact bit patterns: two models
+/// with equal keys are identical. Floats are kept as their `to_bits()`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
+pub struct ModelKey {
+    /// `N_lobe`.
+    pub lobes: u32,
+    /// `A / R`, bits.
+    pub amplitude_bits: u64,
+    /// `R` (m), bits.
+    pub radius_bits: u64,
+    /// Mesh size (m), bits.
+    pub mesh_size_bits: u64,
+    /// Lobe resolution, bits.
+    pub lobe_resolution_bits: u64,
+    /// Refinement angle (deg), bits.
+    pub refine_angle_bits: u64,
+    /// Element order, 1 or 2.
+    pub order: u32,
+    /// `E` (Pa), bits.
+    pub youngs_bits: u64,
+    /// `nu`, bits.
+    pub poisson_bits: u64,
+    /// `rho` (kg/m^3), bits.
+    pub density_bits: u64,
+    /// Plane strain or stress.
+    pub plane: Plane,
+}
+
+impl ModelKey {
+    /// The key of the model of `mesh` (its reference mesh), `order`, `material`.
+    pub fn new(mesh: &GrainMesh, order: ElementOrder, material: &Material) -> Self {
+        ModelKey {
+            lobes: mesh.shape.design.lobes(),
+            amplitude_bits: mesh.shape.design.amplitude_r().to_bits(),
+            radius_bits: mesh.shape.radius_m.to_bits(),
+            mesh_size_bits: mesh.params.size_m.to_bits(),
+            lobe_resolution_bits: mesh.params.lobe_resolution.to_bits(),
+            refine_angle_bits: mesh.params.refine_angle_deg.to_bits(),
+            order: order.as_int(),
+            youngs_bits: material.youngs_pa.to_bits(),
+            poisson_bits: material.poisson.to_bits(),
+            density_bits: material.density_kg_m3.to_bits(),
+            plane: material.plane,
+        }
+    }
+}
+
+/// Rayleigh damping `C = alpha M + beta K`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Damping {
+    /// Mass-proportional coefficient `alpha` (1/s). Default 0.
+    pub alpha_per_s: f64,
+    /// Stiffness-proportional coefficient `beta` (s). Default 1e-3.
+    pub beta_s: f64,
+}
+
+impl Default for Damping {
+    fn default() -> Self {
+        Damping {
+            alpha_per_s: 0.0,
+            beta_s: 1e-3,
+        }
+    }
+}
+
+impl Damping {
+    /// No damping.
+    pub const NONE: Damping = Damping {
+        alpha_per_s: 0.0,
+        beta_s: 0.0,
+    };
+
+    /// Checks `alpha >= 0`, `beta >= 0`, finite.
+    pub fn validate(&self) -> Result<()> {
+        if !self.alpha_per_s.is_finite() || self.alpha_per_s < 0.0 {
+            return Err(Error::invalid(
+                "Rayleigh alpha",
+                self.alpha_per_s,
+                "a finite value >= 0 in 1/s",
+            ));
+        }
+        if !self.beta_s.is_finite() || self.beta_s < 0.0 {
+            return Err(Error::invalid("Rayleigh beta", self.beta_s, "a finite value >= 0 in s"));
+        }
+        Ok(())
+    }
+
+    /// Modal damping ratio at angular frequency `omega` (rad/s):
+    /// `zeta = (alpha / omega + beta omega) / 2`.
+    pub fn ratio(&self, omega: f64) -> f64 {
+        0.5 * (self.alpha_per_s / omega + self.beta_s * omega)
+    }
+}
+
+/// What a Newmark factorisation depends on: the model, `dt` and the damping.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
+pub struct FactorKey {
+    /// The model.
+    pub model: ModelKey,
+    /// Time step (s), bits.
+    pub dt_bits: u64,
+    /// `alpha`, bits.
+    pub alpha_bits: u64,
+    /// `beta`, bits.
+    pub beta_bits: u64,
+}
+
+/// The factorised Newmark (average acceleration) effective matrix
+/// `K_eff = K + (4 / dt^2) M + (2 / dt) C = c_k K + c_m M` of one design,
+/// shared by every grain of that design in every job with the same key.
+#[derive(Debug)]
+pub struct NewmarkFactor {
+    /// What it was built from.
+    pub key: FactorKey,
+    /// Time step (s).
+    pub dt_s: f64,
+    /// Damping.
+    pub damping: Damping,
+    /// Coefficient of `K` in `K_eff`, `1 + 2 beta / dt`.
+    pub c_k: f64,
+    /// Coefficient of `M` in `K_eff`, `4 / dt^2 + 2 alpha / dt` (1/s^2).
+    pub c_m: f64,
+    /// The Cholesky factorisation of `K_eff`.
+    pub cholesky: Cholesky,
+}
+
+/// Which boundary of a grain.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Boundary {
+    /// The outer circle.
+    Outer,
+    /// The void.
+    Void,
+}
+
+/// A grain's FE model in its reference orientation.
+#[derive(Debug)]
+pub struct GrainModel {
+    /// The FE space (nodes, elements, boundary loops).
+    pub space: FeSpace,
+    /// The material.
+    pub material: Material,
+    /// Identity of this model.
+    pub key: ModelKey,
+    stiffness: Csc,
+    mass: Csc,
+    stiffness_lower: Csc,
+    mass_lower: Csc,
+    symbolic: Symbolic,
+    area_m2: f64,
+}
+
+impl GrainModel {
+    /// Assembles the model of `mesh` with elements of `order` and `material`.
+    pub fn new(mesh: &GrainMesh, order: ElementOrder, material: &Material) -> Result<Self> {
+        material.validate()?;
+        let space = FeSpace::new(mesh, order);
+        let n = space.n_dofs();
+        let k = order.nodes_per_element();
+        let nd = 2 * k;
+        let mut tk = Vec::with_capacity(space.n_elements() * nd * nd);
+        let mut tm = Vec::with_capacity(space.n_elements() * nd * nd);
+        let mut ke = [0.0; MAX_ELEMENT_DOFS * MAX_ELEMENT_DOFS];
+        let mut me = [0.0; MAX_ELEMENT_DOFS * MAX_ELEMENT_DOFS];
+        let mut x = [[0.0; 2]; 6];
+        let mut area = 0.0;
+        for e in 0..space.n_elements() {
+            let nodes = space.element(e);
+            for (xi, &i) in x.iter_mut().zip(nodes) {
+                *xi = space.nodes[i];
+            }
+            element::element_matrices(order, &x[..k], material, &mut ke, &mut me)
+                .map_err(|err| Error::Numerical(format!("element {e}: {err}")))?;
+            area += element::element_area(order, &x[..k])?;
+            for a in 0..nd {
+                let row = 2 * nodes[a / 2] + a % 2;
+                for b in 0..nd {
+                    let col = 2 * nodes[b / 2] + b % 2;
+                    tk.push(Triplet::new(row, col, ke[a * nd + b]));
+                    tm.push(Triplet::new(row, col, me[a * nd + b]));
+                }
+            }
+        }
+        let stiffness = sparse::from_triplets(n, &tk)?;
+        let mass = sparse::from_triplets(n, &tm)?;
+        let stiffness_lower = sparse::lower_triangle(&stiffness)?;
+        let mass_lower = sparse::lower_triangle(&mass)?;
+        debug_assert_eq!(stiffness_lower.symbolic().row_idx(), mass_lower.symbolic().row_idx());
+        let symbolic = sparse::analyse(&stiffness_lower)?;
+        Ok(GrainModel {
+            key: ModelKey::new(mesh, order, material),
+            space,
+            material: *material,
+            stiffness,
+            mass,
+            stiffness_lower,
+            mass_lower,
+            symbolic,
+            area_m2: area,
+        })
+    }
+
+    /// Number of DOFs.
+    pub fn n_dofs(&self) -> usize {
+        self.space.n_dofs()
+    }
+
+    /// The stiffness matrix `K` (N/m per metre of depth), both triangles.
+    pub fn stiffness(&self) -> &Csc {
+        &self.stiffness
+    }
+
+    /// The consistent mass matrix `M` (kg per metre of depth), both triangles.
+    pub fn mass(&self) -> &Csc {
+        &self.mass
+    }
+
+    /// The symbolic Cholesky analysis of the pattern of `K` (and `M`).
+    pub fn symbolic(&self) -> &Symbolic {
+        &self.symbolic
+    }
+
+    /// Area of the discretised grain (m^2), by quadrature of the element maps.
+    pub fn area_m2(&self) -> f64 {
+        self.area_m2
+    }
+
+    /// DOFs of the outer-boundary nodes (the only ones contact touches).
+    pub fn outer_dofs(&self) -> Vec<usize> {
+        self.space.outer_dofs()
+    }
+
+    /// The lower triangle of `c_k K + c_m M`.
+    pub fn combination_lower(&self, c_k: f64, c_m: f64) -> Csc {
+        let mut a = self.stiffness_lower.clone();
+        for (v, (k, m)) in a
+            .val_mut()
+            .iter_mut()
+            .zip(self.stiffness_lower.val().iter().zip(self.mass_lower.val()))
+        {
+            *v = c_k * k + c_m * m;
+        }
+        a
+    }
+
+    /// Factorises the Newmark effective matrix for time step `dt_s` (s) and
+    /// `damping`, reusing this model's symbolic analysis.
+    pub fn newmark_factor(&self, dt_s: f64, damping: Damping) -> Result<NewmarkFactor> {
+        if !dt_s.is_finite() || dt_s <= 0.0 {
+            return Err(Error::invalid("time step dt", dt_s, "a finite time > 0 in s"));
+        }
+        damping.validate()?;
+        let c_k = 1.0 + 2.0 * damping.beta_s / dt_s;
+        let c_m = 4.0 / (dt_s * dt_s) + 2.0 * damping.alpha_per_s / dt_s;
+        let cholesky = Cholesky::factorize(self.symbolic.clone(), &self.combination_lower(c_k, c_m))?;
+        Ok(NewmarkFactor {
+            key: FactorKey {
+                model: self.key,
+                dt_bits: dt_s.to_bits(),
+                alpha_bits: damping.alpha_per_s.to_bits(),
+                beta_bits: damping.beta_s.to_bits(),
+            },
+            dt_s,
+            damping,
+            c_k,
+            c_m,
+            cholesky,
+        })
+    }
+
+    /// Strain energy `u^T K u / 2` (J per metre of depth).
+    pub fn strain_energy(&self, u: &[f64]) -> f64 {
+        0.5 * sparse::bilinear(&self.stiffness, u, u)
+    }
+
+    /// Kinetic energy `v^T M v / 2` (J per metre of depth).
+    pub fn kinetic_energy(&self, v: &[f64]) -> f64 {
+        0.5 * sparse::bilinear(&self.mass, v, v)
+    }
+
+    /// Consistent nodal forces (N/m) of a uniform pressure `p_pa` (Pa,
+    /// positive pushing on the solid) on `boundary`: `f = -int N p n ds`
+    /// with `n` the solid's outward normal, exact on the element edges (curved
+    /// for quadratic elements).
+    pub fn pressure_load(&self, boundary: Boundary, p_pa: f64) -> Vec<f64> {
+        let s = &self.space;
+        let (lp, solid_on_left) = match boundary {
+            Boundary::Outer => (&s.outer_loop, true),
+            Boundary::Void => (&s.void_loop, false),
+        };
+        let mut f = vec![0.0; s.n_dofs()];
+        let quadratic = s.order == ElementOrder::Quadratic;
+        let step = if quadratic { 2 } else { 1 };
+        let m = lp.len();
+        for k in (0..m).step_by(step) {
+            let ids: Vec<usize> = if quadratic {
+                vec![lp[k], lp[k + 1], lp[(k + 2) % m]]
+            } else {
+                vec![lp[k], lp[(k + 1) % m]]
+            };
+            let x: Vec<Point> = ids.iter().map(|&i| s.nodes[i]).collect();
+            for &(t, w) in &SEGMENT_GAUSS_3 {
+                // Edge shape functions and tangent dx/dt on t in [0, 1].
+                let (n, dx): (Vec<f64>, Point) = if quadratic {
+                    let n = vec![(1.0 - t) * (1.0 - 2.0 * t), 4.0 * t * (1.0 - t), t * (2.0 * t - 1.0)];
+                    let dn = [4.0 * t - 3.0, 4.0 - 8.0 * t, 4.0 * t - 1.0];
+                    let dx = [0, 1].map(|c| (0..3).map(|a| dn[a] * x[a][c]).sum::<f64>());
+                    (n, dx)
+                } else {
+                    (vec![1.0 - t, t], [x[1][0] - x[0][0], x[1][1] - x[0][1]])
+                };
+                // n ds: to the right of the tangent when the solid is on the left.
+                let nds = if solid_on_left {
+                    [dx[1], -dx[0]]
+                } else {
+                    [-dx[1], dx[0]]
+                };
+                for (a, &i) in ids.iter().enumerate() {
+                    f[2 * i] -= w * p_pa * n[a] * nds[0];
+                    f[2 * i + 1] -= w * p_pa * n[a] * nds[1];
+                }
+            }
+        }
+        f
+    }
+
+    /// Strain `(eps_xx, eps_yy, gamma_xy)` of element `e` at barycentric
+    /// point `l`, for displacements `u` (in this model's frame).
+    pub fn strain(&self, e: usize, u: &[f64], l: [f64; 3]) -> Result<[f64; 3]> {
+        let (x, ue) = self.gather(e, u);
+        let k = self.space.order.nodes_per_element();
+        element::strain_at(self.space.order, &x[..k], &ue[..2 * k], l)
+    }
+
+    /// The physical point (m) of barycentric point `l` of element `e`.
+    pub fn element_point(&self, e: usize, l: [f64; 3]) -> Point {
+        let (x, _) = self.gather(e, &[]);
+        element::map_point(self.space.order, &x[..self.space.order.nodes_per_element()], l)
+    }
+
+    /// The largest principal strain magnitude over every element's
+    /// quadrature points, for displacements `u`.
+    pub fn max_strain(&self, u: &[f64]) -> Result<f64> {
+        let rule = element::rule(self.space.order);
+        let mut worst: f64 = 0.0;
+        for e in 0..self.space.n_elements() {
+            for l in rule.points {
+                let [exx, eyy, gxy] = self.strain(e, u, *l)?;
+                let c = 0.5 * (exx + eyy);
+                let r = (0.25 * (exx - eyy).powi(2) + 0.25 * gxy * gxy).sqrt();
+                worst = worst.max((c + r).abs()).max((c - r).abs());
+            }
+        }
+        Ok(worst)
+    }
+
+    fn gather(&self, e: usize, u: &[f64]) -> ([Point; 6], [f64; 12]) {
+        let mut x = [[0.0; 2]; 6];
+        let mut ue = [0.0; 12];
+        for (a, &i) in self.space.element(e).iter().enumerate() {
+            x[a] = self.space.nodes[i];
+            if !u.is_empty() {
+                ue[2 * a] = u[2 * i];
+                ue[2 * a + 1] = u[2 * i + 1];
+            }
+        }
+        (x, ue)
+    }
+}

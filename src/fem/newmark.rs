@@ -1,0 +1,126 @@
+//! Newmark average acceleration (`gamma_N = 1/2`, `beta_N = 1/4`: implicit,
+//! unconditionally stable, no numerical damping) for one grain,
+//! `M a + C v + K u = F`, in incremental form:
+//!
+//! `K_eff du = F_{n+1} - K (u_n - beta v_n) + M ((4/dt + alpha) v_n + a_n)`,
+//! then `u_{n+1} = u_n + du`, `v_{n+1} = 2 du / dt - v_n`,
+//! `a_{n+1} = 4 du / dt^2 - 4 v_n / dt - a_n`,
+//!
+//! with `K_eff = (1 + 2 beta / dt) K + (4 / dt^2 + 2 alpha / dt) M` factorised
+//! once ([`NewmarkFactor`]). Contact adds forces that depend on `u_{n+1}`;
+//! the contact solver builds on [`NewmarkStepper::effective_rhs`] and
+//! [`NewmarkStepper::advance`] and solves with the same factorisation.
+
+use super::model::{GrainModel, NewmarkFactor};
+use super::sparse::{self, Cholesky, SolveWorkspace};
+use crate::error::Result;
+
+/// Displacement, velocity and acceleration of one grain (its own frame).
+#[derive(Debug, Clone, PartialEq)]
+pub struct NewmarkState {
+    /// Displacement (m).
+    pub u: Vec<f64>,
+    /// Velocity (m/s).
+    pub v: Vec<f64>,
+    /// Acceleration (m/s^2).
+    pub a: Vec<f64>,
+}
+
+impl NewmarkState {
+    /// A grain at rest, undeformed, unloaded.
+    pub fn at_rest(n_dofs: usize) -> Self {
+        NewmarkState {
+            u: vec![0.0; n_dofs],
+            v: vec![0.0; n_dofs],
+            a: vec![0.0; n_dofs],
+        }
+    }
+
+    /// A state with displacement `u`, velocity `v` and the acceleration that
+    /// balances the force `f`: `a = M^-1 (f - C v - K u)`.
+    pub fn balanced(model: &GrainModel, damping: super::Damping, u: Vec<f64>, v: Vec<f64>, f: &[f64]) -> Result<Self> {
+        let n = model.n_dofs();
+        let mut r = f.to_vec();
+        sparse::matvec_add(model.stiffness(), -1.0, &u, &mut r);
+        sparse::matvec_add(model.stiffness(), -damping.beta_s, &v, &mut r);
+        sparse::matvec_add(model.mass(), -damping.alpha_per_s, &v, &mut r);
+        let m = Cholesky::factorize(model.symbolic().clone(), &model.combination_lower(0.0, 1.0))?;
+        let mut ws = SolveWorkspace::new(&m, 1);
+        m.solve_in_place(&mut r, &mut ws);
+        debug_assert_eq!(r.len(), n);
+        Ok(NewmarkState { u, v, a: r })
+    }
+}
+
+/// Steps one grain with a Newmark factorisation; owns its scratch vectors,
+/// so a step allocates nothing.
+pub struct NewmarkStepper<'a> {
+    model: &'a GrainModel,
+    factor: &'a NewmarkFactor,
+    rhs: Vec<f64>,
+    tmp: Vec<f64>,
+    ws: SolveWorkspace,
+}
+
+impl<'a> NewmarkStepper<'a> {
+    /// A stepper for `model` with `factor` (made from the same model).
+    pub fn new(model: &'a GrainModel, factor: &'a NewmarkFactor) -> Self {
+        assert_eq!(factor.key.model, model.key, "factorisation of another model");
+        let n = model.n_dofs();
+        NewmarkStepper {
+            model,
+            factor,
+            rhs: vec![0.0; n],
+            tmp: vec![0.0; n],
+            ws: SolveWorkspace::new(&factor.cholesky, 1),
+        }
+    }
+
+    /// The effective right-hand side of the increment equation for the
+    /// external force `f_next` at the end of the step (see the module docs).
+    pub fn effective_rhs(&mut self, state: &NewmarkState, f_next: &[f64]) -> &[f64] {
+        let (dt, d) = (self.factor.dt_s, self.factor.damping);
+        self.rhs.copy_from_slice(f_next);
+        for ((t, u), v) in self.tmp.iter_mut().zip(&state.u).zip(&state.v) {
+            *t = u - d.beta_s * v;
+        }
+        sparse::matvec_add(self.model.stiffness(), -1.0, &self.tmp, &mut self.rhs);
+        let cv = 4.0 / dt + d.alpha_per_s;
+        for ((t, v), a) in self.tmp.iter_mut().zip(&state.v).zip(&state.a) {
+            *t = cv * v + a;
+        }
+        sparse::matvec_add(self.model.mass(), 1.0, &self.tmp, &mut self.rhs);
+        &self.rhs
+    }
+
+    /// Solves `K_eff x = b` in place with the grain's factorisation.
+    pub fn solve_in_place(&mut self, b: &mut [f64]) {
+        self.factor.cholesky.solve_in_place(b, &mut self.ws);
+    }
+
+    /// Completes a step with the displacement increment `du`.
+    pub fn advance(&self, state: &mut NewmarkState, du: &[f64]) {
+        let dt = self.factor.dt_s;
+        let NewmarkState { u, v, a } = state;
+        for (((d, u), v), a) in du.iter().zip(u.iter_mut()).zip(v.iter_mut()).zip(a.iter_mut()) {
+            let (v0, a0) = (*v, *a);
+            *u += d;
+            *v = 2.0 / dt * d - v0;
+            *a = 4.0 / (dt * dt) * d - 4.0 / dt * v0 - a0;
+        }
+    }
+
+    /// One linear step under the external force `f_next` (at the step's end).
+    pub fn step(&mut self, state: &mut NewmarkState, f_next: &[f64]) {
+        self.effective_rhs(state, f_next);
+        let mut du = std::mem::take(&mut self.rhs);
+        self.factor.cholesky.solve_in_place(&mut du, &mut self.ws);
+        self.advance(state, &du);
+        self.rhs = du;
+    }
+
+    /// Total mechanical energy `v^T M v / 2 + u^T K u / 2` (J per metre of depth).
+    pub fn energy(&self, state: &NewmarkState) -> f64 {
+        self.model.kinetic_energy(&state.v) + self.model.strain_energy(&state.u)
+    }
+}
