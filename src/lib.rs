@@ -6,8 +6,10 @@
 //! specs and reports may give the design amplitude `A` in units of `R`, as
 //! PROTOCOL.md does. See README.md for the conventions and the architecture.
 
+pub mod analysis;
 pub mod bench;
 pub mod cli;
+pub mod contact;
 pub mod error;
 pub mod fem;
 pub mod geometry;

@@ -36,7 +36,7 @@ fn undamped_free_vibration_conserves_energy_to_round_off() {
         let zero = vec![0.0; n];
         let mut state =
             NewmarkState::balanced(&model, Damping::NONE, initial_field(&model), zero.clone(), &zero).unwrap();
-        let mut stepper = NewmarkStepper::new(&model, &factor);
+        let mut stepper = GrainStepper::new(&model, &factor);
         let e0 = stepper.energy(&state);
         let mut max_kinetic: f64 = 0.0;
         for _ in 0..2000 {
@@ -71,7 +71,7 @@ fn rayleigh_damped_mode_decays_as_the_closed_form_of_the_scheme() {
     let n = model.n_dofs();
     let zero = vec![0.0; n];
     let mut state = NewmarkState::balanced(&model, damping, mode.shape.clone(), zero.clone(), &zero).unwrap();
-    let mut stepper = NewmarkStepper::new(&model, &factor);
+    let mut stepper = GrainStepper::new(&model, &factor);
     // Closed form: Newmark average acceleration is the trapezoidal rule on
     // (q, q'), so q_n = a l1^n + b l2^n with l = (1 + s dt/2) / (1 - s dt/2),
     // s the roots of s^2 + 2 zeta omega s + omega^2.
@@ -124,7 +124,7 @@ fn a_step_100_times_the_default_stays_stable() {
     let n = model.n_dofs();
     let zero = vec![0.0; n];
     let mut state = NewmarkState::balanced(&model, damping, initial_field(&model), zero.clone(), &zero).unwrap();
-    let mut stepper = NewmarkStepper::new(&model, &factor);
+    let mut stepper = GrainStepper::new(&model, &factor);
     let mut e = stepper.energy(&state);
     let e0 = e;
     for k in 0..500 {
@@ -219,7 +219,7 @@ fn quasi_static_and_heavily_damped_slow_dynamic_loading_agree() {
     let dt = 4e-5;
     let factor = model.newmark_factor(dt, damping).unwrap();
     let mut state = NewmarkState::at_rest(n);
-    let mut stepper = NewmarkStepper::new(&model, &factor);
+    let mut stepper = GrainStepper::new(&model, &factor);
     let mut fk = vec![0.0; n];
     for k in 1..=1250 {
         let t = k as f64 * dt;

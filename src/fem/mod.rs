@@ -10,6 +10,7 @@
 //! is invariant. So a grain works in its own (reference) frame; forces and
 //! displacements cross between frames with [`to_local`] and [`to_global`].
 
+pub mod condensed;
 pub mod element;
 pub mod material;
 pub mod model;
@@ -21,8 +22,8 @@ pub mod sparse;
 pub mod statics;
 
 pub use material::{Material, Plane};
-pub use model::{Damping, FactorKey, GrainModel, ModelKey, NewmarkFactor};
-pub use newmark::{NewmarkState, NewmarkStepper};
+pub use model::{Boundary, Damping, FactorKey, GrainModel, ModelKey, Scheme, StepFactor};
+pub use newmark::{GrainStepper, NewmarkState};
 pub use space::{ElementOrder, FeSpace};
 pub use statics::StaticSolver;
 

@@ -1,6 +1,7 @@
 //! One grain's FE model in its reference orientation: the space, the
 //! assembled `K` and `M` (same sparsity pattern), the pattern's symbolic
-//! Cholesky analysis, and the factorised Newmark matrix as a cacheable value.
+//! Cholesky analysis, and the factorised effective matrix of a time-stepping
+//! scheme (Newmark or quasi-static) as a cacheable value.
 
 use faer::sparse::Triplet;
 
@@ -107,33 +108,89 @@ impl Damping {
     }
 }
 
-/// What a Newmark factorisation depends on: the model, `dt` and the damping.
+/// How a grain is advanced over one step; fixes the effective matrix
+/// `K_eff = c_k K + c_m M` that is factorised once.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Scheme {
+    /// Newmark average acceleration with time step `dt_s` (s) and Rayleigh
+    /// damping: `K_eff = (1 + 2 beta / dt) K + (4 / dt^2 + 2 alpha / dt) M`.
+    Newmark {
+        /// Time step (s).
+        dt_s: f64,
+        /// Rayleigh damping.
+        damping: Damping,
+    },
+    /// Quasi-static increments `K du + c M du = F - K u_n`: no inertia, no
+    /// damping; the small pseudo-inertia `c M du` (`c` in 1/s^2) only
+    /// regularises the rigid-body modes of a grain held by contacts alone.
+    /// `K_eff = K + c M`.
+    QuasiStatic {
+        /// The regularisation coefficient `c` (1/s^2).
+        regularisation_per_s2: f64,
+    },
+}
+
+impl Scheme {
+    /// Checks the parameters.
+    pub fn validate(&self) -> Result<()> {
+        match *self {
+            Scheme::Newmark { dt_s, damping } => {
+                if !dt_s.is_finite() || dt_s <= 0.0 {
+                    return Err(Error::invalid("time step dt", dt_s, "a finite time > 0 in s"));
+                }
+                damping.validate()
+            }
+            Scheme::QuasiStatic { regularisation_per_s2: c } => {
+                if !c.is_finite() || c <= 0.0 {
+                    return Err(Error::invalid("quasi-static regularisation", c, "a finite value > 0 in 1/s^2"));
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// `(c_k, c_m)` of `K_eff = c_k K + c_m M`.
+    pub fn coefficients(&self) -> (f64, f64) {
+        match *self {
+            Scheme::Newmark { dt_s, damping } => {
+                (1.0 + 2.0 * damping.beta_s / dt_s, 4.0 / (dt_s * dt_s) + 2.0 * damping.alpha_per_s / dt_s)
+            }
+            Scheme::QuasiStatic { regularisation_per_s2 } => (1.0, regularisation_per_s2),
+        }
+    }
+
+    fn key_bits(&self) -> [u64; 4] {
+        match *self {
+            Scheme::Newmark { dt_s, damping } => {
+                [1, dt_s.to_bits(), damping.alpha_per_s.to_bits(), damping.beta_s.to_bits()]
+            }
+            Scheme::QuasiStatic { regularisation_per_s2 } => [2, regularisation_per_s2.to_bits(), 0, 0],
+        }
+    }
+}
+
+/// What a step factorisation depends on: the model and the scheme.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize)]
 pub struct FactorKey {
     /// The model.
     pub model: ModelKey,
-    /// Time step (s), bits.
-    pub dt_bits: u64,
-    /// `alpha`, bits.
-    pub alpha_bits: u64,
-    /// `beta`, bits.
-    pub beta_bits: u64,
+    /// The scheme: a tag (1 Newmark, 2 quasi-static) and its parameters' bits.
+    pub scheme: [u64; 4],
 }
 
-/// The factorised Newmark (average acceleration) effective matrix
-/// `K_eff = K + (4 / dt^2) M + (2 / dt) C = c_k K + c_m M` of one design,
-/// shared by every grain of that design in every job with the same key.
+/// The factorised effective matrix `K_eff = c_k K + c_m M` of one design
+/// for one scheme, shared by every grain of that design in every job with
+/// the same key.
 #[derive(Debug)]
-pub struct NewmarkFactor {
+pub struct StepFactor {
     /// What it was built from.
     pub key: FactorKey,
-    /// Time step (s).
-    pub dt_s: f64,
-    /// Damping.
-    pub damping: Damping,
-    /// Coefficient of `K` in `K_eff`, `1 + 2 beta / dt`.
+    /// The scheme.
+    pub scheme: Scheme,
+    /// Coefficient of `K` in `K_eff`.
     pub c_k: f64,
-    /// Coefficient of `M` in `K_eff`, `4 / dt^2 + 2 alpha / dt` (1/s^2).
+    /// Coefficient of `M` in `K_eff` (1/s^2).
     pub c_m: f64,
     /// The Cholesky factorisation of `K_eff`.
     pub cholesky: Cholesky,
@@ -258,29 +315,18 @@ impl GrainModel {
         a
     }
 
-    /// Factorises the Newmark effective matrix for time step `dt_s` (s) and
-    /// `damping`, reusing this model's symbolic analysis.
-    pub fn newmark_factor(&self, dt_s: f64, damping: Damping) -> Result<NewmarkFactor> {
-        if !dt_s.is_finite() || dt_s <= 0.0 {
-            return Err(Error::invalid("time step dt", dt_s, "a finite time > 0 in s"));
-        }
-        damping.validate()?;
-        let c_k = 1.0 + 2.0 * damping.beta_s / dt_s;
-        let c_m = 4.0 / (dt_s * dt_s) + 2.0 * damping.alpha_per_s / dt_s;
+    /// Factorises the effective matrix of `scheme`, reusing this model's
+    /// symbolic analysis.
+    pub fn step_factor(&self, scheme: Scheme) -> Result<StepFactor> {
+        scheme.validate()?;
+        let (c_k, c_m) = scheme.coefficients();
         let cholesky = Cholesky::factorize(self.symbolic.clone(), &self.combination_lower(c_k, c_m))?;
-        Ok(NewmarkFactor {
-            key: FactorKey {
-                model: self.key,
-                dt_bits: dt_s.to_bits(),
-                alpha_bits: damping.alpha_per_s.to_bits(),
-                beta_bits: damping.beta_s.to_bits(),
-            },
-            dt_s,
-            damping,
-            c_k,
-            c_m,
-            cholesky,
-        })
+        Ok(StepFactor { key: FactorKey { model: self.key, scheme: scheme.key_bits() }, scheme, c_k, c_m, cholesky })
+    }
+
+    /// The Newmark factorisation for time step `dt_s` (s) and `damping`.
+    pub fn newmark_factor(&self, dt_s: f64, damping: Damping) -> Result<StepFactor> {
+        self.step_factor(Scheme::Newmark { dt_s, damping })
     }
 
     /// Strain energy `u^T K u / 2` (J per metre of depth).

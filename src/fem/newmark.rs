@@ -7,11 +7,13 @@
 //! `a_{n+1} = 4 du / dt^2 - 4 v_n / dt - a_n`,
 //!
 //! with `K_eff = (1 + 2 beta / dt) K + (4 / dt^2 + 2 alpha / dt) M` factorised
-//! once ([`NewmarkFactor`]). Contact adds forces that depend on `u_{n+1}`;
-//! the contact solver builds on [`NewmarkStepper::effective_rhs`] and
-//! [`NewmarkStepper::advance`] and solves with the same factorisation.
+//! once ([`StepFactor`]). The quasi-static scheme shares the machinery:
+//! `(K + c M) du = F_{n+1} - K u_n`, `u_{n+1} = u_n + du`.
+//! Contact adds forces that depend on `u_{n+1}`; the contact solver builds on
+//! [`GrainStepper::effective_rhs`] and [`GrainStepper::advance`] and solves
+//! with the same factorisation.
 
-use super::model::{GrainModel, NewmarkFactor};
+use super::model::{GrainModel, Scheme, StepFactor};
 use super::sparse::{self, Cholesky, SolveWorkspace};
 use crate::error::Result;
 
@@ -52,22 +54,24 @@ impl NewmarkState {
     }
 }
 
-/// Steps one grain with a Newmark factorisation; owns its scratch vectors,
-/// so a step allocates nothing.
-pub struct NewmarkStepper<'a> {
+/// Steps one grain with a step factorisation (Newmark or quasi-static);
+/// owns its scratch vectors, so a step allocates nothing.
+pub struct GrainStepper<'a> {
     model: &'a GrainModel,
-    factor: &'a NewmarkFactor,
+    factor: &'a StepFactor,
     rhs: Vec<f64>,
     tmp: Vec<f64>,
     ws: SolveWorkspace,
 }
 
-impl<'a> NewmarkStepper<'a> {
+impl<'a> GrainStepper<'a> {
     /// A stepper for `model` with `factor` (made from the same model).
-    pub fn new(model: &'a GrainModel, factor: &'a NewmarkFactor) -> Self {
+    ///
+    /// Panics if `factor` belongs to another model.
+    pub fn new(model: &'a GrainModel, factor: &'a StepFactor) -> Self {
         assert_eq!(factor.key.model, model.key, "factorisation of another model");
         let n = model.n_dofs();
-        NewmarkStepper {
+        GrainStepper {
             model,
             factor,
             rhs: vec![0.0; n],
@@ -79,17 +83,21 @@ impl<'a> NewmarkStepper<'a> {
     /// The effective right-hand side of the increment equation for the
     /// external force `f_next` at the end of the step (see the module docs).
     pub fn effective_rhs(&mut self, state: &NewmarkState, f_next: &[f64]) -> &[f64] {
-        let (dt, d) = (self.factor.dt_s, self.factor.damping);
         self.rhs.copy_from_slice(f_next);
-        for ((t, u), v) in self.tmp.iter_mut().zip(&state.u).zip(&state.v) {
-            *t = u - d.beta_s * v;
+        match self.factor.scheme {
+            Scheme::Newmark { dt_s: dt, damping: d } => {
+                for ((t, u), v) in self.tmp.iter_mut().zip(&state.u).zip(&state.v) {
+                    *t = u - d.beta_s * v;
+                }
+                sparse::matvec_add(self.model.stiffness(), -1.0, &self.tmp, &mut self.rhs);
+                let cv = 4.0 / dt + d.alpha_per_s;
+                for ((t, v), a) in self.tmp.iter_mut().zip(&state.v).zip(&state.a) {
+                    *t = cv * v + a;
+                }
+                sparse::matvec_add(self.model.mass(), 1.0, &self.tmp, &mut self.rhs);
+            }
+            Scheme::QuasiStatic { .. } => sparse::matvec_add(self.model.stiffness(), -1.0, &state.u, &mut self.rhs),
         }
-        sparse::matvec_add(self.model.stiffness(), -1.0, &self.tmp, &mut self.rhs);
-        let cv = 4.0 / dt + d.alpha_per_s;
-        for ((t, v), a) in self.tmp.iter_mut().zip(&state.v).zip(&state.a) {
-            *t = cv * v + a;
-        }
-        sparse::matvec_add(self.model.mass(), 1.0, &self.tmp, &mut self.rhs);
         &self.rhs
     }
 
@@ -100,13 +108,21 @@ impl<'a> NewmarkStepper<'a> {
 
     /// Completes a step with the displacement increment `du`.
     pub fn advance(&self, state: &mut NewmarkState, du: &[f64]) {
-        let dt = self.factor.dt_s;
         let NewmarkState { u, v, a } = state;
-        for (((d, u), v), a) in du.iter().zip(u.iter_mut()).zip(v.iter_mut()).zip(a.iter_mut()) {
-            let (v0, a0) = (*v, *a);
-            *u += d;
-            *v = 2.0 / dt * d - v0;
-            *a = 4.0 / (dt * dt) * d - 4.0 / dt * v0 - a0;
+        match self.factor.scheme {
+            Scheme::Newmark { dt_s: dt, .. } => {
+                for (((d, u), v), a) in du.iter().zip(u.iter_mut()).zip(v.iter_mut()).zip(a.iter_mut()) {
+                    let (v0, a0) = (*v, *a);
+                    *u += d;
+                    *v = 2.0 / dt * d - v0;
+                    *a = 4.0 / (dt * dt) * d - 4.0 / dt * v0 - a0;
+                }
+            }
+            Scheme::QuasiStatic { .. } => {
+                for (u, d) in u.iter_mut().zip(du) {
+                    *u += d;
+                }
+            }
         }
     }
 
