@@ -11,6 +11,7 @@ pub mod bench;
 pub mod cli;
 pub mod contact;
 pub mod error;
+pub mod experiment;
 pub mod fem;
 pub mod geometry;
 pub mod io;

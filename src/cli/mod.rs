@@ -4,6 +4,7 @@
 
 mod bench_cmd;
 mod geometry_cmds;
+mod simulate_cmd;
 
 use clap::{Parser, Subcommand};
 
@@ -25,6 +26,8 @@ enum Command {
     Mesh(geometry_cmds::MeshArgs),
     /// Draw the shear cell: every grain with its void, the platen disks, the walls.
     Cell(geometry_cmds::CellArgs),
+    /// Run one virtual shear experiment and print G (compression to P, then shear to gamma_max).
+    Simulate(simulate_cmd::SimulateArgs),
     /// Time the solver's pieces (medians of repeated runs) and print a table.
     Bench(bench_cmd::BenchArgs),
 }
@@ -36,6 +39,7 @@ pub fn main() -> std::process::ExitCode {
         Command::Mesh(a) => geometry_cmds::mesh(a),
         Command::Cell(a) => geometry_cmds::cell(a),
         Command::Bench(a) => bench_cmd::bench(a),
+        Command::Simulate(a) => simulate_cmd::simulate_cmd(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

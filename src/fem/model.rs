@@ -30,6 +30,8 @@ pub struct ModelKey {
     pub lobe_resolution_bits: u64,
     /// Refinement angle (deg), bits.
     pub refine_angle_bits: u64,
+    /// Outer resolution, bits.
+    pub outer_resolution_bits: u64,
     /// Element order, 1 or 2.
     pub order: u32,
     /// `E` (Pa), bits.
@@ -52,6 +54,7 @@ impl ModelKey {
             mesh_size_bits: mesh.params.size_m.to_bits(),
             lobe_resolution_bits: mesh.params.lobe_resolution.to_bits(),
             refine_angle_bits: mesh.params.refine_angle_deg.to_bits(),
+            outer_resolution_bits: mesh.params.outer_resolution.to_bits(),
             order: order.as_int(),
             youngs_bits: material.youngs_pa.to_bits(),
             poisson_bits: material.poisson.to_bits(),
@@ -413,6 +416,29 @@ impl GrainModel {
             }
         }
         Ok(worst)
+    }
+
+    /// The smallest ratio, over every element's quadrature points, of the
+    /// deformed to the reference Jacobian determinant for displacements `u`;
+    /// zero or negative when an element inverts.
+    pub fn min_jacobian_ratio(&self, u: &[f64]) -> f64 {
+        let order = self.space.order;
+        let k = order.nodes_per_element();
+        let rule = element::rule(order);
+        let mut worst = f64::INFINITY;
+        for e in 0..self.space.n_elements() {
+            let (x, ue) = self.gather(e, u);
+            let mut xd = x;
+            for a in 0..k {
+                xd[a] = [x[a][0] + ue[2 * a], x[a][1] + ue[2 * a + 1]];
+            }
+            for l in rule.points {
+                let d0 = element::jacobian_det(order, &x[..k], *l);
+                let d1 = element::jacobian_det(order, &xd[..k], *l);
+                worst = worst.min(d1 / d0);
+            }
+        }
+        worst
     }
 
     fn gather(&self, e: usize, u: &[f64]) -> ([Point; 6], [f64; 12]) {

@@ -14,7 +14,7 @@ mod polyline;
 pub use design::{Design, GrainShape, DEFAULT_RADIUS_M, MAX_LOBES, VOID_AREA_FRACTION};
 pub use lattice::{CellLayout, Disk, NAMED_SIZES};
 pub use orientation::{OrientationProtocol, Orientations};
-pub use polyline::{polygon_area, CurveTolerance};
+pub use polyline::{polygon_area, polygon_self_intersects, CurveTolerance};
 
 /// A point or vector of the plane, in metres.
 pub type Point = [f64; 2];

@@ -177,3 +177,52 @@ pub fn polygon_area(points: &[Point]) -> f64 {
     }
     0.5 * twice
 }
+
+/// Whether a closed polygon crosses itself (two non-adjacent edges meet).
+/// Uses a uniform grid of edge boxes, so it costs about linear time.
+pub fn polygon_self_intersects(points: &[Point]) -> bool {
+    let n = points.len();
+    if n < 4 {
+        return false;
+    }
+    let edge = |i: usize| (points[i], points[(i + 1) % n]);
+    let mut len = 0.0;
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for i in 0..n {
+        let (a, b) = edge(i);
+        len += (b[0] - a[0]).hypot(b[1] - a[1]);
+        for c in 0..2 {
+            lo[c] = lo[c].min(a[c]);
+            hi[c] = hi[c].max(a[c]);
+        }
+    }
+    let cell = (len / n as f64).max(1e-300) * 2.0;
+    let key = |x: f64, c: usize| ((x - lo[c]) / cell).floor() as i64;
+    let mut grid: std::collections::HashMap<(i64, i64), Vec<usize>> = Default::default();
+    for i in 0..n {
+        let (a, b) = edge(i);
+        for gx in key(a[0].min(b[0]), 0)..=key(a[0].max(b[0]), 0) {
+            for gy in key(a[1].min(b[1]), 1)..=key(a[1].max(b[1]), 1) {
+                grid.entry((gx, gy)).or_default().push(i);
+            }
+        }
+    }
+    let orient = |a: Point, b: Point, c: Point| (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
+    for list in grid.values() {
+        for (ii, &i) in list.iter().enumerate() {
+            for &j in &list[ii + 1..] {
+                if (i + 1) % n == j || (j + 1) % n == i || i == j {
+                    continue;
+                }
+                let (a, b) = edge(i);
+                let (c, d) = edge(j);
+                let (d1, d2) = (orient(a, b, c), orient(a, b, d));
+                let (d3, d4) = (orient(c, d, a), orient(c, d, b));
+                if d1 * d2 < 0.0 && d3 * d4 < 0.0 {
+                    return true;
+                }
+            }
+        }
+    }
+    false
+}

@@ -34,6 +34,11 @@ pub struct MeshParams {
     pub lobe_resolution: f64,
     /// Angle limit handed to the Delaunay refinement (degrees). Default 28.
     pub refine_angle_deg: f64,
+    /// Outer-boundary segments per `size_m`: the outer circle is cut into
+    /// segments of about `size_m / outer_resolution`. Default 2, so that the
+    /// faceting (sagitta 1.6 um at the default size) stays small against the
+    /// compression's approach of the contacts (about 100 um at 10 kPa).
+    pub outer_resolution: f64,
 }
 
 impl Default for MeshParams {
@@ -42,6 +47,7 @@ impl Default for MeshParams {
             size_m: DEFAULT_SIZE_M,
             lobe_resolution: 3.0,
             refine_angle_deg: 28.0,
+            outer_resolution: 2.0,
         }
     }
 }
@@ -79,6 +85,9 @@ impl MeshParams {
                 "a number from 1 to 50",
             ));
         }
+        if !self.outer_resolution.is_finite() || self.outer_resolution < 0.5 || self.outer_resolution > 16.0 {
+            return Err(Error::invalid("outer resolution", self.outer_resolution, "a number from 0.5 to 16 (outer segments per mesh size)"));
+        }
         if !(GUARANTEED_MIN_ANGLE_DEG..=32.0).contains(&self.refine_angle_deg) {
             return Err(Error::invalid(
                 "refinement angle",
@@ -110,9 +119,13 @@ impl MeshParams {
         }
     }
 
-    /// Number of segments of the outer circle: `ceil(2 pi R / size)`, at least 16.
+    /// Number of segments of the outer circle: the multiple of 12 next above
+    /// `2 pi R outer_resolution / size`, at least 24. A multiple of 12 puts
+    /// vertices at every 30 degrees, so a grain at `theta = 0` has a node
+    /// exactly at each of its six hexagonal contact directions.
     pub fn outer_segments(&self, radius_m: f64) -> usize {
-        ((2.0 * std::f64::consts::PI * radius_m / self.size_m).ceil() as usize).max(16)
+        let n = 2.0 * std::f64::consts::PI * radius_m * self.outer_resolution / self.size_m;
+        (12 * (n / 12.0).ceil() as usize).max(24)
     }
 }
 

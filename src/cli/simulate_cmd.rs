@@ -1,0 +1,172 @@
+//! `metagrain simulate`.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+use clap::Args;
+
+use crate::contact::{ContactParams, Enforcement};
+use crate::error::{Error, Result};
+use crate::experiment::{simulate, Mode, Outcome, SimulationParams};
+use crate::fem::{ElementOrder, Material, Plane};
+use crate::geometry::OrientationProtocol;
+use crate::io::write_atomic;
+use crate::mesh::MeshParams;
+
+use super::geometry_cmds::{layout_from, DesignArgs};
+
+/// Arguments of `metagrain simulate`.
+#[derive(Debug, Args)]
+#[command(allow_negative_numbers = true)]
+pub struct SimulateArgs {
+    /// Named system size: 1, 5, 39 or 137 grains.
+    #[arg(long, conflicts_with_all = ["columns", "rows"], required_unless_present_all = ["columns", "rows"])]
+    grains: Option<usize>,
+    /// Number of columns c.
+    #[arg(long, requires = "rows")]
+    columns: Option<usize>,
+    /// Number of rows r (odd).
+    #[arg(long, requires = "columns")]
+    rows: Option<usize>,
+    #[command(flatten)]
+    design: DesignArgs,
+    /// Uniform orientation of every grain (degrees). Default 0 unless --seed.
+    #[arg(long, value_name = "DEG", conflicts_with = "seed")]
+    theta: Option<f64>,
+    /// Random orientations from this seed (PROTOCOL.md section 6).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Coulomb friction coefficient mu_p of every pair.
+    #[arg(long, default_value_t = 0.001)]
+    friction: f64,
+    /// Confining pressure P in Pa.
+    #[arg(long, default_value_t = 10e3, value_name = "PA")]
+    pressure: f64,
+    /// dynamic (Newmark, the protocol) or quasi-static (load and strain increments).
+    #[arg(long, default_value = "dynamic", value_parser = ["dynamic", "quasi-static"])]
+    mode: String,
+    /// Time step in s (dynamic mode).
+    #[arg(long, default_value_t = 4e-5, value_name = "S")]
+    dt: f64,
+    /// Shear increments (quasi-static mode).
+    #[arg(long, default_value_t = 60)]
+    increments: usize,
+    /// Element order: 1 (linear triangles) or 2 (quadratic).
+    #[arg(long, default_value_t = 1)]
+    order: u32,
+    /// Plane stress instead of plane strain.
+    #[arg(long)]
+    plane_stress: bool,
+    /// Final shear strain gamma_max.
+    #[arg(long, default_value_t = 0.03)]
+    gamma_max: f64,
+    /// Normal penalty as a multiple of E/h.
+    #[arg(long, default_value_t = 1000.0)]
+    penalty: f64,
+    /// Augmented Lagrangian with this penetration tolerance (fraction of the element size) instead of pure penalty.
+    #[arg(long, value_name = "TOL")]
+    augmented: Option<f64>,
+    /// Include platen and wall contacts in the anisotropy.
+    #[arg(long)]
+    anisotropy_boundaries: bool,
+    /// Write the result and every parameter as one JSON object to FILE.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+    /// Write the per-step record as CSV to FILE.
+    #[arg(long, value_name = "FILE")]
+    csv: Option<PathBuf>,
+}
+
+impl SimulateArgs {
+    /// The simulation's parameters, validated.
+    pub fn params(&self) -> Result<SimulationParams> {
+        let (shape, mesh) = self.design.shape_and_mesh()?;
+        let layout = layout_from(self.grains, self.columns, self.rows, shape.radius_m)?;
+        let mut p = SimulationParams::new(shape.design, layout.columns, layout.rows);
+        p.radius_m = shape.radius_m;
+        p.mesh = MeshParams { ..mesh };
+        p.orientation = match (self.theta, self.seed) {
+            (_, Some(seed)) => OrientationProtocol::Random { seed },
+            (t, None) => OrientationProtocol::Uniform { theta_deg: t.unwrap_or(0.0) },
+        };
+        p.order = ElementOrder::from_int(self.order)?;
+        p.material = Material { plane: if self.plane_stress { Plane::Stress } else { Plane::Strain }, ..Material::default() };
+        p.mode = match self.mode.as_str() {
+            "dynamic" => Mode::Dynamic { dt_s: self.dt },
+            _ => match Mode::QUASI_STATIC {
+                Mode::QuasiStatic { compression_increments, regularisation_per_s2, .. } => {
+                    Mode::QuasiStatic { compression_increments, shear_increments: self.increments, regularisation_per_s2 }
+                }
+                m => m,
+            },
+        };
+        p.protocol.pressure_pa = self.pressure;
+        p.protocol.gamma_max = self.gamma_max;
+        p.contact = ContactParams {
+            penalty_factor: self.penalty,
+            friction: self.friction,
+            enforcement: match self.augmented {
+                Some(tolerance) => Enforcement::AugmentedLagrangian { tolerance },
+                None => Enforcement::Penalty,
+            },
+        };
+        p.anisotropy_with_boundaries = self.anisotropy_boundaries;
+        p.validate()?;
+        Ok(p)
+    }
+}
+
+/// `metagrain simulate`.
+pub fn simulate_cmd(a: SimulateArgs) -> Result<()> {
+    let params = a.params()?;
+    let bar = if std::io::stderr().is_terminal() {
+        let b = indicatif::ProgressBar::new(1000);
+        b.set_style(indicatif::ProgressStyle::with_template("{spinner} {msg:<12} [{bar:40}] {percent:>3}% {elapsed_precise}").expect("template"));
+        Some(b)
+    } else {
+        None
+    };
+    let outcome = simulate(&params, &mut |pr| {
+        if let Some(b) = &bar {
+            b.set_message(pr.stage);
+            b.set_position((pr.fraction * 1000.0) as u64);
+        }
+    });
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let outcome = outcome?;
+    print_summary(&params, &outcome);
+    if let Some(p) = &a.json {
+        let mut v = serde_json::to_value(&outcome).map_err(|e| Error::Numerical(e.to_string()))?;
+        v["params"] = serde_json::to_value(&params).map_err(|e| Error::Numerical(e.to_string()))?;
+        v["flag_reasons"] = outcome.flags.iter().map(|f| f.reason()).collect::<Vec<_>>().into();
+        write_atomic(p, serde_json::to_string_pretty(&v).expect("serialises").as_bytes())?;
+    }
+    if let Some(p) = &a.csv {
+        let mut s = String::from("stage,t,gamma,fx_n_per_m,fy_n_per_m,active_contacts,newton_iterations,max_penetration_rel,kinetic_energy_j_per_m\n");
+        for r in &outcome.curve {
+            s.push_str(&format!(
+                "{},{:e},{:e},{:e},{:e},{},{},{:e},{:e}\n",
+                r.stage, r.t, r.gamma, r.fx, r.fy, r.active_contacts, r.newton_iterations, r.max_penetration_rel, r.kinetic_energy
+            ));
+        }
+        write_atomic(p, s.as_bytes())?;
+    }
+    Ok(())
+}
+
+fn print_summary(p: &SimulationParams, o: &Outcome) {
+    println!("{} grains of {}, {:?}, P = {} Pa, mu = {}", o.n_grains, p.design.label(), p.mode, p.protocol.pressure_pa, p.contact.friction);
+    println!("G              {:.6} MPa (fit R^2 = {:.5}, {} points over gamma >= {})", o.g_pa * 1e-6, o.fit_r2, o.fit_points, p.protocol.fit_gamma_min);
+    println!("anisotropy     {:.4} ({} contacts)", o.anisotropy, o.anisotropy_contacts);
+    println!("compression    {:.4e} (strain of the cell), F_x before shear {:.3e} N/m", o.compression_strain, o.fx_before_shear);
+    println!("max strain     {:.4e}, max penetration {:.3e} h", o.max_strain, o.max_penetration_rel);
+    println!("steps          {} ({} Newton iterations, {:.2} per step)", o.steps, o.newton_iterations, o.newton_iterations as f64 / o.steps.max(1) as f64);
+    println!("wall           {:.2} s ({:.2} s setup, {:.2} s steps, {:.2} ms per step)", o.wall_s, o.setup_s, o.steps_s, 1e3 * o.steps_s / o.steps.max(1) as f64);
+    if o.valid {
+        println!("valid          yes");
+    } else {
+        println!("valid          NO: {}", o.flags.iter().map(|f| f.reason()).collect::<Vec<_>>().join("; "));
+    }
+}

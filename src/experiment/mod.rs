@@ -1,0 +1,148 @@
+//! The virtual shear experiment (PROTOCOL.md sections 3 to 5): compression
+//! of the cell to the pressure `P`, then shear at constant volume to
+//! `gamma_max`, in dynamic or quasi-static mode; the measurements and the
+//! result. The one place where the physics meets a job's parameters.
+
+mod outcome;
+mod params;
+mod scene;
+mod solver;
+
+pub use outcome::{Flag, Outcome, StepRecord};
+pub use params::{Mode, NewtonParams, Protocol, SimulationParams};
+pub use scene::{scheme, DesignData, Scene};
+pub use solver::{ContactForce, PlatenDrive, StepReport, StepSolver};
+
+use std::time::Instant;
+
+use crate::error::Result;
+
+/// Progress of a run, reported after every step.
+#[derive(Debug, Clone, Copy)]
+pub struct Progress {
+    /// `"compression"` or `"shear"`.
+    pub stage: &'static str,
+    /// Fraction of the stage done, 0 to 1.
+    pub fraction: f64,
+    /// Steps done so far.
+    pub steps: usize,
+}
+
+/// Runs one simulation: builds the design's model (mesh, assembly,
+/// factorisation, condensation), then compresses and shears.
+pub fn simulate(params: &SimulationParams, progress: &mut dyn FnMut(Progress)) -> Result<Outcome> {
+    params.validate()?;
+    let start = Instant::now();
+    let design = DesignData::build(params)?;
+    let setup_s = start.elapsed().as_secs_f64();
+    let mut out = run_with(params, design, progress)?;
+    out.setup_s = setup_s;
+    out.wall_s = start.elapsed().as_secs_f64();
+    Ok(out)
+}
+
+/// Runs one simulation with a design's data already built (e.g. shared
+/// from a cache across jobs).
+pub fn run_with(params: &SimulationParams, design: DesignData, progress: &mut dyn FnMut(Progress)) -> Result<Outcome> {
+    params.validate()?;
+    let start = Instant::now();
+    let mut scene = Scene::new(params, design)?;
+    let mut solver = StepSolver::new();
+    let mut records: Vec<StepRecord> = Vec::new();
+    let mut flags: Vec<Flag> = Vec::new();
+    let lx = scene.layout.width_m();
+    let h0 = scene.layout.height_m();
+    let p = params.protocol;
+    let load = p.pressure_pa * lx;
+    let mut steps = 0usize;
+    let mut t = 0.0;
+    let smooth = |x: f64| {
+        let x = x.clamp(0.0, 1.0);
+        x * x * (3.0 - 2.0 * x)
+    };
+    // Compression.
+    match params.mode {
+        Mode::Dynamic { dt_s } => {
+            let max_steps = ((p.ramp_s + p.hold_max_s) / dt_s).ceil() as usize;
+            let mut equilibrated = false;
+            for k in 1..=max_steps {
+                t = k as f64 * dt_s;
+                let force_y = -load * smooth(t / p.ramp_s);
+                let rep = solver.step(&mut scene, params, PlatenDrive::Force { force_y }, &format!("compression step {k} (t = {t:.6} s)"))?;
+                steps += 1;
+                records.push(StepRecord::new("compression", t, 0.0, &rep, kinetic(&scene)));
+                progress(Progress { stage: "compression", fraction: (t / (p.ramp_s + p.hold_max_s)).min(1.0), steps });
+                if t >= p.ramp_s && k % 5 == 0 {
+                    let ke = kinetic(&scene);
+                    let se = strain(&scene);
+                    if scene.platen.vy.abs() <= p.equilibrium_speed_m_s && ke <= p.equilibrium_kinetic_rel * se {
+                        equilibrated = true;
+                        break;
+                    }
+                }
+            }
+            if !equilibrated {
+                flags.push(Flag::NotEquilibrated);
+            }
+        }
+        Mode::QuasiStatic { compression_increments: n, .. } => {
+            for k in 1..=n {
+                let force_y = -load * k as f64 / n as f64;
+                let rep = solver.step(&mut scene, params, PlatenDrive::Force { force_y }, &format!("compression increment {k}"))?;
+                steps += 1;
+                records.push(StepRecord::new("compression", k as f64 / n as f64, 0.0, &rep, 0.0));
+                progress(Progress { stage: "compression", fraction: k as f64 / n as f64, steps });
+            }
+        }
+    }
+    let compression_strain = -scene.platen.y / h0;
+    let fx_before_shear = records.last().map(|r| r.fx).unwrap_or(0.0);
+    // Shear at constant volume.
+    let h_shear = h0 + scene.platen.y;
+    let total_dx = p.gamma_max * h_shear;
+    // Platen displacement at shear step k. Dynamic: the speed rises from 0
+    // to Vx by a smoothstep over `shear_ramp_s`, then stays at Vx.
+    let (n_shear, x_of) : (usize, Box<dyn Fn(usize) -> f64>) = match params.mode {
+        Mode::Dynamic { dt_s } => {
+            let (v, tr) = (p.shear_speed_m_s, p.shear_ramp_s);
+            // x(t) for v(t) = Vx s(t / tr), s the smoothstep: x = Vx (t^3/tr^2 - t^4/(2 tr^3)) for t < tr.
+            let x_t = move |t: f64| if t < tr { v * (t.powi(3) / (tr * tr) - t.powi(4) / (2.0 * tr.powi(3))) } else { v * (t - 0.5 * tr) };
+            let t_end = total_dx / v + 0.5 * tr;
+            let n = (t_end / dt_s).ceil() as usize;
+            let scale = total_dx / x_t(n as f64 * dt_s);
+            (n, Box::new(move |k| scale * x_t(k as f64 * dt_s)))
+        }
+        Mode::QuasiStatic { shear_increments: n, .. } => (n, Box::new(move |k| total_dx * k as f64 / n as f64)),
+    };
+    let dt_shear = match params.mode {
+        Mode::Dynamic { dt_s } => dt_s,
+        Mode::QuasiStatic { .. } => 0.0,
+    };
+    let (mut gammas, mut fxs) = (vec![0.0], vec![fx_before_shear]);
+    for k in 1..=n_shear {
+        t += dt_shear;
+        let dx = x_of(k) - x_of(k - 1);
+        let rep = solver.step(&mut scene, params, PlatenDrive::Prescribed { dx }, &format!("shear step {k}"))?;
+        steps += 1;
+        let gamma = scene.platen.x / h_shear;
+        gammas.push(gamma);
+        fxs.push(rep.fx);
+        let ke = if dt_shear > 0.0 { kinetic(&scene) } else { 0.0 };
+        records.push(StepRecord::new("shear", t, gamma, &rep, ke));
+        progress(Progress { stage: "shear", fraction: k as f64 / n_shear as f64, steps });
+    }
+    outcome::finish(params, &scene, &solver, records, flags, compression_strain, fx_before_shear, &gammas, &fxs, steps, start.elapsed().as_secs_f64())
+}
+
+/// Kinetic energy of all grains (J/m).
+fn kinetic(scene: &Scene) -> f64 {
+    let m = &scene.design.model;
+    scene.grains.iter().map(|g| m.kinetic_energy(&g.state.v)).sum::<f64>()
+        + 0.5 * scene.platen.mass_kg_m * scene.platen.vy * scene.platen.vy
+}
+
+/// Strain energy of all grains (J/m).
+fn strain(scene: &Scene) -> f64 {
+    let m = &scene.design.model;
+    scene.grains.iter().map(|g| m.strain_energy(&g.state.u)).sum()
+}

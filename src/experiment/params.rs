@@ -1,0 +1,218 @@
+//! Every parameter of one virtual shear experiment, with the protocol's
+//! defaults (PROTOCOL.md sections 1 to 5). SI units.
+
+use crate::contact::ContactParams;
+use crate::error::{Error, Result};
+use crate::fem::{Damping, ElementOrder, Material};
+use crate::geometry::{CellLayout, Design, OrientationProtocol, DEFAULT_RADIUS_M};
+use crate::mesh::MeshParams;
+
+/// Dynamic (Newmark) or quasi-static loading.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum Mode {
+    /// Implicit dynamics, Newmark average acceleration, time step `dt_s` (s).
+    Dynamic {
+        /// Time step (s). Default 4e-5.
+        dt_s: f64,
+    },
+    /// Quasi-static load and strain increments.
+    QuasiStatic {
+        /// Load increments of the compression. Default 20.
+        compression_increments: usize,
+        /// Strain increments of the shear to `gamma_max`. Default 60.
+        shear_increments: usize,
+        /// Pseudo-inertia `c` (1/s^2) that regularises rigid-body modes:
+        /// each increment adds `c M du` to a grain. Default 1000.
+        regularisation_per_s2: f64,
+    },
+}
+
+impl Mode {
+    /// The protocol's dynamic mode, `dt = 4e-5 s`.
+    pub const DYNAMIC: Mode = Mode::Dynamic { dt_s: 4e-5 };
+    /// The default quasi-static mode.
+    pub const QUASI_STATIC: Mode =
+        Mode::QuasiStatic { compression_increments: 20, shear_increments: 60, regularisation_per_s2: 1000.0 };
+}
+
+/// The loading protocol (PROTOCOL.md section 3).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Protocol {
+    /// Confining pressure `P` (Pa): the top platen is pushed down by `P Lx`
+    /// (N per metre of depth). Default 10 kPa.
+    pub pressure_pa: f64,
+    /// Duration of the smooth (smoothstep) ramp of the compression force (s). Default 5 ms.
+    pub ramp_s: f64,
+    /// Longest hold after the ramp while waiting for equilibrium (s). Default 50 ms.
+    pub hold_max_s: f64,
+    /// Equilibrium: top platen speed below this (m/s). Default 1e-4.
+    pub equilibrium_speed_m_s: f64,
+    /// Equilibrium: kinetic energy below this fraction of the strain energy. Default 1e-6.
+    pub equilibrium_kinetic_rel: f64,
+    /// Horizontal speed of the top platen during shear `Vx` (m/s). Default 0.1.
+    pub shear_speed_m_s: f64,
+    /// The platen's speed rises smoothly from 0 to `Vx` over this time (s)
+    /// at the start of a dynamic shear, so that the shear does not start
+    /// with a velocity jump. Default 0.5 ms.
+    pub shear_ramp_s: f64,
+    /// Final shear strain `gamma = dx / H`. Default 0.03.
+    pub gamma_max: f64,
+    /// `G` is fitted over `gamma >= fit_gamma_min`. Default 0.005.
+    pub fit_gamma_min: f64,
+    /// Mass of the top platen (kg per metre of depth) in dynamic mode; `None`
+    /// (default) takes its `c + 1` disks as solid rubber of the grains' density.
+    pub platen_mass_kg_m: Option<f64>,
+}
+
+impl Default for Protocol {
+    fn default() -> Self {
+        Protocol {
+            pressure_pa: 10e3,
+            ramp_s: 5e-3,
+            hold_max_s: 50e-3,
+            equilibrium_speed_m_s: 1e-4,
+            equilibrium_kinetic_rel: 1e-6,
+            shear_speed_m_s: 0.1,
+            shear_ramp_s: 0.5e-3,
+            gamma_max: 0.03,
+            fit_gamma_min: 0.005,
+            platen_mass_kg_m: None,
+        }
+    }
+}
+
+/// Newton-Raphson settings.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct NewtonParams {
+    /// Convergence when both the boundary residual (a displacement mismatch)
+    /// and the last increment are below `tolerance_rel * h` (m), `h` the
+    /// element size. Default 1e-9.
+    pub tolerance_rel: f64,
+    /// Iterations before a step fails. Default 30.
+    pub max_iterations: usize,
+}
+
+impl Default for NewtonParams {
+    fn default() -> Self {
+        NewtonParams { tolerance_rel: 1e-9, max_iterations: 30 }
+    }
+}
+
+/// Everything one simulation needs.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct SimulationParams {
+    /// The void design.
+    pub design: Design,
+    /// Grain radius `R` (m).
+    pub radius_m: f64,
+    /// Columns of the cell.
+    pub columns: usize,
+    /// Rows of the cell (odd).
+    pub rows: usize,
+    /// Orientations.
+    pub orientation: OrientationProtocol,
+    /// Mesh parameters.
+    pub mesh: MeshParams,
+    /// Element order.
+    pub order: ElementOrder,
+    /// Material.
+    pub material: Material,
+    /// Rayleigh damping (dynamic mode).
+    pub damping: Damping,
+    /// Dynamic or quasi-static.
+    pub mode: Mode,
+    /// Loading protocol.
+    pub protocol: Protocol,
+    /// Contact parameters.
+    pub contact: ContactParams,
+    /// Newton settings.
+    pub newton: NewtonParams,
+    /// Whether the anisotropy includes the contacts with platens and walls
+    /// (default false: grain-grain contacts only).
+    pub anisotropy_with_boundaries: bool,
+}
+
+impl SimulationParams {
+    /// The protocol's defaults for `design` in a `columns x rows` cell, uniform `theta = 0`.
+    pub fn new(design: Design, columns: usize, rows: usize) -> Self {
+        SimulationParams {
+            design,
+            radius_m: DEFAULT_RADIUS_M,
+            columns,
+            rows,
+            orientation: OrientationProtocol::Uniform { theta_deg: 0.0 },
+            mesh: MeshParams::default(),
+            order: ElementOrder::Linear,
+            material: Material::default(),
+            damping: Damping::default(),
+            mode: Mode::DYNAMIC,
+            protocol: Protocol::default(),
+            contact: ContactParams::default(),
+            newton: NewtonParams::default(),
+            anisotropy_with_boundaries: false,
+        }
+    }
+
+    /// The cell layout.
+    pub fn layout(&self) -> Result<CellLayout> {
+        CellLayout::new(self.columns, self.rows, self.radius_m)
+    }
+
+    /// Checks every parameter before any work starts.
+    pub fn validate(&self) -> Result<()> {
+        self.layout()?;
+        self.mesh.validate(self.radius_m)?;
+        self.material.validate()?;
+        self.damping.validate()?;
+        self.contact.validate()?;
+        let p = &self.protocol;
+        let positive = |name: &str, v: f64, what: &str| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(Error::invalid(name, v, what))
+            }
+        };
+        positive("pressure P", p.pressure_pa, "a finite pressure > 0 in Pa")?;
+        positive("ramp time", p.ramp_s, "a finite time > 0 in s")?;
+        positive("hold time", p.hold_max_s, "a finite time > 0 in s")?;
+        positive("equilibrium speed", p.equilibrium_speed_m_s, "a finite speed > 0 in m/s")?;
+        positive("equilibrium kinetic fraction", p.equilibrium_kinetic_rel, "a finite fraction > 0")?;
+        positive("shear speed Vx", p.shear_speed_m_s, "a finite speed > 0 in m/s")?;
+        positive("shear ramp time", p.shear_ramp_s, "a finite time > 0 in s")?;
+        if !(p.gamma_max.is_finite() && p.gamma_max > 0.0 && p.gamma_max <= 0.5) {
+            return Err(Error::invalid("gamma_max", p.gamma_max, "a shear strain in (0, 0.5]"));
+        }
+        if !(p.fit_gamma_min.is_finite() && p.fit_gamma_min >= 0.0 && p.fit_gamma_min < p.gamma_max) {
+            return Err(Error::invalid("fit gamma_min", p.fit_gamma_min, "a strain >= 0 and below gamma_max"));
+        }
+        if let Some(m) = p.platen_mass_kg_m {
+            positive("platen mass", m, "a finite mass > 0 in kg/m")?;
+        }
+        if let OrientationProtocol::Uniform { theta_deg } = self.orientation {
+            if !theta_deg.is_finite() {
+                return Err(Error::invalid("theta", theta_deg, "a finite angle in degrees"));
+            }
+        }
+        match self.mode {
+            Mode::Dynamic { dt_s } => positive("time step dt", dt_s, "a finite time > 0 in s")?,
+            Mode::QuasiStatic { compression_increments, shear_increments, regularisation_per_s2 } => {
+                if compression_increments == 0 || compression_increments > 100_000 {
+                    return Err(Error::invalid("compression increments", compression_increments, "1 to 100000"));
+                }
+                if shear_increments < 2 || shear_increments > 100_000 {
+                    return Err(Error::invalid("shear increments", shear_increments, "2 to 100000"));
+                }
+                positive("quasi-static regularisation", regularisation_per_s2, "a finite value > 0 in 1/s^2")?;
+            }
+        }
+        if !(self.newton.tolerance_rel.is_finite() && self.newton.tolerance_rel > 0.0 && self.newton.tolerance_rel < 1e-2) {
+            return Err(Error::invalid("Newton tolerance", self.newton.tolerance_rel, "a fraction of h in (0, 0.01)"));
+        }
+        if self.newton.max_iterations == 0 {
+            return Err(Error::invalid("Newton iterations", 0, "at least 1"));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,164 @@
+//! The shear cell as the solver sees it: one shared grain model per design
+//! (condensed onto its outer boundary), each grain's frame and state, the top
+//! platen as a rigid body, the bottom platen and the walls.
+
+use std::sync::Arc;
+
+use crate::error::Result;
+use crate::fem::condensed::BoundaryCompliance;
+use crate::fem::{GrainModel, NewmarkState, Scheme, StepFactor};
+use crate::geometry::{rotate, CellLayout, Disk, GrainShape, Orientations, Point};
+use crate::mesh::GrainMesh;
+
+use super::params::{Mode, SimulationParams};
+
+/// What every grain of a design shares: the model, its step factorisation
+/// and its boundary compliance, and the outer loop's reference geometry.
+pub struct DesignData {
+    /// The FE model in the reference orientation.
+    pub model: Arc<GrainModel>,
+    /// The factorised effective matrix of the scheme.
+    pub factor: Arc<StepFactor>,
+    /// `S = B K_eff^-1 B^T` over the outer-boundary DOFs.
+    pub compliance: Arc<BoundaryCompliance>,
+    /// Reference (local) positions of the outer loop's nodes (m).
+    pub outer_ref: Vec<Point>,
+    /// Polar angle of each outer-loop node in the reference frame, increasing.
+    pub outer_angle: Vec<f64>,
+    /// Tributary length of each outer-loop node (m).
+    pub tributary_m: Vec<f64>,
+}
+
+impl DesignData {
+    /// Meshes, assembles, factorises and condenses the design of `params`.
+    pub fn build(params: &SimulationParams) -> Result<Self> {
+        let shape = GrainShape::new(params.design, params.radius_m)?;
+        let mesh = GrainMesh::reference(&shape, &params.mesh)?;
+        let model = GrainModel::new(&mesh, params.order, &params.material)?;
+        let factor = model.step_factor(scheme(params))?;
+        Ok(Self::from_parts(Arc::new(model), Arc::new(factor)))
+    }
+
+    /// From an existing model and factorisation (e.g. from a cache).
+    pub fn from_parts(model: Arc<GrainModel>, factor: Arc<StepFactor>) -> Self {
+        let s = &model.space;
+        let outer_ref: Vec<Point> = s.outer_loop.iter().map(|&i| s.nodes[i]).collect();
+        let mut outer_angle = Vec::with_capacity(outer_ref.len());
+        let mut last = f64::NEG_INFINITY;
+        for p in &outer_ref {
+            let mut a = p[1].atan2(p[0]);
+            while a < last {
+                a += 2.0 * std::f64::consts::PI;
+            }
+            outer_angle.push(a);
+            last = a;
+        }
+        let m = outer_ref.len();
+        let dist = |a: Point, b: Point| (b[0] - a[0]).hypot(b[1] - a[1]);
+        let tributary_m =
+            (0..m).map(|k| 0.5 * (dist(outer_ref[(k + m - 1) % m], outer_ref[k]) + dist(outer_ref[k], outer_ref[(k + 1) % m]))).collect();
+        let compliance = Arc::new(BoundaryCompliance::new(&factor, model.outer_dofs()));
+        DesignData { model, factor, compliance, outer_ref, outer_angle, tributary_m }
+    }
+
+    /// Number of outer-loop nodes.
+    pub fn n_outer(&self) -> usize {
+        self.outer_ref.len()
+    }
+}
+
+/// The step scheme of a simulation's mode.
+pub fn scheme(params: &SimulationParams) -> Scheme {
+    match params.mode {
+        Mode::Dynamic { dt_s } => Scheme::Newmark { dt_s, damping: params.damping },
+        Mode::QuasiStatic { regularisation_per_s2, .. } => Scheme::QuasiStatic { regularisation_per_s2 },
+    }
+}
+
+/// One grain of the cell.
+pub struct Grain {
+    /// Centre in the undeformed cell (m).
+    pub centre: Point,
+    /// Orientation (radians).
+    pub theta: f64,
+    /// Displacement, velocity, acceleration in the grain's own frame.
+    pub state: NewmarkState,
+    /// This step's contact-free displacement increment (own frame).
+    pub du_free: Vec<f64>,
+}
+
+impl Grain {
+    /// Global position of outer-loop node `k` with the boundary increment `dz` (local, 2 values).
+    #[inline]
+    pub fn position(&self, design: &DesignData, k: usize, dz: [f64; 2]) -> Point {
+        let d = design.model.space.outer_loop[k];
+        let x = design.outer_ref[k];
+        let p = [x[0] + self.state.u[2 * d] + dz[0], x[1] + self.state.u[2 * d + 1] + dz[1]];
+        let q = rotate(p, self.theta);
+        [self.centre[0] + q[0], self.centre[1] + q[1]]
+    }
+}
+
+/// The top platen: a rigid body of `c + 1` disks moving together.
+#[derive(Debug, Clone)]
+pub struct Platen {
+    /// Horizontal displacement (m).
+    pub x: f64,
+    /// Vertical displacement (m), negative when compressed.
+    pub y: f64,
+    /// Vertical velocity (m/s).
+    pub vy: f64,
+    /// Vertical acceleration (m/s^2).
+    pub ay: f64,
+    /// Mass (kg per metre of depth).
+    pub mass_kg_m: f64,
+}
+
+/// The whole cell.
+pub struct Scene {
+    /// Layout.
+    pub layout: CellLayout,
+    /// The design's shared data.
+    pub design: DesignData,
+    /// Grains, in lattice order.
+    pub grains: Vec<Grain>,
+    /// Bottom platen disks (fixed).
+    pub bottom: Vec<Disk>,
+    /// Top platen disks in the undeformed position.
+    pub top_ref: Vec<Disk>,
+    /// The top platen's motion.
+    pub platen: Platen,
+}
+
+impl Scene {
+    /// The undeformed, unloaded cell.
+    pub fn new(params: &SimulationParams, design: DesignData) -> Result<Self> {
+        let layout = params.layout()?;
+        let orientations = Orientations::new(params.orientation, &params.design, layout.n_grains());
+        let n = design.model.n_dofs();
+        let grains = layout
+            .grain_centres()
+            .into_iter()
+            .zip(orientations.0)
+            .map(|(centre, theta)| Grain { centre, theta, state: NewmarkState::at_rest(n), du_free: vec![0.0; n] })
+            .collect();
+        let r = params.radius_m;
+        let mass = params.protocol.platen_mass_kg_m.unwrap_or(
+            params.material.density_kg_m3 * std::f64::consts::PI * r * r * (layout.columns + 1) as f64,
+        );
+        Ok(Scene {
+            layout,
+            grains,
+            bottom: layout.bottom_platen(),
+            top_ref: layout.top_platen(),
+            platen: Platen { x: 0.0, y: 0.0, vy: 0.0, ay: 0.0, mass_kg_m: mass },
+            design,
+        })
+    }
+
+    /// Current centre of top disk `k`.
+    pub fn top_disk_centre(&self, k: usize, dy: f64) -> Point {
+        let c = self.top_ref[k].centre;
+        [c[0] + self.platen.x, c[1] + self.platen.y + dy]
+    }
+}

@@ -1,0 +1,754 @@
+//! One time step (or load increment) of the whole cell:
+//! predict -> detect -> solve contact -> correct -> record.
+//!
+//! Every grain is linear, so its contact-free increment `du_free` comes from
+//! one solve with its shared factorisation, and the contact problem is posed
+//! on the outer-boundary increments `z` alone:
+//! `R(z) = z - b + S f(z) = 0`, with `b` the boundary part of `du_free`, `S`
+//! the grains' boundary compliances (block diagonal; the top platen adds one
+//! scalar compliance while it is force-driven) and `f` the contact forces.
+//! Newton's matrix `I + S U W U^T` (U: one column per active normal or
+//! sticking tangential constraint, W their penalties) is inverted with the
+//! Woodbury identity: only the small dense `C = W^-1 + U^T S U` is factorised.
+//! The interior is recovered once per step with one more solve per grain.
+//! The tangent omits the terms of order `g / l` from the rotation of segment
+//! normals and the coupling of sliding friction to the normal gap, which
+//! costs Newton a few iterations at high friction, never the answer (the
+//! residual is exact).
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::contact::{
+    candidate_pairs, consistent, frozen, node_boundary, node_disk, node_wall, return_map, BodyBox, BodyNode, Contact, ContactId, Enforcement,
+    Master,
+};
+use crate::error::{Error, Result};
+use crate::fem::{GrainStepper, Scheme};
+use crate::geometry::{rotate, Point};
+
+use super::params::SimulationParams;
+use super::scene::Scene;
+
+/// How the top platen moves during a step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PlatenDrive {
+    /// Free vertically under the external force `force_y` (N/m, negative
+    /// downwards); horizontally frozen.
+    Force {
+        /// External vertical force (N/m).
+        force_y: f64,
+    },
+    /// Moved by the prescribed increments (m).
+    Prescribed {
+        /// Horizontal increment.
+        dx: f64,
+    },
+}
+
+/// What one step did and measured.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct StepReport {
+    /// Newton iterations (all augmentations).
+    pub newton_iterations: usize,
+    /// Augmented-Lagrangian updates.
+    pub augmentations: usize,
+    /// Horizontal force needed to drive the top platen (N/m).
+    pub fx: f64,
+    /// Vertical force on the top platen from its driver (N/m).
+    pub fy: f64,
+    /// Active node contacts at the end.
+    pub active_contacts: usize,
+    /// Worst penetration over the element size.
+    pub max_penetration_rel: f64,
+    /// Changes of the active set during the Newton iterations.
+    pub active_set_changes: usize,
+}
+
+/// A contact with its forces at the end of a step.
+#[derive(Debug, Clone, Copy)]
+pub struct ContactForce {
+    /// The kinematics.
+    pub contact: Contact,
+    /// Normal force (N/m), >= 0.
+    pub lambda: f64,
+    /// Tangential force (N/m), the force on the slave being `-tau t`.
+    pub tau: f64,
+    /// Sticking (or frictionless).
+    pub stick: bool,
+    /// The elastic trial tangential force (N/m).
+    pub trial: f64,
+}
+
+/// One rank-one term `weight u v^T` of the contact tangent, `u` and `v`
+/// sparse over the unknowns with the same pattern (`v = u` but for the
+/// coupling of sliding friction to the normal force).
+#[derive(Clone, Copy)]
+struct Col {
+    idx: [usize; 7],
+    val: [f64; 7],
+    vval: [f64; 7],
+    len: usize,
+    weight: f64,
+}
+
+/// Persistent state of the step solver across steps.
+pub struct StepSolver {
+    /// Committed tangential forces by contact (friction history).
+    friction: BTreeMap<ContactId, f64>,
+    /// Augmented-Lagrangian multipliers by contact.
+    multipliers: BTreeMap<ContactId, f64>,
+    /// The last converged contact forces over `z` (the next predictor).
+    last_f: Vec<f64>,
+    /// The contacts at the end of the last step.
+    pub contacts: Vec<ContactForce>,
+    /// Largest QS regularisation moment seen on a grain (N m / m).
+    pub max_regularisation_moment: f64,
+}
+
+struct Frame<'a> {
+    scene: &'a Scene,
+    params: &'a SimulationParams,
+    n_outer: usize,
+    n_grains: usize,
+    platen_free: bool,
+    dx_platen: f64,
+    eps_n: f64,
+    pairs: Vec<(usize, usize)>,
+    disks: Vec<(usize, Master)>,
+    walls: Vec<(usize, Master)>,
+    start_pos: Vec<Point>,
+}
+
+impl Frame<'_> {
+    fn nz(&self) -> usize {
+        2 * self.n_outer * self.n_grains + usize::from(self.platen_free)
+    }
+    fn zp(&self) -> usize {
+        2 * self.n_outer * self.n_grains
+    }
+    fn node_pos(&self, z: &[f64], g: usize, k: usize) -> Point {
+        let o = 2 * (g * self.n_outer + k);
+        self.scene.grains[g].position(&self.scene.design, k, [z[o], z[o + 1]])
+    }
+}
+
+impl Default for StepSolver {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl StepSolver {
+    /// A solver with no history.
+    pub fn new() -> Self {
+        StepSolver {
+            friction: BTreeMap::new(),
+            multipliers: BTreeMap::new(),
+            last_f: Vec::new(),
+            contacts: Vec::new(),
+            max_regularisation_moment: 0.0,
+        }
+    }
+
+    /// Advances the scene by one step with the platen driven by `drive`.
+    /// `label` names the step in a failure's diagnostic.
+    pub fn step(&mut self, scene: &mut Scene, params: &SimulationParams, drive: PlatenDrive, label: &str) -> Result<StepReport> {
+        let n_outer = scene.design.n_outer();
+        let n_grains = scene.grains.len();
+        let model = scene.design.model.clone();
+        let factor = scene.design.factor.clone();
+        // Predict: each grain's contact-free increment.
+        {
+            let mut stepper = GrainStepper::new(&model, &factor);
+            let zero = vec![0.0; model.n_dofs()];
+            for g in scene.grains.iter_mut() {
+                let rhs = stepper.effective_rhs(&g.state, &zero);
+                g.du_free.copy_from_slice(rhs);
+                stepper.solve_in_place(&mut g.du_free);
+            }
+        }
+        let scene_ref: &Scene = scene;
+        let (platen_free, dx_platen) = match drive {
+            PlatenDrive::Force { .. } => (true, 0.0),
+            PlatenDrive::Prescribed { dx } => (false, dx),
+        };
+        let h = params.mesh.size_m;
+        let mut frame = Frame {
+            scene: scene_ref,
+            params,
+            n_outer,
+            n_grains,
+            platen_free,
+            dx_platen,
+            eps_n: params.contact.penalty_factor * params.material.youngs_pa / h,
+
+            pairs: Vec::new(),
+            disks: Vec::new(),
+            walls: Vec::new(),
+            start_pos: Vec::with_capacity(n_grains * n_outer),
+        };
+        let nz = frame.nz();
+        let zero_z = vec![0.0; nz];
+        for g in 0..n_grains {
+            for k in 0..n_outer {
+                frame.start_pos.push(frame.node_pos(&zero_z, g, k));
+            }
+        }
+        // b: the contact-free boundary increments; the platen's own compliance.
+        let outer_dofs = &scene_ref.design.compliance.dofs;
+        let mut b = vec![0.0; nz];
+        for (g, grain) in scene_ref.grains.iter().enumerate() {
+            for (j, &d) in outer_dofs.iter().enumerate() {
+                b[2 * n_outer * g + j] = grain.du_free[d];
+            }
+        }
+        let mut s_platen = 0.0;
+        if let PlatenDrive::Force { force_y } = drive {
+            let p = &scene_ref.platen;
+            let (k_p, rhs) = match factor.scheme {
+                Scheme::Newmark { dt_s, .. } => {
+                    (4.0 * p.mass_kg_m / (dt_s * dt_s), force_y + p.mass_kg_m * (4.0 / dt_s * p.vy + p.ay))
+                }
+                Scheme::QuasiStatic { regularisation_per_s2 } => (regularisation_per_s2 * p.mass_kg_m, force_y),
+            };
+            s_platen = 1.0 / k_p;
+            b[frame.zp()] = rhs / k_p;
+        }
+        broad_phase(&mut frame);
+
+        // Newton on z, starting from the last step's contact forces.
+        let mut z = b.clone();
+        if self.last_f.len() == nz {
+            let sf = apply_s(&frame, s_platen, &self.last_f);
+            for (zi, s) in z.iter_mut().zip(&sf) {
+                *zi -= s;
+            }
+        }
+        let tol = params.newton.tolerance_rel * h;
+        let mut report = StepReport::default();
+        let mut history: Vec<f64> = Vec::new();
+        let max_aug = match params.contact.enforcement {
+            Enforcement::Penalty => 0,
+            Enforcement::AugmentedLagrangian { .. } => 20,
+        };
+        let mut evaluation;
+        let mut states: BTreeMap<ContactId, (bool, f64)> = BTreeMap::new();
+        let mut friction_rounds = 0;
+        loop {
+            let mut seen: Vec<BTreeSet<(ContactId, bool)>> = Vec::new();
+            let mut last_set: Option<BTreeSet<(ContactId, bool)>> = None;
+            evaluation = self.evaluate(&frame, &z, &states);
+            let mut r = residual(&frame, s_platen, &z, &b, &evaluation.f);
+            let mut rnorm = inf_norm(&r);
+            let mut converged_once = false;
+            for it in 0.. {
+                history.push(rnorm);
+                if std::env::var("MG_DEBUG").is_ok() {
+                    let st = evaluation.forces.iter().filter(|c| c.stick).count();
+                    eprintln!("{label} it {it} r {rnorm:.3e} contacts {} stick {st}", evaluation.forces.len());
+                    for c in &evaluation.forces { eprintln!("   {:?} g {:.3e} lam {:.3e} tau {:.3e} stick {}", c.contact.id, c.contact.gap, c.lambda, c.tau, c.stick); }
+                }
+                let set: BTreeSet<(ContactId, bool)> = evaluation.forces.iter().map(|c| (c.contact.id, c.stick)).collect();
+                if last_set.as_ref().is_some_and(|l| *l != set) {
+                    report.active_set_changes += 1;
+                }
+                if rnorm <= tol && converged_once {
+                    break;
+                }
+                if it >= params.newton.max_iterations {
+                    return Err(self.diagnostic(label, "did not converge", &history, report.active_set_changes, &evaluation));
+                }
+                if it >= 10 && seen.contains(&set) && last_set.as_ref() != Some(&set) {
+                    return Err(self.diagnostic(label, "active set is cycling", &history, report.active_set_changes, &evaluation));
+                }
+                seen.push(set.clone());
+                last_set = Some(set);
+                // Freeze the stick/slip state of every contact met so far.
+                for c in &evaluation.forces {
+                    states.entry(c.contact.id).or_insert((c.stick, c.tau.signum()));
+                }
+                // Newton increment by Woodbury.
+                let delta = newton_increment(&frame, s_platen, &evaluation.cols, &r)?;
+                let dnorm = inf_norm(&delta);
+                // Backtracking line search on the residual norm.
+                let mut alpha = 1.0;
+                loop {
+                    let trial: Vec<f64> = z.iter().zip(&delta).map(|(a, d)| a + alpha * d).collect();
+                    let ev = self.evaluate(&frame, &trial, &states);
+                    let rt = residual(&frame, s_platen, &trial, &b, &ev.f);
+                    let rtn = inf_norm(&rt);
+                    if rtn <= (1.0 - 1e-4 * alpha) * rnorm || alpha < 1.0 / 16.0 || rtn <= tol {
+                        z = trial;
+                        evaluation = ev;
+                        r = rt;
+                        rnorm = rtn;
+                        break;
+                    }
+                    alpha *= 0.5;
+                }
+                report.newton_iterations += 1;
+                converged_once = alpha * dnorm <= tol;
+            }
+            // Friction: repeat with corrected states until every contact obeys Coulomb.
+            if params.contact.friction > 0.0 {
+                let mut changed = false;
+                for c in &evaluation.forces {
+                    let (stick, sign) = states.get(&c.contact.id).copied().unwrap_or((c.stick, c.tau.signum()));
+                    if let Some(fix) = consistent(stick, sign, c.trial, params.contact.friction, c.lambda) {
+                        states.insert(c.contact.id, fix);
+                        changed = true;
+                    }
+                }
+                if changed {
+                    friction_rounds += 1;
+                    if friction_rounds > 30 {
+                        return Err(self.diagnostic(label, "friction states did not settle in 30 rounds", &history, report.active_set_changes, &evaluation));
+                    }
+                    continue;
+                }
+            }
+            // Augmented Lagrangian: update multipliers until the penetration is small.
+            if let Enforcement::AugmentedLagrangian { tolerance } = params.contact.enforcement {
+                let worst = evaluation.forces.iter().map(|c| -c.contact.gap).fold(0.0, f64::max) / h;
+                if worst > tolerance && report.augmentations < max_aug {
+                    self.multipliers = evaluation.forces.iter().map(|c| (c.contact.id, c.lambda)).collect();
+                    report.augmentations += 1;
+                    continue;
+                }
+            }
+            break;
+        }
+        let ev = evaluation;
+        drop(frame);
+        // Correct: recover each grain's interior and advance.
+        self.correct(scene, n_outer, &z, &ev.f, drive, &factor);
+        // Record.
+        for c in &ev.forces {
+            for k in 0..c.contact.n_nodes {
+                if c.contact.nodes[k] == BodyNode::TopPlaten {
+                    let w = c.contact.weights[k];
+                    // The driver's force on the platen balances the grains':
+                    // it equals the contact's internal force on the platen node.
+                    report.fx += -c.lambda * w * c.contact.normal[0] + c.tau * w * c.contact.tangent[0];
+                    report.fy += -c.lambda * w * c.contact.normal[1] + c.tau * w * c.contact.tangent[1];
+                }
+            }
+            report.max_penetration_rel = report.max_penetration_rel.max(-c.contact.gap / h);
+        }
+        report.active_contacts = ev.forces.len();
+        self.friction = if params.contact.friction > 0.0 {
+            ev.forces.iter().map(|c| (c.contact.id, c.tau)).collect()
+        } else {
+            BTreeMap::new()
+        };
+        if let Enforcement::AugmentedLagrangian { .. } = params.contact.enforcement {
+            self.multipliers = ev.forces.iter().map(|c| (c.contact.id, c.lambda)).collect();
+        }
+        self.last_f = ev.f;
+        self.contacts = ev.forces;
+        Ok(report)
+    }
+
+    fn diagnostic(&self, label: &str, what: &str, history: &[f64], changes: usize, ev: &Evaluation) -> Error {
+        let hist: Vec<String> = history.iter().map(|r| format!("{r:.3e}")).collect();
+        Error::Numerical(format!(
+            "Newton {what} at {label}: residual history (m) [{}]; {changes} active-set changes; {} active contacts at the last iterate",
+            hist.join(", "),
+            ev.forces.len()
+        ))
+    }
+
+    /// Contacts, forces and the tangent columns at boundary increments `z`.
+    fn evaluate(&self, fr: &Frame, z: &[f64], states: &BTreeMap<ContactId, (bool, f64)>) -> Evaluation {
+        let contacts = detect(fr, z);
+        let mu = fr.params.contact.friction;
+        let mut f = vec![0.0; z.len()];
+        let mut forces = Vec::with_capacity(contacts.len());
+        let mut cols = Vec::with_capacity(contacts.len() * if mu > 0.0 { 2 } else { 1 });
+        for c in contacts {
+            let eps = fr.eps_n * c.tributary_m;
+            let lambda = (self.multipliers.get(&c.id).copied().unwrap_or(0.0) - eps * c.gap).max(0.0);
+            if lambda <= 0.0 {
+                continue;
+            }
+            let mut trial = 0.0;
+            let (tau, stick) = if mu > 0.0 {
+                let mut ds = 0.0;
+                for k in 0..c.n_nodes {
+                    let (x, x0) = match c.nodes[k] {
+                        BodyNode::Grain { grain, pos } => {
+                            (fr.node_pos(z, grain as usize, pos as usize), fr.start_pos[grain as usize * fr.n_outer + pos as usize])
+                        }
+                        BodyNode::TopPlaten => ([fr.dx_platen, if fr.platen_free { z[fr.zp()] } else { 0.0 }], [0.0, 0.0]),
+                        BodyNode::Fixed => ([0.0; 2], [0.0; 2]),
+                    };
+                    ds += c.weights[k] * (c.tangent[0] * (x[0] - x0[0]) + c.tangent[1] * (x[1] - x0[1]));
+                }
+                let tau_n = self.friction.get(&c.id).copied().unwrap_or(0.0);
+                let fo = match states.get(&c.id) {
+                    Some(&(stick, sign)) => frozen(stick, sign, tau_n + eps * ds, mu, lambda),
+                    None => return_map(tau_n, eps, ds, mu, lambda),
+                };
+                trial = tau_n + eps * ds;
+                (fo.tau, fo.stick)
+            } else {
+                (0.0, true)
+            };
+            // Internal force on node k: -lambda w_k n + tau w_k t.
+            let mut ncol = Col { idx: [0; 7], val: [0.0; 7], vval: [0.0; 7], len: 0, weight: eps };
+            let mut tcol = ncol;
+            for k in 0..c.n_nodes {
+                let w = c.weights[k];
+                let rk = [-lambda * w * c.normal[0] + tau * w * c.tangent[0], -lambda * w * c.normal[1] + tau * w * c.tangent[1]];
+                match c.nodes[k] {
+                    BodyNode::Grain { grain, pos } => {
+                        let th = fr.scene.grains[grain as usize].theta;
+                        let o = 2 * (grain as usize * fr.n_outer + pos as usize);
+                        let rl = rotate(rk, -th);
+                        f[o] += rl[0];
+                        f[o + 1] += rl[1];
+                        let nl = rotate([w * c.normal[0], w * c.normal[1]], -th);
+                        let tl = rotate([w * c.tangent[0], w * c.tangent[1]], -th);
+                        push(&mut ncol, o, nl[0]);
+                        push(&mut ncol, o + 1, nl[1]);
+                        push(&mut tcol, o, tl[0]);
+                        push(&mut tcol, o + 1, tl[1]);
+                    }
+                    BodyNode::TopPlaten if fr.platen_free => {
+                        f[fr.zp()] += rk[1];
+                        push(&mut ncol, fr.zp(), w * c.normal[1]);
+                        push(&mut tcol, fr.zp(), w * c.tangent[1]);
+                    }
+                    _ => {}
+                }
+            }
+            if mu > 0.0 {
+                if stick {
+                    // d(tau T)/dx = eps T T^T.
+                    cols.push(tcol);
+                } else {
+                    // Sliding: tau = mu lambda sgn, so d(tau T)/dx = -mu sgn eps T N^T.
+                    let mut slip = tcol;
+                    let sg = -mu * tau.signum();
+                    for e in 0..slip.len {
+                        slip.vval[e] = sg * ncol.val[e];
+                    }
+                    cols.push(slip);
+                }
+            }
+            cols.push(ncol);
+            forces.push(ContactForce { contact: c, lambda, tau, stick, trial });
+        }
+        Evaluation { f, forces, cols }
+    }
+
+    fn correct(&mut self, scene: &mut Scene, n_outer: usize, z: &[f64], f: &[f64], drive: PlatenDrive, factor: &crate::fem::StepFactor) {
+        let n_grains = scene.grains.len();
+        let model = scene.design.model.clone();
+        let dofs = scene.design.compliance.dofs.clone();
+        let mut stepper = GrainStepper::new(&model, factor);
+        let n = model.n_dofs();
+        let mut rhs = vec![0.0; n];
+        let quasi_static = matches!(factor.scheme, Scheme::QuasiStatic { .. });
+        for (g, grain) in scene.grains.iter_mut().enumerate() {
+            let block = &f[2 * n_outer * g..2 * n_outer * (g + 1)];
+            let mut du = grain.du_free.clone();
+            if block.iter().any(|v| *v != 0.0) {
+                rhs.fill(0.0);
+                for (j, &d) in dofs.iter().enumerate() {
+                    rhs[d] = block[j];
+                }
+                stepper.solve_in_place(&mut rhs);
+                for (a, r) in du.iter_mut().zip(&rhs) {
+                    *a -= r;
+                }
+            }
+            if quasi_static {
+                // The regularisation's moment about the grain centre: c M du.
+                if let Scheme::QuasiStatic { regularisation_per_s2: c } = factor.scheme {
+                    let mut mdu = vec![0.0; n];
+                    crate::fem::sparse::matvec(model.mass(), &du, &mut mdu);
+                    let nodes = &model.space.nodes;
+                    let moment: f64 = nodes.iter().enumerate().map(|(i, p)| c * (p[0] * mdu[2 * i + 1] - p[1] * mdu[2 * i])).sum();
+                    self.max_regularisation_moment = self.max_regularisation_moment.max(moment.abs());
+                }
+            }
+            debug_assert!({
+                let zb = &z[2 * n_outer * g..2 * n_outer * (g + 1)];
+                dofs.iter().zip(zb).all(|(&d, &zv)| (du[d] - zv).abs() <= 1e-6 * (1e-9 + zv.abs()) + 1e-14)
+            });
+            stepper.advance(&mut grain.state, &du);
+        }
+        let p = &mut scene.platen;
+        match drive {
+            PlatenDrive::Force { .. } => {
+                let dy = z[2 * n_outer * n_grains];
+                match factor.scheme {
+                    Scheme::Newmark { dt_s: dt, .. } => {
+                        let (v0, a0) = (p.vy, p.ay);
+                        p.vy = 2.0 / dt * dy - v0;
+                        p.ay = 4.0 / (dt * dt) * dy - 4.0 / dt * v0 - a0;
+                    }
+                    Scheme::QuasiStatic { .. } => {
+                        p.vy = 0.0;
+                        p.ay = 0.0;
+                    }
+                }
+                p.y += dy;
+            }
+            PlatenDrive::Prescribed { dx } => {
+                p.x += dx;
+                p.vy = 0.0;
+                p.ay = 0.0;
+            }
+        }
+    }
+}
+
+struct Evaluation {
+    f: Vec<f64>,
+    forces: Vec<ContactForce>,
+    cols: Vec<Col>,
+}
+
+fn push(c: &mut Col, i: usize, v: f64) {
+    c.idx[c.len] = i;
+    c.val[c.len] = v;
+    c.vval[c.len] = v;
+    c.len += 1;
+}
+
+fn inf_norm(v: &[f64]) -> f64 {
+    v.iter().fold(0.0, |m, x| m.max(x.abs()))
+}
+
+/// `S x` over z.
+fn apply_s(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
+    let cmp = &fr.scene.design.compliance;
+    let nb = 2 * fr.n_outer;
+    let mut y = vec![0.0; x.len()];
+    for g in 0..fr.n_grains {
+        let xb = &x[nb * g..nb * (g + 1)];
+        if xb.iter().any(|v| *v != 0.0) {
+            cmp.apply_add(xb, &mut y[nb * g..nb * (g + 1)]);
+        }
+    }
+    if fr.platen_free {
+        y[fr.zp()] = s_platen * x[fr.zp()];
+    }
+    y
+}
+
+fn residual(fr: &Frame, s_platen: f64, z: &[f64], b: &[f64], f: &[f64]) -> Vec<f64> {
+    let sf = apply_s(fr, s_platen, f);
+    z.iter().zip(b).zip(&sf).map(|((z, b), s)| z - b + s).collect()
+}
+
+/// `delta = -R + S U C^-1 V^T R`, `C = W^-1 + V^T S U` (Woodbury for the
+/// Newton matrix `I + S U W V^T`).
+fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Result<Vec<f64>> {
+    let m = cols.len();
+    let mut delta: Vec<f64> = r.iter().map(|v| -v).collect();
+    if m == 0 {
+        return Ok(delta);
+    }
+    let nb = 2 * fr.n_outer;
+    let cmp = &fr.scene.design.compliance;
+    // Columns grouped by the block (grain, or the platen) they touch.
+    let n_blocks = fr.n_grains + 1;
+    let block_of = |i: usize| if i >= fr.zp() { fr.n_grains } else { i / nb };
+    let mut by_block: Vec<Vec<usize>> = vec![Vec::new(); n_blocks];
+    for (q, c) in cols.iter().enumerate() {
+        let mut last = usize::MAX;
+        for e in 0..c.len {
+            let bl = block_of(c.idx[e]);
+            if bl != last && !by_block[bl].contains(&q) {
+                by_block[bl].push(q);
+            }
+            last = bl;
+        }
+    }
+    let mut cmat = DMatrix::<f64>::zeros(m, m);
+    for (q, c) in cols.iter().enumerate() {
+        cmat[(q, q)] += 1.0 / c.weight;
+    }
+    let mut xq = vec![0.0; nb];
+    let mut yq = vec![0.0; nb];
+    for (bl, list) in by_block.iter().enumerate() {
+        if list.is_empty() {
+            continue;
+        }
+        if bl == fr.n_grains {
+            let zp = fr.zp();
+            let val = |c: &Col| (0..c.len).filter(|&e| c.idx[e] == zp).map(|e| c.val[e]).sum::<f64>();
+            let vval = |c: &Col| (0..c.len).filter(|&e| c.idx[e] == zp).map(|e| c.vval[e]).sum::<f64>();
+            for &p in list {
+                for &q in list {
+                    cmat[(p, q)] += vval(&cols[p]) * s_platen * val(&cols[q]);
+                }
+            }
+            continue;
+        }
+        let base = nb * bl;
+        for &q in list {
+            xq.fill(0.0);
+            let c = &cols[q];
+            for e in 0..c.len {
+                if block_of(c.idx[e]) == bl {
+                    xq[c.idx[e] - base] += c.val[e];
+                }
+            }
+            yq.fill(0.0);
+            cmp.apply_add(&xq, &mut yq);
+            for &p in list {
+                let cp = &cols[p];
+                let mut s = 0.0;
+                for e in 0..cp.len {
+                    if block_of(cp.idx[e]) == bl {
+                        s += cp.vval[e] * yq[cp.idx[e] - base];
+                    }
+                }
+                cmat[(p, q)] += s;
+            }
+        }
+    }
+    let v = DVector::from_iterator(m, cols.iter().map(|c| (0..c.len).map(|e| c.vval[e] * r[c.idx[e]]).sum::<f64>()));
+    let symmetric = cols.iter().all(|c| c.val[..c.len] == c.vval[..c.len]);
+    let w = if symmetric {
+        cmat.cholesky().ok_or_else(|| Error::Numerical("contact matrix C is not positive definite".into()))?.solve(&v)
+    } else {
+        cmat.lu().solve(&v).ok_or_else(|| Error::Numerical("contact matrix C is singular".into()))?
+    };
+    let mut g = vec![0.0; r.len()];
+    for (q, c) in cols.iter().enumerate() {
+        for e in 0..c.len {
+            g[c.idx[e]] += c.val[e] * w[q];
+        }
+    }
+    let sg = apply_s(fr, s_platen, &g);
+    for (d, s) in delta.iter_mut().zip(&sg) {
+        *d += s;
+    }
+    Ok(delta)
+}
+
+/// Candidate body pairs for this step: grain pairs (none for one grain),
+/// grain-disk pairs and grains near a wall.
+fn broad_phase(fr: &mut Frame) {
+    let scene = fr.scene;
+    let r = fr.params.radius_m;
+    let margin = 0.25 * r;
+    let n_outer = fr.n_outer;
+    let dofs = &scene.design.compliance.dofs;
+    let centres: Vec<Point> = scene
+        .grains
+        .iter()
+        .map(|g| {
+            let (mut mx, mut my) = (0.0, 0.0);
+            for k in 0..n_outer {
+                mx += g.state.u[dofs[2 * k]];
+                my += g.state.u[dofs[2 * k + 1]];
+            }
+            let m = rotate([mx / n_outer as f64, my / n_outer as f64], g.theta);
+            [g.centre[0] + m[0], g.centre[1] + m[1]]
+        })
+        .collect();
+    let ng = centres.len();
+    let mut bodies: Vec<BodyBox> = centres.iter().map(|&c| BodyBox { centre: c, radius_m: r }).collect();
+    let nb = scene.bottom.len();
+    bodies.extend(scene.bottom.iter().map(|d| BodyBox { centre: d.centre, radius_m: d.radius_m }));
+    bodies.extend((0..scene.top_ref.len()).map(|k| BodyBox { centre: scene.top_disk_centre(k, 0.0), radius_m: scene.top_ref[k].radius_m }));
+    for (i, j) in candidate_pairs(&bodies, margin) {
+        if i >= ng {
+            continue; // disk-disk
+        }
+        if j < ng {
+            fr.pairs.push((i, j));
+        } else if j < ng + nb {
+            fr.disks.push((i, Master::BottomDisk((j - ng) as u32)));
+        } else {
+            fr.disks.push((i, Master::TopDisk((j - ng - nb) as u32)));
+        }
+    }
+    let lx = scene.layout.width_m();
+    for (i, c) in centres.iter().enumerate() {
+        if c[0] - r - margin < 0.0 {
+            fr.walls.push((i, Master::LeftWall));
+        }
+        if c[0] + r + margin > lx {
+            fr.walls.push((i, Master::RightWall));
+        }
+    }
+}
+
+/// Narrow phase at boundary increments `z`: every penetrating node contact.
+fn detect(fr: &Frame, z: &[f64]) -> Vec<Contact> {
+    let scene = fr.scene;
+    let d = &scene.design;
+    let n = fr.n_outer;
+    let mut out = Vec::new();
+    let pos: Vec<Point> = (0..fr.n_grains).flat_map(|g| (0..n).map(move |k| (g, k))).map(|(g, k)| fr.node_pos(z, g, k)).collect();
+    let dy = if fr.platen_free { z[fr.zp()] } else { 0.0 };
+    let r = fr.params.radius_m;
+    for &(a, bgr) in &fr.pairs {
+        for (slave, master) in [(a, bgr), (bgr, a)] {
+            let gm = &scene.grains[master];
+            let mpts = &pos[master * n..(master + 1) * n];
+            // The master's current centre: its reference centre moved by
+            // the mean of its boundary nodes' motion.
+            let (mut cx, mut cy) = (0.0, 0.0);
+            for p in mpts {
+                cx += p[0];
+                cy += p[1];
+            }
+            let c = [cx / n as f64, cy / n as f64];
+            for k in 0..n {
+                let xs = pos[slave * n + k];
+                let dx = [xs[0] - c[0], xs[1] - c[1]];
+                if dx[0].hypot(dx[1]) > 1.1 * r {
+                    continue;
+                }
+                let mut ang = dx[1].atan2(dx[0]) - gm.theta;
+                let a0 = d.outer_angle[0];
+                ang = a0 + (ang - a0).rem_euclid(2.0 * std::f64::consts::PI);
+                let guess = d.outer_angle.partition_point(|&p| p <= ang).saturating_sub(1);
+                let id = ContactId { grain: slave as u32, pos: k as u32, master: Master::Grain(master as u32) };
+                let sn = BodyNode::Grain { grain: slave as u32, pos: k as u32 };
+                if let Some(ct) = node_boundary(id, sn, xs, master as u32, mpts, guess, 0.0, d.tributary_m[k]) {
+                    out.push(ct);
+                }
+            }
+        }
+    }
+    for &(g, m) in &fr.disks {
+        let (centre, radius, node) = match m {
+            Master::BottomDisk(k) => (scene.bottom[k as usize].centre, scene.bottom[k as usize].radius_m, BodyNode::Fixed),
+            Master::TopDisk(k) => {
+                let c = scene.top_disk_centre(k as usize, dy);
+                ([c[0] + fr.dx_platen, c[1]], scene.top_ref[k as usize].radius_m, BodyNode::TopPlaten)
+            }
+            _ => continue,
+        };
+        for k in 0..n {
+            let id = ContactId { grain: g as u32, pos: k as u32, master: m };
+            let sn = BodyNode::Grain { grain: g as u32, pos: k as u32 };
+            if let Some(ct) = node_disk(id, sn, pos[g * n + k], centre, radius, node, 0.0, d.tributary_m[k]) {
+                out.push(ct);
+            }
+        }
+    }
+    let lx = scene.layout.width_m();
+    for &(g, m) in &fr.walls {
+        let x = if m == Master::LeftWall { 0.0 } else { lx };
+        for k in 0..n {
+            let id = ContactId { grain: g as u32, pos: k as u32, master: m };
+            let sn = BodyNode::Grain { grain: g as u32, pos: k as u32 };
+            if let Some(ct) = node_wall(id, sn, pos[g * n + k], x, 0.0, d.tributary_m[k]) {
+                out.push(ct);
+            }
+        }
+    }
+    out
+}
