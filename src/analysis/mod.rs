@@ -19,7 +19,12 @@ pub struct LineFit {
 /// Fits `y` against `x` over the points with `x >= x_min`. `None` with
 /// fewer than two such points or no spread in `x`.
 pub fn fit_line(x: &[f64], y: &[f64], x_min: f64) -> Option<LineFit> {
-    let pts: Vec<(f64, f64)> = x.iter().zip(y).filter(|(a, _)| **a >= x_min).map(|(a, b)| (*a, *b)).collect();
+    let pts: Vec<(f64, f64)> = x
+        .iter()
+        .zip(y)
+        .filter(|(a, _)| **a >= x_min)
+        .map(|(a, b)| (*a, *b))
+        .collect();
     let n = pts.len();
     if n < 2 {
         return None;
@@ -35,7 +40,12 @@ pub fn fit_line(x: &[f64], y: &[f64], x_min: f64) -> Option<LineFit> {
     let slope = sxy / sxx;
     let ss_res: f64 = pts.iter().map(|p| (p.1 - my - slope * (p.0 - mx)).powi(2)).sum();
     let r2 = if syy > 0.0 { 1.0 - ss_res / syy } else { 1.0 };
-    Some(LineFit { slope, intercept: my - slope * mx, r2, points: n })
+    Some(LineFit {
+        slope,
+        intercept: my - slope * mx,
+        r2,
+        points: n,
+    })
 }
 
 /// The fabric tensor of contact forces, `chi = sum_i (f_i / sum_j f_j) n_i n_i`
@@ -72,7 +82,11 @@ mod tests {
         let f = fit_line(&x, &y, 0.005).unwrap();
         assert!((f.slope - 5e4).abs() < 1e-7 && (f.intercept - 2.0).abs() < 1e-9 && (f.r2 - 1.0).abs() < 1e-12);
         assert_eq!(f.points, 26);
-        let noisy: Vec<f64> = y.iter().enumerate().map(|(i, v)| v + if i % 2 == 0 { 500.0 } else { -500.0 }).collect();
+        let noisy: Vec<f64> = y
+            .iter()
+            .enumerate()
+            .map(|(i, v)| v + if i % 2 == 0 { 500.0 } else { -500.0 })
+            .collect();
         assert!(fit_line(&x, &noisy, 0.005).unwrap().r2 < 0.95);
         assert!(fit_line(&x, &y, 1.0).is_none());
     }
@@ -84,10 +98,12 @@ mod tests {
         // Equal forces along x and y: isotropic.
         assert!(anisotropy(&[[2.0, 0.0], [0.0, 2.0]]).abs() < 1e-15);
         // Three equal forces at 120 degrees: isotropic.
-        let f: Vec<Point> = (0..3).map(|k| {
-            let a = 2.0 * std::f64::consts::PI * k as f64 / 3.0;
-            [a.cos(), a.sin()]
-        }).collect();
+        let f: Vec<Point> = (0..3)
+            .map(|k| {
+                let a = 2.0 * std::f64::consts::PI * k as f64 / 3.0;
+                [a.cos(), a.sin()]
+            })
+            .collect();
         assert!(anisotropy(&f) < 1e-15);
         // Weights: 3 along x, 1 along y: eigenvalues 0.75, 0.25.
         assert!((anisotropy(&[[3.0, 0.0], [0.0, 1.0]]) - 0.5).abs() < 1e-15);

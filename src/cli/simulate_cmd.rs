@@ -87,16 +87,31 @@ impl SimulateArgs {
         p.mesh = MeshParams { ..mesh };
         p.orientation = match (self.theta, self.seed) {
             (_, Some(seed)) => OrientationProtocol::Random { seed },
-            (t, None) => OrientationProtocol::Uniform { theta_deg: t.unwrap_or(0.0) },
+            (t, None) => OrientationProtocol::Uniform {
+                theta_deg: t.unwrap_or(0.0),
+            },
         };
         p.order = ElementOrder::from_int(self.order)?;
-        p.material = Material { plane: if self.plane_stress { Plane::Stress } else { Plane::Strain }, ..Material::default() };
+        p.material = Material {
+            plane: if self.plane_stress {
+                Plane::Stress
+            } else {
+                Plane::Strain
+            },
+            ..Material::default()
+        };
         p.mode = match self.mode.as_str() {
             "dynamic" => Mode::Dynamic { dt_s: self.dt },
             _ => match Mode::QUASI_STATIC {
-                Mode::QuasiStatic { compression_increments, regularisation_per_s2, .. } => {
-                    Mode::QuasiStatic { compression_increments, shear_increments: self.increments, regularisation_per_s2 }
-                }
+                Mode::QuasiStatic {
+                    compression_increments,
+                    regularisation_per_s2,
+                    ..
+                } => Mode::QuasiStatic {
+                    compression_increments,
+                    shear_increments: self.increments,
+                    regularisation_per_s2,
+                },
                 m => m,
             },
         };
@@ -109,6 +124,7 @@ impl SimulateArgs {
                 Some(tolerance) => Enforcement::AugmentedLagrangian { tolerance },
                 None => Enforcement::Penalty,
             },
+            ..ContactParams::default()
         };
         p.anisotropy_with_boundaries = self.anisotropy_boundaries;
         p.validate()?;
@@ -121,7 +137,10 @@ pub fn simulate_cmd(a: SimulateArgs) -> Result<()> {
     let params = a.params()?;
     let bar = if std::io::stderr().is_terminal() {
         let b = indicatif::ProgressBar::new(1000);
-        b.set_style(indicatif::ProgressStyle::with_template("{spinner} {msg:<12} [{bar:40}] {percent:>3}% {elapsed_precise}").expect("template"));
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{spinner} {msg:<12} [{bar:40}] {percent:>3}% {elapsed_precise}")
+                .expect("template"),
+        );
         Some(b)
     } else {
         None
@@ -148,7 +167,15 @@ pub fn simulate_cmd(a: SimulateArgs) -> Result<()> {
         for r in &outcome.curve {
             s.push_str(&format!(
                 "{},{:e},{:e},{:e},{:e},{},{},{:e},{:e}\n",
-                r.stage, r.t, r.gamma, r.fx, r.fy, r.active_contacts, r.newton_iterations, r.max_penetration_rel, r.kinetic_energy
+                r.stage,
+                r.t,
+                r.gamma,
+                r.fx,
+                r.fy,
+                r.active_contacts,
+                r.newton_iterations,
+                r.max_penetration_rel,
+                r.kinetic_energy
             ));
         }
         write_atomic(p, s.as_bytes())?;
@@ -157,16 +184,52 @@ pub fn simulate_cmd(a: SimulateArgs) -> Result<()> {
 }
 
 fn print_summary(p: &SimulationParams, o: &Outcome) {
-    println!("{} grains of {}, {:?}, P = {} Pa, mu = {}", o.n_grains, p.design.label(), p.mode, p.protocol.pressure_pa, p.contact.friction);
-    println!("G              {:.6} MPa (fit R^2 = {:.5}, {} points over gamma >= {})", o.g_pa * 1e-6, o.fit_r2, o.fit_points, p.protocol.fit_gamma_min);
-    println!("anisotropy     {:.4} ({} contacts)", o.anisotropy, o.anisotropy_contacts);
-    println!("compression    {:.4e} (strain of the cell), F_x before shear {:.3e} N/m", o.compression_strain, o.fx_before_shear);
-    println!("max strain     {:.4e}, max penetration {:.3e} h", o.max_strain, o.max_penetration_rel);
-    println!("steps          {} ({} Newton iterations, {:.2} per step)", o.steps, o.newton_iterations, o.newton_iterations as f64 / o.steps.max(1) as f64);
-    println!("wall           {:.2} s ({:.2} s setup, {:.2} s steps, {:.2} ms per step)", o.wall_s, o.setup_s, o.steps_s, 1e3 * o.steps_s / o.steps.max(1) as f64);
+    println!(
+        "{} grains of {}, {:?}, P = {} Pa, mu = {}",
+        o.n_grains,
+        p.design.label(),
+        p.mode,
+        p.protocol.pressure_pa,
+        p.contact.friction
+    );
+    println!(
+        "G              {:.6} MPa (fit R^2 = {:.5}, {} points over gamma >= {})",
+        o.g_pa * 1e-6,
+        o.fit_r2,
+        o.fit_points,
+        p.protocol.fit_gamma_min
+    );
+    println!(
+        "anisotropy     {:.4} ({} contacts)",
+        o.anisotropy, o.anisotropy_contacts
+    );
+    println!(
+        "compression    {:.4e} (strain of the cell), F_x before shear {:.3e} N/m",
+        o.compression_strain, o.fx_before_shear
+    );
+    println!(
+        "max strain     {:.4e}, max penetration {:.3e} h",
+        o.max_strain, o.max_penetration_rel
+    );
+    println!(
+        "steps          {} ({} Newton iterations, {:.2} per step)",
+        o.steps,
+        o.newton_iterations,
+        o.newton_iterations as f64 / o.steps.max(1) as f64
+    );
+    println!(
+        "wall           {:.2} s ({:.2} s setup, {:.2} s steps, {:.2} ms per step)",
+        o.wall_s,
+        o.setup_s,
+        o.steps_s,
+        1e3 * o.steps_s / o.steps.max(1) as f64
+    );
     if o.valid {
         println!("valid          yes");
     } else {
-        println!("valid          NO: {}", o.flags.iter().map(|f| f.reason()).collect::<Vec<_>>().join("; "));
+        println!(
+            "valid          NO: {}",
+            o.flags.iter().map(|f| f.reason()).collect::<Vec<_>>().join("; ")
+        );
     }
 }

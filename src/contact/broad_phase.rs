@@ -54,8 +54,12 @@ mod tests {
 
     #[test]
     fn finds_exactly_the_close_pairs() {
-        let bodies: Vec<BodyBox> =
-            (0..30).map(|i| BodyBox { centre: [(i % 6) as f64 * 2.0, (i / 6) as f64 * 2.0], radius_m: 1.0 }).collect();
+        let bodies: Vec<BodyBox> = (0..30)
+            .map(|i| BodyBox {
+                centre: [(i % 6) as f64 * 2.0, (i / 6) as f64 * 2.0],
+                radius_m: 1.0,
+            })
+            .collect();
         let pairs = candidate_pairs(&bodies, 0.1);
         let mut brute = Vec::new();
         for i in 0..30 {

@@ -21,7 +21,19 @@ pub struct FrictionOutcome {
 }
 
 /// Relative tolerance of the Coulomb law in the consistency check.
-pub const COULOMB_TOLERANCE: f64 = 1e-6;
+pub const COULOMB_TOLERANCE: f64 = 1e-3;
+
+/// A contact's frozen state within one Newton solve.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FrictionState {
+    /// Sticking: the elastic trial force.
+    Stick,
+    /// Sliding at `mu lambda` with this sign.
+    Slip(f64),
+    /// Flipped between stick and slip too often within one step: sticks with
+    /// its force clamped to the cone (on the cone, stick and slip agree).
+    Locked,
+}
 
 /// Return mapping: trial `tau_n + eps_t ds`; stick if `|trial| <= mu lambda`,
 /// else slip at `mu lambda` in the trial's direction.
@@ -29,36 +41,51 @@ pub fn return_map(tau_n: f64, eps_t: f64, ds: f64, mu: f64, lambda: f64) -> Fric
     let trial = tau_n + eps_t * ds;
     let limit = mu * lambda.max(0.0);
     if trial.abs() <= limit {
-        FrictionOutcome { tau: trial, stick: true }
+        FrictionOutcome {
+            tau: trial,
+            stick: true,
+        }
     } else {
-        FrictionOutcome { tau: limit * trial.signum(), stick: false }
+        FrictionOutcome {
+            tau: limit * trial.signum(),
+            stick: false,
+        }
     }
 }
 
-/// The force under a frozen state: sticking takes the trial, sliding takes
-/// `mu lambda` in the frozen direction `sign`.
-pub fn frozen(stick: bool, sign: f64, trial: f64, mu: f64, lambda: f64) -> FrictionOutcome {
-    if stick {
-        FrictionOutcome { tau: trial, stick: true }
-    } else {
-        FrictionOutcome { tau: mu * lambda.max(0.0) * sign, stick: false }
+/// The force under a frozen state.
+pub fn frozen(state: FrictionState, trial: f64, mu: f64, lambda: f64) -> FrictionOutcome {
+    let limit = mu * lambda.max(0.0);
+    match state {
+        FrictionState::Stick => FrictionOutcome {
+            tau: trial,
+            stick: true,
+        },
+        FrictionState::Slip(sign) => FrictionOutcome {
+            tau: limit * sign,
+            stick: false,
+        },
+        FrictionState::Locked => FrictionOutcome {
+            tau: trial.clamp(-limit, limit),
+            stick: true,
+        },
     }
 }
 
 /// Whether a frozen state agrees with the Coulomb law for the trial force
-/// `trial`: a sticking contact must lie inside the cone, a sliding one must
-/// have its trial beyond the cone on its own side. `None` when consistent,
-/// else the corrected state `(stick, sign)`.
-pub fn consistent(stick: bool, sign: f64, trial: f64, mu: f64, lambda: f64) -> Option<(bool, f64)> {
+/// `trial`, to `max(COULOMB_TOLERANCE mu lambda, precision)` (N/m;
+/// `precision` is what the Newton tolerance resolves of the trial force): a
+/// sticking contact must lie inside the cone, a sliding one must have its
+/// trial beyond the cone on its own side. `None` when consistent, else the
+/// corrected state.
+pub fn consistent(state: FrictionState, trial: f64, mu: f64, lambda: f64, precision: f64) -> Option<FrictionState> {
     let limit = mu * lambda.max(0.0);
-    let slack = COULOMB_TOLERANCE * limit + 1e-300;
-    if stick {
-        (trial.abs() > limit + slack).then_some((false, trial.signum()))
-    } else if sign * trial < limit - slack {
+    let slack = (COULOMB_TOLERANCE * limit).max(precision);
+    match state {
+        FrictionState::Stick => (trial.abs() > limit + slack).then_some(FrictionState::Slip(trial.signum())),
         // The slide stopped or reversed: it passes through the cone first.
-        Some((true, sign))
-    } else {
-        None
+        FrictionState::Slip(sign) => (sign * trial < limit - slack).then_some(FrictionState::Stick),
+        FrictionState::Locked => None,
     }
 }
 
@@ -68,21 +95,42 @@ mod tests {
 
     #[test]
     fn sticks_below_the_cone_and_slides_on_it() {
-        assert_eq!(return_map(0.0, 100.0, 0.01, 0.5, 10.0), FrictionOutcome { tau: 1.0, stick: true });
-        assert_eq!(return_map(4.0, 100.0, 0.02, 0.5, 10.0), FrictionOutcome { tau: 5.0, stick: false });
-        assert_eq!(return_map(0.0, 100.0, -1.0, 0.5, 10.0), FrictionOutcome { tau: -5.0, stick: false });
+        assert_eq!(
+            return_map(0.0, 100.0, 0.01, 0.5, 10.0),
+            FrictionOutcome { tau: 1.0, stick: true }
+        );
+        assert_eq!(
+            return_map(4.0, 100.0, 0.02, 0.5, 10.0),
+            FrictionOutcome { tau: 5.0, stick: false }
+        );
+        assert_eq!(
+            return_map(0.0, 100.0, -1.0, 0.5, 10.0),
+            FrictionOutcome {
+                tau: -5.0,
+                stick: false
+            }
+        );
         // Open contact: no friction.
         assert_eq!(return_map(3.0, 100.0, 0.0, 0.5, -1.0).tau, 0.0);
     }
 
     #[test]
     fn frozen_states_and_their_consistency() {
-        assert_eq!(frozen(false, -1.0, 3.0, 0.5, 10.0).tau, -5.0);
-        assert_eq!(frozen(true, 1.0, 3.0, 0.5, 10.0).tau, 3.0);
-        assert_eq!(consistent(true, 1.0, 4.0, 0.5, 10.0), None);
-        assert_eq!(consistent(true, 1.0, -6.0, 0.5, 10.0), Some((false, -1.0)));
-        assert_eq!(consistent(false, 1.0, 6.0, 0.5, 10.0), None);
-        assert_eq!(consistent(false, 1.0, 4.0, 0.5, 10.0), Some((true, 1.0)));
-        assert_eq!(consistent(false, 1.0, -9.0, 0.5, 10.0), Some((true, 1.0)));
+        use FrictionState::*;
+        assert_eq!(frozen(Slip(-1.0), 3.0, 0.5, 10.0).tau, -5.0);
+        assert_eq!(frozen(Stick, 3.0, 0.5, 10.0).tau, 3.0);
+        assert_eq!(
+            frozen(Locked, 7.0, 0.5, 10.0),
+            FrictionOutcome { tau: 5.0, stick: true }
+        );
+        assert_eq!(consistent(Stick, 4.0, 0.5, 10.0, 0.0), None);
+        assert_eq!(consistent(Stick, -6.0, 0.5, 10.0, 0.0), Some(Slip(-1.0)));
+        assert_eq!(consistent(Slip(1.0), 6.0, 0.5, 10.0, 0.0), None);
+        assert_eq!(consistent(Slip(1.0), 4.0, 0.5, 10.0, 0.0), Some(Stick));
+        assert_eq!(consistent(Slip(1.0), -9.0, 0.5, 10.0, 0.0), Some(Stick));
+        // Within the tolerance both are accepted.
+        assert_eq!(consistent(Stick, 5.004, 0.5, 10.0, 0.0), None);
+        assert_eq!(consistent(Slip(1.0), 4.996, 0.5, 10.0, 0.0), None);
+        assert_eq!(consistent(Stick, 5.5, 0.5, 10.0, 1.0), None);
     }
 }

@@ -24,7 +24,7 @@ mod node_segment;
 mod node_wall;
 
 pub use broad_phase::{candidate_pairs, BodyBox};
-pub use friction::{consistent, frozen, return_map, FrictionOutcome};
+pub use friction::{consistent, frozen, return_map, FrictionOutcome, FrictionState};
 pub use node_disk::node_disk;
 pub use node_segment::{node_boundary, node_segment};
 pub use node_wall::node_wall;
@@ -120,13 +120,22 @@ pub struct ContactParams {
     pub penalty_factor: f64,
     /// Coulomb coefficient `mu_p` of every pair. Default 0.001.
     pub friction: f64,
+    /// Tangential (stick) penalty as a fraction of the normal one. Default
+    /// 0.01: sticking contacts creep elastically by `tau / eps_t`, and the
+    /// Newton tolerance resolves the friction cone even at `mu = 0.001`.
+    pub tangential_ratio: f64,
     /// Penalty or augmented Lagrangian.
     pub enforcement: Enforcement,
 }
 
 impl Default for ContactParams {
     fn default() -> Self {
-        ContactParams { penalty_factor: 1000.0, friction: 0.001, enforcement: Enforcement::Penalty }
+        ContactParams {
+            penalty_factor: 1000.0,
+            friction: 0.001,
+            tangential_ratio: 0.01,
+            enforcement: Enforcement::Penalty,
+        }
     }
 }
 
@@ -134,14 +143,33 @@ impl ContactParams {
     /// Checks ranges.
     pub fn validate(&self) -> Result<()> {
         if !self.penalty_factor.is_finite() || self.penalty_factor <= 0.0 || self.penalty_factor > 1e8 {
-            return Err(Error::invalid("penalty factor", self.penalty_factor, "a number in (0, 1e8], multiple of E/h"));
+            return Err(Error::invalid(
+                "penalty factor",
+                self.penalty_factor,
+                "a number in (0, 1e8], multiple of E/h",
+            ));
         }
         if !self.friction.is_finite() || self.friction < 0.0 || self.friction > 10.0 {
-            return Err(Error::invalid("friction mu", self.friction, "a coefficient from 0 to 10"));
+            return Err(Error::invalid(
+                "friction mu",
+                self.friction,
+                "a coefficient from 0 to 10",
+            ));
+        }
+        if !self.tangential_ratio.is_finite() || self.tangential_ratio <= 0.0 || self.tangential_ratio > 1.0 {
+            return Err(Error::invalid(
+                "tangential penalty ratio",
+                self.tangential_ratio,
+                "a fraction in (0, 1] of the normal penalty",
+            ));
         }
         if let Enforcement::AugmentedLagrangian { tolerance } = self.enforcement {
             if !tolerance.is_finite() || tolerance <= 0.0 || tolerance >= 1.0 {
-                return Err(Error::invalid("augmented-Lagrangian tolerance", tolerance, "a fraction of the element size in (0, 1)"));
+                return Err(Error::invalid(
+                    "augmented-Lagrangian tolerance",
+                    tolerance,
+                    "a fraction of the element size in (0, 1)",
+                ));
             }
         }
         Ok(())

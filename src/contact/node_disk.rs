@@ -6,7 +6,16 @@ use crate::geometry::Point;
 /// The contact of grain node `xs` with the disk of centre `c` and radius
 /// `r`, if its gap is below `max_gap`. `disk` is the platen's node
 /// ([`BodyNode::TopPlaten`] or [`BodyNode::Fixed`]).
-pub fn node_disk(id: ContactId, slave: BodyNode, xs: Point, c: Point, r: f64, disk: BodyNode, max_gap: f64, tributary_m: f64) -> Option<Contact> {
+pub fn node_disk(
+    id: ContactId,
+    slave: BodyNode,
+    xs: Point,
+    c: Point,
+    r: f64,
+    disk: BodyNode,
+    max_gap: f64,
+    tributary_m: f64,
+) -> Option<Contact> {
     let d = [xs[0] - c[0], xs[1] - c[1]];
     let dist = d[0].hypot(d[1]);
     let gap = dist - r;

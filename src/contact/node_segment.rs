@@ -62,8 +62,14 @@ pub fn node_boundary(
         tangent: [-n[1], n[0]],
         nodes: [
             slave,
-            BodyNode::Grain { grain: master_grain, pos: k as u32 },
-            BodyNode::Grain { grain: master_grain, pos: ((k + 1) % m) as u32 },
+            BodyNode::Grain {
+                grain: master_grain,
+                pos: k as u32,
+            },
+            BodyNode::Grain {
+                grain: master_grain,
+                pos: ((k + 1) % m) as u32,
+            },
         ],
         weights: [1.0, -(1.0 - xi), -xi],
         n_nodes: 3,

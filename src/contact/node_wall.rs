@@ -6,7 +6,14 @@ use crate::geometry::Point;
 /// The contact of grain node `xs` with the wall at `x = wall_x` (the left
 /// wall holds grains at `x > wall_x`, the right one at `x < wall_x`), if its
 /// gap is below `max_gap`.
-pub fn node_wall(id: ContactId, slave: BodyNode, xs: Point, wall_x: f64, max_gap: f64, tributary_m: f64) -> Option<Contact> {
+pub fn node_wall(
+    id: ContactId,
+    slave: BodyNode,
+    xs: Point,
+    wall_x: f64,
+    max_gap: f64,
+    tributary_m: f64,
+) -> Option<Contact> {
     let (gap, n) = match id.master {
         Master::LeftWall => (xs[0] - wall_x, [1.0, 0.0]),
         Master::RightWall => (wall_x - xs[0], [-1.0, 0.0]),

@@ -68,10 +68,19 @@ pub fn run_with(params: &SimulationParams, design: DesignData, progress: &mut dy
             for k in 1..=max_steps {
                 t = k as f64 * dt_s;
                 let force_y = -load * smooth(t / p.ramp_s);
-                let rep = solver.step(&mut scene, params, PlatenDrive::Force { force_y }, &format!("compression step {k} (t = {t:.6} s)"))?;
+                let rep = solver.step(
+                    &mut scene,
+                    params,
+                    PlatenDrive::Force { force_y },
+                    &format!("compression step {k} (t = {t:.6} s)"),
+                )?;
                 steps += 1;
                 records.push(StepRecord::new("compression", t, 0.0, &rep, kinetic(&scene)));
-                progress(Progress { stage: "compression", fraction: (t / (p.ramp_s + p.hold_max_s)).min(1.0), steps });
+                progress(Progress {
+                    stage: "compression",
+                    fraction: (t / (p.ramp_s + p.hold_max_s)).min(1.0),
+                    steps,
+                });
                 if t >= p.ramp_s && k % 5 == 0 {
                     let ke = kinetic(&scene);
                     let se = strain(&scene);
@@ -85,13 +94,25 @@ pub fn run_with(params: &SimulationParams, design: DesignData, progress: &mut dy
                 flags.push(Flag::NotEquilibrated);
             }
         }
-        Mode::QuasiStatic { compression_increments: n, .. } => {
+        Mode::QuasiStatic {
+            compression_increments: n,
+            ..
+        } => {
             for k in 1..=n {
                 let force_y = -load * k as f64 / n as f64;
-                let rep = solver.step(&mut scene, params, PlatenDrive::Force { force_y }, &format!("compression increment {k}"))?;
+                let rep = solver.step(
+                    &mut scene,
+                    params,
+                    PlatenDrive::Force { force_y },
+                    &format!("compression increment {k}"),
+                )?;
                 steps += 1;
                 records.push(StepRecord::new("compression", k as f64 / n as f64, 0.0, &rep, 0.0));
-                progress(Progress { stage: "compression", fraction: k as f64 / n as f64, steps });
+                progress(Progress {
+                    stage: "compression",
+                    fraction: k as f64 / n as f64,
+                    steps,
+                });
             }
         }
     }
@@ -102,17 +123,25 @@ pub fn run_with(params: &SimulationParams, design: DesignData, progress: &mut dy
     let total_dx = p.gamma_max * h_shear;
     // Platen displacement at shear step k. Dynamic: the speed rises from 0
     // to Vx by a smoothstep over `shear_ramp_s`, then stays at Vx.
-    let (n_shear, x_of) : (usize, Box<dyn Fn(usize) -> f64>) = match params.mode {
+    let (n_shear, x_of): (usize, Box<dyn Fn(usize) -> f64>) = match params.mode {
         Mode::Dynamic { dt_s } => {
             let (v, tr) = (p.shear_speed_m_s, p.shear_ramp_s);
             // x(t) for v(t) = Vx s(t / tr), s the smoothstep: x = Vx (t^3/tr^2 - t^4/(2 tr^3)) for t < tr.
-            let x_t = move |t: f64| if t < tr { v * (t.powi(3) / (tr * tr) - t.powi(4) / (2.0 * tr.powi(3))) } else { v * (t - 0.5 * tr) };
+            let x_t = move |t: f64| {
+                if t < tr {
+                    v * (t.powi(3) / (tr * tr) - t.powi(4) / (2.0 * tr.powi(3)))
+                } else {
+                    v * (t - 0.5 * tr)
+                }
+            };
             let t_end = total_dx / v + 0.5 * tr;
             let n = (t_end / dt_s).ceil() as usize;
             let scale = total_dx / x_t(n as f64 * dt_s);
             (n, Box::new(move |k| scale * x_t(k as f64 * dt_s)))
         }
-        Mode::QuasiStatic { shear_increments: n, .. } => (n, Box::new(move |k| total_dx * k as f64 / n as f64)),
+        Mode::QuasiStatic {
+            shear_increments: n, ..
+        } => (n, Box::new(move |k| total_dx * k as f64 / n as f64)),
     };
     let dt_shear = match params.mode {
         Mode::Dynamic { dt_s } => dt_s,
@@ -122,16 +151,37 @@ pub fn run_with(params: &SimulationParams, design: DesignData, progress: &mut dy
     for k in 1..=n_shear {
         t += dt_shear;
         let dx = x_of(k) - x_of(k - 1);
-        let rep = solver.step(&mut scene, params, PlatenDrive::Prescribed { dx }, &format!("shear step {k}"))?;
+        let rep = solver.step(
+            &mut scene,
+            params,
+            PlatenDrive::Prescribed { dx },
+            &format!("shear step {k}"),
+        )?;
         steps += 1;
         let gamma = scene.platen.x / h_shear;
         gammas.push(gamma);
         fxs.push(rep.fx);
         let ke = if dt_shear > 0.0 { kinetic(&scene) } else { 0.0 };
         records.push(StepRecord::new("shear", t, gamma, &rep, ke));
-        progress(Progress { stage: "shear", fraction: k as f64 / n_shear as f64, steps });
+        progress(Progress {
+            stage: "shear",
+            fraction: k as f64 / n_shear as f64,
+            steps,
+        });
     }
-    outcome::finish(params, &scene, &solver, records, flags, compression_strain, fx_before_shear, &gammas, &fxs, steps, start.elapsed().as_secs_f64())
+    outcome::finish(
+        params,
+        &scene,
+        &solver,
+        records,
+        flags,
+        compression_strain,
+        fx_before_shear,
+        &gammas,
+        &fxs,
+        steps,
+        start.elapsed().as_secs_f64(),
+    )
 }
 
 /// Kinetic energy of all grains (J/m).

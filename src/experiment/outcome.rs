@@ -189,8 +189,15 @@ pub(super) fn finish(
         }
         // Force on the slave grain from this node contact, and its pair key
         // ordered so that both passes of a grain pair land together.
-        let f = [c.lambda * ct.normal[0] - c.tau * ct.tangent[0], c.lambda * ct.normal[1] - c.tau * ct.tangent[1]];
-        let (key, sign) = if Body::Grain(slave) <= other { ((Body::Grain(slave), other), 1.0) } else { ((other, Body::Grain(slave)), -1.0) };
+        let f = [
+            c.lambda * ct.normal[0] - c.tau * ct.tangent[0],
+            c.lambda * ct.normal[1] - c.tau * ct.tangent[1],
+        ];
+        let (key, sign) = if Body::Grain(slave) <= other {
+            ((Body::Grain(slave), other), 1.0)
+        } else {
+            ((other, Body::Grain(slave)), -1.0)
+        };
         let e = pair_force.entry(key).or_insert([0.0, 0.0]);
         e[0] += sign * f[0];
         e[1] += sign * f[1];

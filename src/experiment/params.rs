@@ -32,8 +32,11 @@ impl Mode {
     /// The protocol's dynamic mode, `dt = 4e-5 s`.
     pub const DYNAMIC: Mode = Mode::Dynamic { dt_s: 4e-5 };
     /// The default quasi-static mode.
-    pub const QUASI_STATIC: Mode =
-        Mode::QuasiStatic { compression_increments: 20, shear_increments: 60, regularisation_per_s2: 1000.0 };
+    pub const QUASI_STATIC: Mode = Mode::QuasiStatic {
+        compression_increments: 20,
+        shear_increments: 60,
+        regularisation_per_s2: 1000.0,
+    };
 }
 
 /// The loading protocol (PROTOCOL.md section 3).
@@ -95,7 +98,10 @@ pub struct NewtonParams {
 
 impl Default for NewtonParams {
     fn default() -> Self {
-        NewtonParams { tolerance_rel: 1e-9, max_iterations: 30 }
+        NewtonParams {
+            tolerance_rel: 1e-9,
+            max_iterations: 30,
+        }
     }
 }
 
@@ -177,15 +183,27 @@ impl SimulationParams {
         positive("pressure P", p.pressure_pa, "a finite pressure > 0 in Pa")?;
         positive("ramp time", p.ramp_s, "a finite time > 0 in s")?;
         positive("hold time", p.hold_max_s, "a finite time > 0 in s")?;
-        positive("equilibrium speed", p.equilibrium_speed_m_s, "a finite speed > 0 in m/s")?;
-        positive("equilibrium kinetic fraction", p.equilibrium_kinetic_rel, "a finite fraction > 0")?;
+        positive(
+            "equilibrium speed",
+            p.equilibrium_speed_m_s,
+            "a finite speed > 0 in m/s",
+        )?;
+        positive(
+            "equilibrium kinetic fraction",
+            p.equilibrium_kinetic_rel,
+            "a finite fraction > 0",
+        )?;
         positive("shear speed Vx", p.shear_speed_m_s, "a finite speed > 0 in m/s")?;
         positive("shear ramp time", p.shear_ramp_s, "a finite time > 0 in s")?;
         if !(p.gamma_max.is_finite() && p.gamma_max > 0.0 && p.gamma_max <= 0.5) {
             return Err(Error::invalid("gamma_max", p.gamma_max, "a shear strain in (0, 0.5]"));
         }
         if !(p.fit_gamma_min.is_finite() && p.fit_gamma_min >= 0.0 && p.fit_gamma_min < p.gamma_max) {
-            return Err(Error::invalid("fit gamma_min", p.fit_gamma_min, "a strain >= 0 and below gamma_max"));
+            return Err(Error::invalid(
+                "fit gamma_min",
+                p.fit_gamma_min,
+                "a strain >= 0 and below gamma_max",
+            ));
         }
         if let Some(m) = p.platen_mass_kg_m {
             positive("platen mass", m, "a finite mass > 0 in kg/m")?;
@@ -197,18 +215,37 @@ impl SimulationParams {
         }
         match self.mode {
             Mode::Dynamic { dt_s } => positive("time step dt", dt_s, "a finite time > 0 in s")?,
-            Mode::QuasiStatic { compression_increments, shear_increments, regularisation_per_s2 } => {
+            Mode::QuasiStatic {
+                compression_increments,
+                shear_increments,
+                regularisation_per_s2,
+            } => {
                 if compression_increments == 0 || compression_increments > 100_000 {
-                    return Err(Error::invalid("compression increments", compression_increments, "1 to 100000"));
+                    return Err(Error::invalid(
+                        "compression increments",
+                        compression_increments,
+                        "1 to 100000",
+                    ));
                 }
                 if shear_increments < 2 || shear_increments > 100_000 {
                     return Err(Error::invalid("shear increments", shear_increments, "2 to 100000"));
                 }
-                positive("quasi-static regularisation", regularisation_per_s2, "a finite value > 0 in 1/s^2")?;
+                positive(
+                    "quasi-static regularisation",
+                    regularisation_per_s2,
+                    "a finite value > 0 in 1/s^2",
+                )?;
             }
         }
-        if !(self.newton.tolerance_rel.is_finite() && self.newton.tolerance_rel > 0.0 && self.newton.tolerance_rel < 1e-2) {
-            return Err(Error::invalid("Newton tolerance", self.newton.tolerance_rel, "a fraction of h in (0, 0.01)"));
+        if !(self.newton.tolerance_rel.is_finite()
+            && self.newton.tolerance_rel > 0.0
+            && self.newton.tolerance_rel < 1e-2)
+        {
+            return Err(Error::invalid(
+                "Newton tolerance",
+                self.newton.tolerance_rel,
+                "a fraction of h in (0, 0.01)",
+            ));
         }
         if self.newton.max_iterations == 0 {
             return Err(Error::invalid("Newton iterations", 0, "at least 1"));

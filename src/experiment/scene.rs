@@ -55,10 +55,20 @@ impl DesignData {
         }
         let m = outer_ref.len();
         let dist = |a: Point, b: Point| (b[0] - a[0]).hypot(b[1] - a[1]);
-        let tributary_m =
-            (0..m).map(|k| 0.5 * (dist(outer_ref[(k + m - 1) % m], outer_ref[k]) + dist(outer_ref[k], outer_ref[(k + 1) % m]))).collect();
+        let tributary_m = (0..m)
+            .map(|k| {
+                0.5 * (dist(outer_ref[(k + m - 1) % m], outer_ref[k]) + dist(outer_ref[k], outer_ref[(k + 1) % m]))
+            })
+            .collect();
         let compliance = Arc::new(BoundaryCompliance::new(&factor, model.outer_dofs()));
-        DesignData { model, factor, compliance, outer_ref, outer_angle, tributary_m }
+        DesignData {
+            model,
+            factor,
+            compliance,
+            outer_ref,
+            outer_angle,
+            tributary_m,
+        }
     }
 
     /// Number of outer-loop nodes.
@@ -70,8 +80,13 @@ impl DesignData {
 /// The step scheme of a simulation's mode.
 pub fn scheme(params: &SimulationParams) -> Scheme {
     match params.mode {
-        Mode::Dynamic { dt_s } => Scheme::Newmark { dt_s, damping: params.damping },
-        Mode::QuasiStatic { regularisation_per_s2, .. } => Scheme::QuasiStatic { regularisation_per_s2 },
+        Mode::Dynamic { dt_s } => Scheme::Newmark {
+            dt_s,
+            damping: params.damping,
+        },
+        Mode::QuasiStatic {
+            regularisation_per_s2, ..
+        } => Scheme::QuasiStatic { regularisation_per_s2 },
     }
 }
 
@@ -93,7 +108,10 @@ impl Grain {
     pub fn position(&self, design: &DesignData, k: usize, dz: [f64; 2]) -> Point {
         let d = design.model.space.outer_loop[k];
         let x = design.outer_ref[k];
-        let p = [x[0] + self.state.u[2 * d] + dz[0], x[1] + self.state.u[2 * d + 1] + dz[1]];
+        let p = [
+            x[0] + self.state.u[2 * d] + dz[0],
+            x[1] + self.state.u[2 * d + 1] + dz[1],
+        ];
         let q = rotate(p, self.theta);
         [self.centre[0] + q[0], self.centre[1] + q[1]]
     }
@@ -140,18 +158,30 @@ impl Scene {
             .grain_centres()
             .into_iter()
             .zip(orientations.0)
-            .map(|(centre, theta)| Grain { centre, theta, state: NewmarkState::at_rest(n), du_free: vec![0.0; n] })
+            .map(|(centre, theta)| Grain {
+                centre,
+                theta,
+                state: NewmarkState::at_rest(n),
+                du_free: vec![0.0; n],
+            })
             .collect();
         let r = params.radius_m;
-        let mass = params.protocol.platen_mass_kg_m.unwrap_or(
-            params.material.density_kg_m3 * std::f64::consts::PI * r * r * (layout.columns + 1) as f64,
-        );
+        let mass = params
+            .protocol
+            .platen_mass_kg_m
+            .unwrap_or(params.material.density_kg_m3 * std::f64::consts::PI * r * r * (layout.columns + 1) as f64);
         Ok(Scene {
             layout,
             grains,
             bottom: layout.bottom_platen(),
             top_ref: layout.top_platen(),
-            platen: Platen { x: 0.0, y: 0.0, vy: 0.0, ay: 0.0, mass_kg_m: mass },
+            platen: Platen {
+                x: 0.0,
+                y: 0.0,
+                vy: 0.0,
+                ay: 0.0,
+                mass_kg_m: mass,
+            },
             design,
         })
     }

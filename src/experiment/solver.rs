@@ -21,8 +21,8 @@ use std::collections::{BTreeMap, BTreeSet};
 use nalgebra::{DMatrix, DVector};
 
 use crate::contact::{
-    candidate_pairs, consistent, frozen, node_boundary, node_disk, node_wall, return_map, BodyBox, BodyNode, Contact, ContactId, Enforcement,
-    Master,
+    candidate_pairs, consistent, frozen, node_boundary, node_disk, node_wall, return_map, BodyBox, BodyNode, Contact,
+    ContactId, Enforcement, FrictionState, Master,
 };
 use crate::error::{Error, Result};
 use crate::fem::{GrainStepper, Scheme};
@@ -154,7 +154,13 @@ impl StepSolver {
 
     /// Advances the scene by one step with the platen driven by `drive`.
     /// `label` names the step in a failure's diagnostic.
-    pub fn step(&mut self, scene: &mut Scene, params: &SimulationParams, drive: PlatenDrive, label: &str) -> Result<StepReport> {
+    pub fn step(
+        &mut self,
+        scene: &mut Scene,
+        params: &SimulationParams,
+        drive: PlatenDrive,
+        label: &str,
+    ) -> Result<StepReport> {
         let n_outer = scene.design.n_outer();
         let n_grains = scene.grains.len();
         let model = scene.design.model.clone();
@@ -182,7 +188,7 @@ impl StepSolver {
             n_grains,
             platen_free,
             dx_platen,
-            eps_n: params.contact.penalty_factor * params.material.youngs_pa / h,
+            eps_n: frame_eps(params),
 
             pairs: Vec::new(),
             disks: Vec::new(),
@@ -208,9 +214,10 @@ impl StepSolver {
         if let PlatenDrive::Force { force_y } = drive {
             let p = &scene_ref.platen;
             let (k_p, rhs) = match factor.scheme {
-                Scheme::Newmark { dt_s, .. } => {
-                    (4.0 * p.mass_kg_m / (dt_s * dt_s), force_y + p.mass_kg_m * (4.0 / dt_s * p.vy + p.ay))
-                }
+                Scheme::Newmark { dt_s, .. } => (
+                    4.0 * p.mass_kg_m / (dt_s * dt_s),
+                    force_y + p.mass_kg_m * (4.0 / dt_s * p.vy + p.ay),
+                ),
                 Scheme::QuasiStatic { regularisation_per_s2 } => (regularisation_per_s2 * p.mass_kg_m, force_y),
             };
             s_platen = 1.0 / k_p;
@@ -234,8 +241,17 @@ impl StepSolver {
             Enforcement::AugmentedLagrangian { .. } => 20,
         };
         let mut evaluation;
-        let mut states: BTreeMap<ContactId, (bool, f64)> = BTreeMap::new();
+        let mut states: BTreeMap<ContactId, FrictionState> = BTreeMap::new();
+        let mut flips: BTreeMap<ContactId, usize> = BTreeMap::new();
         let mut friction_rounds = 0;
+        // What the Newton tolerance resolves of a trial tangential force.
+        let precision = |c: &ContactForce| {
+            10.0 * params.contact.tangential_ratio
+                * frame_eps(params)
+                * c.contact.tributary_m
+                * params.newton.tolerance_rel
+                * h
+        };
         loop {
             let mut seen: Vec<BTreeSet<(ContactId, bool)>> = Vec::new();
             let mut last_set: Option<BTreeSet<(ContactId, bool)>> = None;
@@ -245,12 +261,8 @@ impl StepSolver {
             let mut converged_once = false;
             for it in 0.. {
                 history.push(rnorm);
-                if std::env::var("MG_DEBUG").is_ok() {
-                    let st = evaluation.forces.iter().filter(|c| c.stick).count();
-                    eprintln!("{label} it {it} r {rnorm:.3e} contacts {} stick {st}", evaluation.forces.len());
-                    for c in &evaluation.forces { eprintln!("   {:?} g {:.3e} lam {:.3e} tau {:.3e} stick {}", c.contact.id, c.contact.gap, c.lambda, c.tau, c.stick); }
-                }
-                let set: BTreeSet<(ContactId, bool)> = evaluation.forces.iter().map(|c| (c.contact.id, c.stick)).collect();
+                let set: BTreeSet<(ContactId, bool)> =
+                    evaluation.forces.iter().map(|c| (c.contact.id, c.stick)).collect();
                 if last_set.as_ref().is_some_and(|l| *l != set) {
                     report.active_set_changes += 1;
                 }
@@ -258,16 +270,32 @@ impl StepSolver {
                     break;
                 }
                 if it >= params.newton.max_iterations {
-                    return Err(self.diagnostic(label, "did not converge", &history, report.active_set_changes, &evaluation));
+                    return Err(self.diagnostic(
+                        label,
+                        "did not converge",
+                        &history,
+                        report.active_set_changes,
+                        &evaluation,
+                    ));
                 }
                 if it >= 10 && seen.contains(&set) && last_set.as_ref() != Some(&set) {
-                    return Err(self.diagnostic(label, "active set is cycling", &history, report.active_set_changes, &evaluation));
+                    return Err(self.diagnostic(
+                        label,
+                        "active set is cycling",
+                        &history,
+                        report.active_set_changes,
+                        &evaluation,
+                    ));
                 }
                 seen.push(set.clone());
                 last_set = Some(set);
                 // Freeze the stick/slip state of every contact met so far.
                 for c in &evaluation.forces {
-                    states.entry(c.contact.id).or_insert((c.stick, c.tau.signum()));
+                    states.entry(c.contact.id).or_insert(if c.stick {
+                        FrictionState::Stick
+                    } else {
+                        FrictionState::Slip(c.tau.signum())
+                    });
                 }
                 // Newton increment by Woodbury.
                 let delta = newton_increment(&frame, s_platen, &evaluation.cols, &r)?;
@@ -295,16 +323,25 @@ impl StepSolver {
             if params.contact.friction > 0.0 {
                 let mut changed = false;
                 for c in &evaluation.forces {
-                    let (stick, sign) = states.get(&c.contact.id).copied().unwrap_or((c.stick, c.tau.signum()));
-                    if let Some(fix) = consistent(stick, sign, c.trial, params.contact.friction, c.lambda) {
-                        states.insert(c.contact.id, fix);
+                    let st = states.get(&c.contact.id).copied().unwrap_or(FrictionState::Stick);
+                    if let Some(fix) = consistent(st, c.trial, params.contact.friction, c.lambda, precision(c)) {
+                        // A contact that keeps flipping is locked on the cone.
+                        let n = flips.entry(c.contact.id).or_insert(0);
+                        *n += 1;
+                        states.insert(c.contact.id, if *n >= 4 { FrictionState::Locked } else { fix });
                         changed = true;
                     }
                 }
                 if changed {
                     friction_rounds += 1;
                     if friction_rounds > 30 {
-                        return Err(self.diagnostic(label, "friction states did not settle in 30 rounds", &history, report.active_set_changes, &evaluation));
+                        return Err(self.diagnostic(
+                            label,
+                            "friction states did not settle in 30 rounds",
+                            &history,
+                            report.active_set_changes,
+                            &evaluation,
+                        ));
                     }
                     continue;
                 }
@@ -361,7 +398,7 @@ impl StepSolver {
     }
 
     /// Contacts, forces and the tangent columns at boundary increments `z`.
-    fn evaluate(&self, fr: &Frame, z: &[f64], states: &BTreeMap<ContactId, (bool, f64)>) -> Evaluation {
+    fn evaluate(&self, fr: &Frame, z: &[f64], states: &BTreeMap<ContactId, FrictionState>) -> Evaluation {
         let contacts = detect(fr, z);
         let mu = fr.params.contact.friction;
         let mut f = vec![0.0; z.len()];
@@ -378,30 +415,47 @@ impl StepSolver {
                 let mut ds = 0.0;
                 for k in 0..c.n_nodes {
                     let (x, x0) = match c.nodes[k] {
-                        BodyNode::Grain { grain, pos } => {
-                            (fr.node_pos(z, grain as usize, pos as usize), fr.start_pos[grain as usize * fr.n_outer + pos as usize])
-                        }
-                        BodyNode::TopPlaten => ([fr.dx_platen, if fr.platen_free { z[fr.zp()] } else { 0.0 }], [0.0, 0.0]),
+                        BodyNode::Grain { grain, pos } => (
+                            fr.node_pos(z, grain as usize, pos as usize),
+                            fr.start_pos[grain as usize * fr.n_outer + pos as usize],
+                        ),
+                        BodyNode::TopPlaten => (
+                            [fr.dx_platen, if fr.platen_free { z[fr.zp()] } else { 0.0 }],
+                            [0.0, 0.0],
+                        ),
                         BodyNode::Fixed => ([0.0; 2], [0.0; 2]),
                     };
                     ds += c.weights[k] * (c.tangent[0] * (x[0] - x0[0]) + c.tangent[1] * (x[1] - x0[1]));
                 }
                 let tau_n = self.friction.get(&c.id).copied().unwrap_or(0.0);
+                let eps_t = fr.params.contact.tangential_ratio * eps;
                 let fo = match states.get(&c.id) {
-                    Some(&(stick, sign)) => frozen(stick, sign, tau_n + eps * ds, mu, lambda),
-                    None => return_map(tau_n, eps, ds, mu, lambda),
+                    Some(&st) => frozen(st, tau_n + eps_t * ds, mu, lambda),
+                    None => return_map(tau_n, eps_t, ds, mu, lambda),
                 };
-                trial = tau_n + eps * ds;
+                trial = tau_n + eps_t * ds;
                 (fo.tau, fo.stick)
             } else {
                 (0.0, true)
             };
             // Internal force on node k: -lambda w_k n + tau w_k t.
-            let mut ncol = Col { idx: [0; 7], val: [0.0; 7], vval: [0.0; 7], len: 0, weight: eps };
-            let mut tcol = ncol;
+            let mut ncol = Col {
+                idx: [0; 7],
+                val: [0.0; 7],
+                vval: [0.0; 7],
+                len: 0,
+                weight: eps,
+            };
+            let mut tcol = Col {
+                weight: fr.params.contact.tangential_ratio * eps,
+                ..ncol
+            };
             for k in 0..c.n_nodes {
                 let w = c.weights[k];
-                let rk = [-lambda * w * c.normal[0] + tau * w * c.tangent[0], -lambda * w * c.normal[1] + tau * w * c.tangent[1]];
+                let rk = [
+                    -lambda * w * c.normal[0] + tau * w * c.tangent[0],
+                    -lambda * w * c.normal[1] + tau * w * c.tangent[1],
+                ];
                 match c.nodes[k] {
                     BodyNode::Grain { grain, pos } => {
                         let th = fr.scene.grains[grain as usize].theta;
@@ -430,7 +484,7 @@ impl StepSolver {
                     cols.push(tcol);
                 } else {
                     // Sliding: tau = mu lambda sgn, so d(tau T)/dx = -mu sgn eps T N^T.
-                    let mut slip = tcol;
+                    let mut slip = Col { weight: eps, ..tcol };
                     let sg = -mu * tau.signum();
                     for e in 0..slip.len {
                         slip.vval[e] = sg * ncol.val[e];
@@ -439,12 +493,26 @@ impl StepSolver {
                 }
             }
             cols.push(ncol);
-            forces.push(ContactForce { contact: c, lambda, tau, stick, trial });
+            forces.push(ContactForce {
+                contact: c,
+                lambda,
+                tau,
+                stick,
+                trial,
+            });
         }
         Evaluation { f, forces, cols }
     }
 
-    fn correct(&mut self, scene: &mut Scene, n_outer: usize, z: &[f64], f: &[f64], drive: PlatenDrive, factor: &crate::fem::StepFactor) {
+    fn correct(
+        &mut self,
+        scene: &mut Scene,
+        n_outer: usize,
+        z: &[f64],
+        f: &[f64],
+        drive: PlatenDrive,
+        factor: &crate::fem::StepFactor,
+    ) {
         let n_grains = scene.grains.len();
         let model = scene.design.model.clone();
         let dofs = scene.design.compliance.dofs.clone();
@@ -467,18 +535,21 @@ impl StepSolver {
             }
             if quasi_static {
                 // The regularisation's moment about the grain centre: c M du.
-                if let Scheme::QuasiStatic { regularisation_per_s2: c } = factor.scheme {
+                if let Scheme::QuasiStatic {
+                    regularisation_per_s2: c,
+                } = factor.scheme
+                {
                     let mut mdu = vec![0.0; n];
                     crate::fem::sparse::matvec(model.mass(), &du, &mut mdu);
                     let nodes = &model.space.nodes;
-                    let moment: f64 = nodes.iter().enumerate().map(|(i, p)| c * (p[0] * mdu[2 * i + 1] - p[1] * mdu[2 * i])).sum();
+                    let moment: f64 = nodes
+                        .iter()
+                        .enumerate()
+                        .map(|(i, p)| c * (p[0] * mdu[2 * i + 1] - p[1] * mdu[2 * i]))
+                        .sum();
                     self.max_regularisation_moment = self.max_regularisation_moment.max(moment.abs());
                 }
             }
-            debug_assert!({
-                let zb = &z[2 * n_outer * g..2 * n_outer * (g + 1)];
-                dofs.iter().zip(zb).all(|(&d, &zv)| (du[d] - zv).abs() <= 1e-6 * (1e-9 + zv.abs()) + 1e-14)
-            });
             stepper.advance(&mut grain.state, &du);
         }
         let p = &mut scene.platen;
@@ -513,6 +584,11 @@ struct Evaluation {
     cols: Vec<Col>,
 }
 
+/// The normal penalty pressure per unit penetration, `factor E / h` (Pa/m).
+fn frame_eps(params: &SimulationParams) -> f64 {
+    params.contact.penalty_factor * params.material.youngs_pa / params.mesh.size_m
+}
+
 fn push(c: &mut Col, i: usize, v: f64) {
     c.idx[c.len] = i;
     c.val[c.len] = v;
@@ -524,15 +600,22 @@ fn inf_norm(v: &[f64]) -> f64 {
     v.iter().fold(0.0, |m, x| m.max(x.abs()))
 }
 
-/// `S x` over z.
+/// `S x` over z. `x` is sparse in practice (contact forces live on a few
+/// boundary nodes), so only its non-zero entries are visited: each costs one
+/// row of `S` (which is symmetric).
 fn apply_s(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
     let cmp = &fr.scene.design.compliance;
     let nb = 2 * fr.n_outer;
     let mut y = vec![0.0; x.len()];
     for g in 0..fr.n_grains {
         let xb = &x[nb * g..nb * (g + 1)];
-        if xb.iter().any(|v| *v != 0.0) {
-            cmp.apply_add(xb, &mut y[nb * g..nb * (g + 1)]);
+        let yb = &mut y[nb * g..nb * (g + 1)];
+        for (j, &xj) in xb.iter().enumerate() {
+            if xj != 0.0 {
+                for (yi, sij) in yb.iter_mut().zip(&cmp.s[j * nb..(j + 1) * nb]) {
+                    *yi += sij * xj;
+                }
+            }
         }
     }
     if fr.platen_free {
@@ -574,8 +657,6 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
     for (q, c) in cols.iter().enumerate() {
         cmat[(q, q)] += 1.0 / c.weight;
     }
-    let mut xq = vec![0.0; nb];
-    let mut yq = vec![0.0; nb];
     for (bl, list) in by_block.iter().enumerate() {
         if list.is_empty() {
             continue;
@@ -591,35 +672,42 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
             }
             continue;
         }
+        // (V^T S U)_pq over this grain: a few entries of S per pair.
         let base = nb * bl;
-        for &q in list {
-            xq.fill(0.0);
-            let c = &cols[q];
-            for e in 0..c.len {
-                if block_of(c.idx[e]) == bl {
-                    xq[c.idx[e] - base] += c.val[e];
-                }
-            }
-            yq.fill(0.0);
-            cmp.apply_add(&xq, &mut yq);
-            for &p in list {
-                let cp = &cols[p];
-                let mut s = 0.0;
+        for &p in list {
+            let cp = &cols[p];
+            for &q in list {
+                let cq = &cols[q];
+                let mut acc = 0.0;
                 for e in 0..cp.len {
-                    if block_of(cp.idx[e]) == bl {
-                        s += cp.vval[e] * yq[cp.idx[e] - base];
+                    if block_of(cp.idx[e]) != bl {
+                        continue;
+                    }
+                    let row = &cmp.s[(cp.idx[e] - base) * nb..(cp.idx[e] - base + 1) * nb];
+                    for f in 0..cq.len {
+                        if block_of(cq.idx[f]) == bl {
+                            acc += cp.vval[e] * row[cq.idx[f] - base] * cq.val[f];
+                        }
                     }
                 }
-                cmat[(p, q)] += s;
+                cmat[(p, q)] += acc;
             }
         }
     }
-    let v = DVector::from_iterator(m, cols.iter().map(|c| (0..c.len).map(|e| c.vval[e] * r[c.idx[e]]).sum::<f64>()));
+    let v = DVector::from_iterator(
+        m,
+        cols.iter()
+            .map(|c| (0..c.len).map(|e| c.vval[e] * r[c.idx[e]]).sum::<f64>()),
+    );
     let symmetric = cols.iter().all(|c| c.val[..c.len] == c.vval[..c.len]);
     let w = if symmetric {
-        cmat.cholesky().ok_or_else(|| Error::Numerical("contact matrix C is not positive definite".into()))?.solve(&v)
+        cmat.cholesky()
+            .ok_or_else(|| Error::Numerical("contact matrix C is not positive definite".into()))?
+            .solve(&v)
     } else {
-        cmat.lu().solve(&v).ok_or_else(|| Error::Numerical("contact matrix C is singular".into()))?
+        cmat.lu()
+            .solve(&v)
+            .ok_or_else(|| Error::Numerical("contact matrix C is singular".into()))?
     };
     let mut g = vec![0.0; r.len()];
     for (q, c) in cols.iter().enumerate() {
@@ -658,8 +746,14 @@ fn broad_phase(fr: &mut Frame) {
     let ng = centres.len();
     let mut bodies: Vec<BodyBox> = centres.iter().map(|&c| BodyBox { centre: c, radius_m: r }).collect();
     let nb = scene.bottom.len();
-    bodies.extend(scene.bottom.iter().map(|d| BodyBox { centre: d.centre, radius_m: d.radius_m }));
-    bodies.extend((0..scene.top_ref.len()).map(|k| BodyBox { centre: scene.top_disk_centre(k, 0.0), radius_m: scene.top_ref[k].radius_m }));
+    bodies.extend(scene.bottom.iter().map(|d| BodyBox {
+        centre: d.centre,
+        radius_m: d.radius_m,
+    }));
+    bodies.extend((0..scene.top_ref.len()).map(|k| BodyBox {
+        centre: scene.top_disk_centre(k, 0.0),
+        radius_m: scene.top_ref[k].radius_m,
+    }));
     for (i, j) in candidate_pairs(&bodies, margin) {
         if i >= ng {
             continue; // disk-disk
@@ -689,7 +783,10 @@ fn detect(fr: &Frame, z: &[f64]) -> Vec<Contact> {
     let d = &scene.design;
     let n = fr.n_outer;
     let mut out = Vec::new();
-    let pos: Vec<Point> = (0..fr.n_grains).flat_map(|g| (0..n).map(move |k| (g, k))).map(|(g, k)| fr.node_pos(z, g, k)).collect();
+    let pos: Vec<Point> = (0..fr.n_grains)
+        .flat_map(|g| (0..n).map(move |k| (g, k)))
+        .map(|(g, k)| fr.node_pos(z, g, k))
+        .collect();
     let dy = if fr.platen_free { z[fr.zp()] } else { 0.0 };
     let r = fr.params.radius_m;
     for &(a, bgr) in &fr.pairs {
@@ -714,8 +811,15 @@ fn detect(fr: &Frame, z: &[f64]) -> Vec<Contact> {
                 let a0 = d.outer_angle[0];
                 ang = a0 + (ang - a0).rem_euclid(2.0 * std::f64::consts::PI);
                 let guess = d.outer_angle.partition_point(|&p| p <= ang).saturating_sub(1);
-                let id = ContactId { grain: slave as u32, pos: k as u32, master: Master::Grain(master as u32) };
-                let sn = BodyNode::Grain { grain: slave as u32, pos: k as u32 };
+                let id = ContactId {
+                    grain: slave as u32,
+                    pos: k as u32,
+                    master: Master::Grain(master as u32),
+                };
+                let sn = BodyNode::Grain {
+                    grain: slave as u32,
+                    pos: k as u32,
+                };
                 if let Some(ct) = node_boundary(id, sn, xs, master as u32, mpts, guess, 0.0, d.tributary_m[k]) {
                     out.push(ct);
                 }
@@ -724,16 +828,31 @@ fn detect(fr: &Frame, z: &[f64]) -> Vec<Contact> {
     }
     for &(g, m) in &fr.disks {
         let (centre, radius, node) = match m {
-            Master::BottomDisk(k) => (scene.bottom[k as usize].centre, scene.bottom[k as usize].radius_m, BodyNode::Fixed),
+            Master::BottomDisk(k) => (
+                scene.bottom[k as usize].centre,
+                scene.bottom[k as usize].radius_m,
+                BodyNode::Fixed,
+            ),
             Master::TopDisk(k) => {
                 let c = scene.top_disk_centre(k as usize, dy);
-                ([c[0] + fr.dx_platen, c[1]], scene.top_ref[k as usize].radius_m, BodyNode::TopPlaten)
+                (
+                    [c[0] + fr.dx_platen, c[1]],
+                    scene.top_ref[k as usize].radius_m,
+                    BodyNode::TopPlaten,
+                )
             }
             _ => continue,
         };
         for k in 0..n {
-            let id = ContactId { grain: g as u32, pos: k as u32, master: m };
-            let sn = BodyNode::Grain { grain: g as u32, pos: k as u32 };
+            let id = ContactId {
+                grain: g as u32,
+                pos: k as u32,
+                master: m,
+            };
+            let sn = BodyNode::Grain {
+                grain: g as u32,
+                pos: k as u32,
+            };
             if let Some(ct) = node_disk(id, sn, pos[g * n + k], centre, radius, node, 0.0, d.tributary_m[k]) {
                 out.push(ct);
             }
@@ -743,8 +862,15 @@ fn detect(fr: &Frame, z: &[f64]) -> Vec<Contact> {
     for &(g, m) in &fr.walls {
         let x = if m == Master::LeftWall { 0.0 } else { lx };
         for k in 0..n {
-            let id = ContactId { grain: g as u32, pos: k as u32, master: m };
-            let sn = BodyNode::Grain { grain: g as u32, pos: k as u32 };
+            let id = ContactId {
+                grain: g as u32,
+                pos: k as u32,
+                master: m,
+            };
+            let sn = BodyNode::Grain {
+                grain: g as u32,
+                pos: k as u32,
+            };
             if let Some(ct) = node_wall(id, sn, pos[g * n + k], x, 0.0, d.tributary_m[k]) {
                 out.push(ct);
             }

@@ -144,9 +144,15 @@ impl Scheme {
                 }
                 damping.validate()
             }
-            Scheme::QuasiStatic { regularisation_per_s2: c } => {
+            Scheme::QuasiStatic {
+                regularisation_per_s2: c,
+            } => {
                 if !c.is_finite() || c <= 0.0 {
-                    return Err(Error::invalid("quasi-static regularisation", c, "a finite value > 0 in 1/s^2"));
+                    return Err(Error::invalid(
+                        "quasi-static regularisation",
+                        c,
+                        "a finite value > 0 in 1/s^2",
+                    ));
                 }
                 Ok(())
             }
@@ -156,18 +162,22 @@ impl Scheme {
     /// `(c_k, c_m)` of `K_eff = c_k K + c_m M`.
     pub fn coefficients(&self) -> (f64, f64) {
         match *self {
-            Scheme::Newmark { dt_s, damping } => {
-                (1.0 + 2.0 * damping.beta_s / dt_s, 4.0 / (dt_s * dt_s) + 2.0 * damping.alpha_per_s / dt_s)
-            }
+            Scheme::Newmark { dt_s, damping } => (
+                1.0 + 2.0 * damping.beta_s / dt_s,
+                4.0 / (dt_s * dt_s) + 2.0 * damping.alpha_per_s / dt_s,
+            ),
             Scheme::QuasiStatic { regularisation_per_s2 } => (1.0, regularisation_per_s2),
         }
     }
 
     fn key_bits(&self) -> [u64; 4] {
         match *self {
-            Scheme::Newmark { dt_s, damping } => {
-                [1, dt_s.to_bits(), damping.alpha_per_s.to_bits(), damping.beta_s.to_bits()]
-            }
+            Scheme::Newmark { dt_s, damping } => [
+                1,
+                dt_s.to_bits(),
+                damping.alpha_per_s.to_bits(),
+                damping.beta_s.to_bits(),
+            ],
             Scheme::QuasiStatic { regularisation_per_s2 } => [2, regularisation_per_s2.to_bits(), 0, 0],
         }
     }
@@ -324,7 +334,16 @@ impl GrainModel {
         scheme.validate()?;
         let (c_k, c_m) = scheme.coefficients();
         let cholesky = Cholesky::factorize(self.symbolic.clone(), &self.combination_lower(c_k, c_m))?;
-        Ok(StepFactor { key: FactorKey { model: self.key, scheme: scheme.key_bits() }, scheme, c_k, c_m, cholesky })
+        Ok(StepFactor {
+            key: FactorKey {
+                model: self.key,
+                scheme: scheme.key_bits(),
+            },
+            scheme,
+            c_k,
+            c_m,
+            cholesky,
+        })
     }
 
     /// The Newmark factorisation for time step `dt_s` (s) and `damping`.

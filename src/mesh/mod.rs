@@ -86,7 +86,11 @@ impl MeshParams {
             ));
         }
         if !self.outer_resolution.is_finite() || self.outer_resolution < 0.5 || self.outer_resolution > 16.0 {
-            return Err(Error::invalid("outer resolution", self.outer_resolution, "a number from 0.5 to 16 (outer segments per mesh size)"));
+            return Err(Error::invalid(
+                "outer resolution",
+                self.outer_resolution,
+                "a number from 0.5 to 16 (outer segments per mesh size)",
+            ));
         }
         if !(GUARANTEED_MIN_ANGLE_DEG..=32.0).contains(&self.refine_angle_deg) {
             return Err(Error::invalid(
