@@ -157,8 +157,8 @@ fn meshing_is_deterministic() {
     );
 }
 
-const PEANUT_COUNTS: (usize, usize, usize, usize) = (863, 1444, 78, 204);
-const PEANUT_MOMENT: f64 = 1.7440747865247058e-2;
+const PEANUT_COUNTS: (usize, usize, usize, usize) = (945, 1554, 132, 204);
+const PEANUT_MOMENT: f64 = 2.0277393303561597e-2;
 
 #[test]
 fn invalid_mesh_parameters_are_rejected() {

@@ -3,7 +3,7 @@
 
 use crate::contact::ContactParams;
 use crate::error::{Error, Result};
-use crate::fem::{Damping, ElementOrder, Material};
+use crate::fem::{Damping, ElementOrder, MassTreatment, Material};
 use crate::geometry::{CellLayout, Design, OrientationProtocol, DEFAULT_RADIUS_M};
 use crate::mesh::MeshParams;
 
@@ -126,6 +126,8 @@ pub struct SimulationParams {
     pub material: Material,
     /// Rayleigh damping (dynamic mode).
     pub damping: Damping,
+    /// Mass matrix: massless outer boundary (default) or consistent.
+    pub mass: MassTreatment,
     /// Dynamic or quasi-static.
     pub mode: Mode,
     /// Loading protocol.
@@ -152,6 +154,7 @@ impl SimulationParams {
             order: ElementOrder::Linear,
             material: Material::default(),
             damping: Damping::default(),
+            mass: MassTreatment::MasslessOuterBoundary,
             mode: Mode::DYNAMIC,
             protocol: Protocol::default(),
             contact: ContactParams::default(),

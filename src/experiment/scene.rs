@@ -34,7 +34,7 @@ impl DesignData {
     pub fn build(params: &SimulationParams) -> Result<Self> {
         let shape = GrainShape::new(params.design, params.radius_m)?;
         let mesh = GrainMesh::reference(&shape, &params.mesh)?;
-        let model = GrainModel::new(&mesh, params.order, &params.material)?;
+        let model = GrainModel::with_mass(&mesh, params.order, &params.material, params.mass)?;
         let factor = model.step_factor(scheme(params))?;
         Ok(Self::from_parts(Arc::new(model), Arc::new(factor)))
     }

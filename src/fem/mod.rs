@@ -22,7 +22,7 @@ pub mod sparse;
 pub mod statics;
 
 pub use material::{Material, Plane};
-pub use model::{Boundary, Damping, FactorKey, GrainModel, ModelKey, Scheme, StepFactor};
+pub use model::{Boundary, Damping, FactorKey, GrainModel, MassTreatment, ModelKey, Scheme, StepFactor};
 pub use newmark::{GrainStepper, NewmarkState};
 pub use space::{ElementOrder, FeSpace};
 pub use statics::StaticSolver;

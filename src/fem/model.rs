@@ -42,11 +42,13 @@ pub struct ModelKey {
     pub density_bits: u64,
     /// Plane strain or stress.
     pub plane: Plane,
+    /// Mass treatment.
+    pub mass: MassTreatment,
 }
 
 impl ModelKey {
-    /// The key of the model of `mesh` (its reference mesh), `order`, `material`.
-    pub fn new(mesh: &GrainMesh, order: ElementOrder, material: &Material) -> Self {
+    /// The key of the model of `mesh` (its reference mesh), `order`, `material`, `mass`.
+    pub fn new(mesh: &GrainMesh, order: ElementOrder, material: &Material, mass: MassTreatment) -> Self {
         ModelKey {
             lobes: mesh.shape.design.lobes(),
             amplitude_bits: mesh.shape.design.amplitude_r().to_bits(),
@@ -60,8 +62,27 @@ impl ModelKey {
             poisson_bits: material.poisson.to_bits(),
             density_bits: material.density_kg_m3.to_bits(),
             plane: material.plane,
+            mass,
         }
     }
+}
+
+/// How the mass matrix is built.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MassTreatment {
+    /// The consistent mass `rho int N^T N`.
+    Consistent,
+    /// Mass redistribution (Khenous, Laborde and Renard 2008): the
+    /// outer-boundary nodes, the only ones contact touches, carry no mass;
+    /// each element's boundary shape functions are folded into its other
+    /// nodes (`N_i + sum_b N_b / n_interior`) before the consistent mass is
+    /// integrated, which keeps the total mass and the partition of unity.
+    /// Without it, average acceleration leaves every stiff penalty contact
+    /// between masses ringing at the Nyquist frequency (velocities and
+    /// contact forces alternating from step to step), since it damps nothing
+    /// at `omega dt >> 1` and Rayleigh damping does not act on contact springs.
+    MasslessOuterBoundary,
 }
 
 /// Rayleigh damping `C = alpha M + beta K`.
@@ -209,6 +230,46 @@ pub struct StepFactor {
     pub cholesky: Cholesky,
 }
 
+/// Folds the element mass of the nodes flagged in `on_outer` into the
+/// element's other nodes: `M~ = T M T^T` with `T_ii = 1`, `T_ib = 1 / n_interior`.
+/// An element with no other node keeps its mass.
+fn redistribute_mass(me: &mut [f64], nodes: &[usize], on_outer: &[bool], k: usize) {
+    let nd = 2 * k;
+    let boundary: Vec<usize> = (0..k).filter(|&a| on_outer[nodes[a]]).collect();
+    let interior: Vec<usize> = (0..k).filter(|&a| !on_outer[nodes[a]]).collect();
+    if boundary.is_empty() || interior.is_empty() {
+        return;
+    }
+    let share = 1.0 / interior.len() as f64;
+    // Scalar mass per node pair (the same for x and y).
+    let m = |a: usize, b: usize, me: &[f64]| me[(2 * a) * nd + 2 * b];
+    let mut t = [[0.0; 6]; 6]; // T[i][a]
+    for &i in &interior {
+        t[i][i] = 1.0;
+        for &b in &boundary {
+            t[i][b] = share;
+        }
+    }
+    let mut out = [[0.0; 6]; 6];
+    for &i in &interior {
+        for &j in &interior {
+            let mut s = 0.0;
+            for a in 0..k {
+                for b in 0..k {
+                    s += t[i][a] * m(a, b, me) * t[j][b];
+                }
+            }
+            out[i][j] = s;
+        }
+    }
+    for a in 0..k {
+        for b in 0..k {
+            me[(2 * a) * nd + 2 * b] = out[a][b];
+            me[(2 * a + 1) * nd + 2 * b + 1] = out[a][b];
+        }
+    }
+}
+
 /// Which boundary of a grain.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Boundary {
@@ -236,10 +297,27 @@ pub struct GrainModel {
 }
 
 impl GrainModel {
-    /// Assembles the model of `mesh` with elements of `order` and `material`.
+    /// Assembles the model of `mesh` with elements of `order` and `material`,
+    /// consistent mass.
     pub fn new(mesh: &GrainMesh, order: ElementOrder, material: &Material) -> Result<Self> {
+        Self::with_mass(mesh, order, material, MassTreatment::Consistent)
+    }
+
+    /// Assembles the model with the mass treatment `mass`.
+    pub fn with_mass(
+        mesh: &GrainMesh,
+        order: ElementOrder,
+        material: &Material,
+        treatment: MassTreatment,
+    ) -> Result<Self> {
         material.validate()?;
         let space = FeSpace::new(mesh, order);
+        let mut on_outer = vec![false; space.n_nodes()];
+        if treatment == MassTreatment::MasslessOuterBoundary {
+            for &i in &space.outer_loop {
+                on_outer[i] = true;
+            }
+        }
         let n = space.n_dofs();
         let k = order.nodes_per_element();
         let nd = 2 * k;
@@ -257,6 +335,9 @@ impl GrainModel {
             element::element_matrices(order, &x[..k], material, &mut ke, &mut me)
                 .map_err(|err| Error::Numerical(format!("element {e}: {err}")))?;
             area += element::element_area(order, &x[..k])?;
+            if treatment == MassTreatment::MasslessOuterBoundary {
+                redistribute_mass(&mut me, nodes, &on_outer, k);
+            }
             for a in 0..nd {
                 let row = 2 * nodes[a / 2] + a % 2;
                 for b in 0..nd {
@@ -273,7 +354,7 @@ impl GrainModel {
         debug_assert_eq!(stiffness_lower.symbolic().row_idx(), mass_lower.symbolic().row_idx());
         let symbolic = sparse::analyse(&stiffness_lower)?;
         Ok(GrainModel {
-            key: ModelKey::new(mesh, order, material),
+            key: ModelKey::new(mesh, order, material, treatment),
             space,
             material: *material,
             stiffness,
