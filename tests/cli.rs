@@ -112,3 +112,46 @@ fn help_explains_units() {
         "{out}"
     );
 }
+
+#[test]
+fn simulate_writes_the_documented_json_and_csv() {
+    let dir = std::env::temp_dir().join(format!("metagrain-sim-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = dir.join("out.json");
+    let csv = dir.join("out.csv");
+    let (code, out, err) = metagrain(&[
+        "simulate",
+        "--grains",
+        "1",
+        "--json",
+        json.to_str().unwrap(),
+        "--csv",
+        csv.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("MPa"), "{out}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for key in [
+        "G_pa",
+        "fit_r2",
+        "anisotropy",
+        "compression_strain",
+        "max_strain",
+        "steps",
+        "newton_iterations",
+        "wall_s",
+        "valid",
+        "flags",
+        "params",
+    ] {
+        assert!(v.get(key).is_some(), "missing {key}");
+    }
+    assert!(v["G_pa"].as_f64().unwrap() > 0.0);
+    let rows = std::fs::read_to_string(&csv).unwrap();
+    assert!(rows.starts_with("stage,t,gamma,fx_n_per_m"));
+    assert_eq!(rows.lines().count() - 1, v["steps"].as_u64().unwrap() as usize);
+    std::fs::remove_dir_all(&dir).unwrap();
+    let (code, _, err) = metagrain(&["simulate", "--grains", "1", "--friction", "-1"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("invalid friction mu = -1"), "{err}");
+}

@@ -30,9 +30,11 @@ pub enum FrictionState {
     Stick,
     /// Sliding at `mu lambda` with this sign.
     Slip(f64),
-    /// Flipped between stick and slip too often within one step: sticks with
-    /// its force clamped to the cone (on the cone, stick and slip agree).
-    Locked,
+    /// Flipped between stick and slip too often within one step: it sits on
+    /// the cone's edge, where stick and slip agree; its force is held at
+    /// `mu lambda` in its trial's direction, with the sliding tangent, for the
+    /// rest of the step (a smooth law, unlike a clamp at the kink).
+    Locked(f64),
 }
 
 /// Return mapping: trial `tau_n + eps_t ds`; stick if `|trial| <= mu lambda`,
@@ -65,9 +67,9 @@ pub fn frozen(state: FrictionState, trial: f64, mu: f64, lambda: f64) -> Frictio
             tau: limit * sign,
             stick: false,
         },
-        FrictionState::Locked => FrictionOutcome {
-            tau: trial.clamp(-limit, limit),
-            stick: true,
+        FrictionState::Locked(sign) => FrictionOutcome {
+            tau: limit * sign,
+            stick: false,
         },
     }
 }
@@ -85,7 +87,7 @@ pub fn consistent(state: FrictionState, trial: f64, mu: f64, lambda: f64, precis
         FrictionState::Stick => (trial.abs() > limit + slack).then_some(FrictionState::Slip(trial.signum())),
         // The slide stopped or reversed: it passes through the cone first.
         FrictionState::Slip(sign) => (sign * trial < limit - slack).then_some(FrictionState::Stick),
-        FrictionState::Locked => None,
+        FrictionState::Locked(_) => None,
     }
 }
 
@@ -120,8 +122,8 @@ mod tests {
         assert_eq!(frozen(Slip(-1.0), 3.0, 0.5, 10.0).tau, -5.0);
         assert_eq!(frozen(Stick, 3.0, 0.5, 10.0).tau, 3.0);
         assert_eq!(
-            frozen(Locked, 7.0, 0.5, 10.0),
-            FrictionOutcome { tau: 5.0, stick: true }
+            frozen(Locked(1.0), -7.0, 0.5, 10.0),
+            FrictionOutcome { tau: 5.0, stick: false }
         );
         assert_eq!(consistent(Stick, 4.0, 0.5, 10.0, 0.0), None);
         assert_eq!(consistent(Stick, -6.0, 0.5, 10.0, 0.0), Some(Slip(-1.0)));

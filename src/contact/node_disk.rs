@@ -3,6 +3,7 @@
 use super::{BodyNode, Contact, ContactId};
 use crate::geometry::Point;
 
+#[allow(clippy::too_many_arguments)]
 /// The contact of grain node `xs` with the disk of centre `c` and radius
 /// `r`, if its gap is below `max_gap`. `disk` is the platen's node
 /// ([`BodyNode::TopPlaten`] or [`BodyNode::Fixed`]).

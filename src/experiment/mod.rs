@@ -117,6 +117,13 @@ pub fn run_with(params: &SimulationParams, design: DesignData, progress: &mut dy
         }
     }
     let compression_strain = -scene.platen.y / h0;
+    if !solver
+        .contacts
+        .iter()
+        .any(|c| matches!(c.contact.id.master, crate::contact::Master::TopDisk(_)))
+    {
+        flags.push(Flag::LostContact);
+    }
     let fx_before_shear = records.last().map(|r| r.fx).unwrap_or(0.0);
     // Shear at constant volume.
     let h_shear = h0 + scene.platen.y;

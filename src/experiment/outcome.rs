@@ -39,6 +39,8 @@ pub enum Flag {
     RegularisationMoment,
     /// Fewer than two points to fit.
     NoFit,
+    /// The top platen touched no grain at the end of the compression.
+    LostContact,
 }
 
 impl Flag {
@@ -53,6 +55,7 @@ impl Flag {
             Flag::NotEquilibrated => "the compression did not reach equilibrium within the hold time",
             Flag::RegularisationMoment => "the quasi-static regularisation moment is not small against F_x R",
             Flag::NoFit => "too few points for the fit",
+            Flag::LostContact => "the top platen touched no grain at the end of the compression",
         }
     }
 }
@@ -167,7 +170,7 @@ pub(super) fn finish(
             (f64::NAN, f64::NAN, 0)
         }
     };
-    if fit.is_some_and(|f| !(f.r2 >= MIN_FIT_R2)) {
+    if fit.is_some_and(|f| f.r2.is_nan() || f.r2 < MIN_FIT_R2) {
         flags.push(Flag::PoorFit);
     }
     // Anisotropy: one total force per touching pair of bodies.

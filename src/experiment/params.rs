@@ -230,7 +230,7 @@ impl SimulationParams {
                         "1 to 100000",
                     ));
                 }
-                if shear_increments < 2 || shear_increments > 100_000 {
+                if !(2..=100_000).contains(&shear_increments) {
                     return Err(Error::invalid("shear increments", shear_increments, "2 to 100000"));
                 }
                 positive(
@@ -238,6 +238,14 @@ impl SimulationParams {
                     regularisation_per_s2,
                     "a finite value > 0 in 1/s^2",
                 )?;
+                // Refused until it works: from the undeformed state the
+                // force-driven platen and the contact-held grains fly apart in
+                // the first increment instead of finding their contacts.
+                return Err(Error::invalid(
+                    "mode",
+                    "quasi-static",
+                    "dynamic (the quasi-static compression does not yet find its contacts from the undeformed state)",
+                ));
             }
         }
         if !(self.newton.tolerance_rel.is_finite()

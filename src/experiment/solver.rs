@@ -18,7 +18,9 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use nalgebra::{DMatrix, DVector};
+use faer::prelude::Solve;
+use faer::sparse::{SparseColMat, Triplet};
+use faer::{MatMut, Side};
 
 use crate::contact::{
     candidate_pairs, consistent, frozen, node_boundary, node_disk, node_wall, return_map, BodyBox, BodyNode, Contact,
@@ -225,12 +227,14 @@ impl StepSolver {
         }
         broad_phase(&mut frame);
 
-        // Newton on z, starting from the last step's contact forces.
-        let mut z = b.clone();
+        // Newton on z, from the increment under the last step's contact
+        // forces held; on a first step, from no increment (a free-flight
+        // predictor would carry a force-driven platen through the grains).
+        let mut z = vec![0.0; nz];
         if self.last_f.len() == nz {
             let sf = apply_s(&frame, s_platen, &self.last_f);
-            for (zi, s) in z.iter_mut().zip(&sf) {
-                *zi -= s;
+            for ((zi, bi), s) in z.iter_mut().zip(&b).zip(&sf) {
+                *zi = bi - s;
             }
         }
         let tol = params.newton.tolerance_rel * h;
@@ -243,6 +247,7 @@ impl StepSolver {
         let mut evaluation;
         let mut states: BTreeMap<ContactId, FrictionState> = BTreeMap::new();
         let mut flips: BTreeMap<ContactId, usize> = BTreeMap::new();
+        let mut normal: BTreeMap<ContactId, bool> = BTreeMap::new();
         let mut friction_rounds = 0;
         // What the Newton tolerance resolves of a trial tangential force.
         let precision = |c: &ContactForce| {
@@ -255,7 +260,9 @@ impl StepSolver {
         loop {
             let mut seen: Vec<BTreeSet<(ContactId, bool)>> = Vec::new();
             let mut last_set: Option<BTreeSet<(ContactId, bool)>> = None;
-            evaluation = self.evaluate(&frame, &z, &states);
+            evaluation = self.evaluate(&frame, &z, &states, &normal);
+            let mut toggles: BTreeMap<ContactId, usize> = BTreeMap::new();
+            let mut closed: BTreeSet<ContactId> = evaluation.forces.iter().map(|c| c.contact.id).collect();
             let mut r = residual(&frame, s_platen, &z, &b, &evaluation.f);
             let mut rnorm = inf_norm(&r);
             let mut converged_once = false;
@@ -278,7 +285,7 @@ impl StepSolver {
                         &evaluation,
                     ));
                 }
-                if it >= 10 && seen.contains(&set) && last_set.as_ref() != Some(&set) {
+                if it >= 20 && seen.contains(&set) && last_set.as_ref() != Some(&set) {
                     return Err(self.diagnostic(
                         label,
                         "active set is cycling",
@@ -304,7 +311,7 @@ impl StepSolver {
                 let mut alpha = 1.0;
                 loop {
                     let trial: Vec<f64> = z.iter().zip(&delta).map(|(a, d)| a + alpha * d).collect();
-                    let ev = self.evaluate(&frame, &trial, &states);
+                    let ev = self.evaluate(&frame, &trial, &states, &normal);
                     let rt = residual(&frame, s_platen, &trial, &b, &ev.f);
                     let rtn = inf_norm(&rt);
                     if rtn <= (1.0 - 1e-4 * alpha) * rnorm || alpha < 1.0 / 16.0 || rtn <= tol {
@@ -318,17 +325,67 @@ impl StepSolver {
                 }
                 report.newton_iterations += 1;
                 converged_once = alpha * dnorm <= tol;
+                // Contacts that keep opening and closing are frozen closed.
+                let now: BTreeSet<ContactId> = evaluation.forces.iter().map(|c| c.contact.id).collect();
+                for id in now.symmetric_difference(&closed) {
+                    let t = toggles.entry(*id).or_insert(0);
+                    *t += 1;
+                    if *t >= NORMAL_TOGGLES && !normal.contains_key(id) {
+                        normal.insert(*id, true);
+                    }
+                }
+                closed = now;
+            }
+            // Frozen normal states: release a frozen-closed contact in
+            // tension, close a frozen-open one that penetrates.
+            let mut normal_changed = false;
+            let slack = 10.0 * frame_eps(params) * params.newton.tolerance_rel * h * h;
+            for c in &evaluation.forces {
+                if normal.get(&c.contact.id) == Some(&true) && c.lambda < -slack * c.contact.tributary_m / h {
+                    normal.insert(c.contact.id, false);
+                    normal_changed = true;
+                }
+            }
+            for &(id, gap) in &evaluation.inactive {
+                if gap < -params.newton.tolerance_rel * h * 10.0 {
+                    normal.insert(id, true);
+                    normal_changed = true;
+                }
+            }
+            if normal_changed {
+                friction_rounds += 1;
+                if friction_rounds > 30 {
+                    return Err(self.diagnostic(
+                        label,
+                        "contact states did not settle in 30 rounds",
+                        &history,
+                        report.active_set_changes,
+                        &evaluation,
+                    ));
+                }
+                continue;
             }
             // Friction: repeat with corrected states until every contact obeys Coulomb.
             if params.contact.friction > 0.0 {
                 let mut changed = false;
                 for c in &evaluation.forces {
                     let st = states.get(&c.contact.id).copied().unwrap_or(FrictionState::Stick);
+                    if matches!(st, FrictionState::Locked(_)) {
+                        continue;
+                    }
                     if let Some(fix) = consistent(st, c.trial, params.contact.friction, c.lambda, precision(c)) {
-                        // A contact that keeps flipping is locked on the cone.
+                        // A contact that keeps flipping sits on the cone's
+                        // edge: it is locked there for the rest of the step.
                         let n = flips.entry(c.contact.id).or_insert(0);
                         *n += 1;
-                        states.insert(c.contact.id, if *n >= 4 { FrictionState::Locked } else { fix });
+                        states.insert(
+                            c.contact.id,
+                            if *n >= 4 {
+                                FrictionState::Locked(c.trial.signum())
+                            } else {
+                                fix
+                            },
+                        );
                         changed = true;
                     }
                 }
@@ -398,16 +455,31 @@ impl StepSolver {
     }
 
     /// Contacts, forces and the tangent columns at boundary increments `z`.
-    fn evaluate(&self, fr: &Frame, z: &[f64], states: &BTreeMap<ContactId, FrictionState>) -> Evaluation {
+    fn evaluate(
+        &self,
+        fr: &Frame,
+        z: &[f64],
+        states: &BTreeMap<ContactId, FrictionState>,
+        normal: &BTreeMap<ContactId, bool>,
+    ) -> Evaluation {
         let contacts = detect(fr, z);
         let mu = fr.params.contact.friction;
         let mut f = vec![0.0; z.len()];
         let mut forces = Vec::with_capacity(contacts.len());
         let mut cols = Vec::with_capacity(contacts.len() * if mu > 0.0 { 2 } else { 1 });
+        let mut inactive = Vec::new();
         for c in contacts {
             let eps = fr.eps_n * c.tributary_m;
-            let lambda = (self.multipliers.get(&c.id).copied().unwrap_or(0.0) - eps * c.gap).max(0.0);
-            if lambda <= 0.0 {
+            let linear = self.multipliers.get(&c.id).copied().unwrap_or(0.0) - eps * c.gap;
+            let lambda = match normal.get(&c.id) {
+                Some(true) => linear,
+                Some(false) => {
+                    inactive.push((c.id, c.gap));
+                    continue;
+                }
+                None => linear.max(0.0),
+            };
+            if lambda == 0.0 {
                 continue;
             }
             let mut trial = 0.0;
@@ -501,7 +573,12 @@ impl StepSolver {
                 trial,
             });
         }
-        Evaluation { f, forces, cols }
+        Evaluation {
+            f,
+            forces,
+            cols,
+            inactive,
+        }
     }
 
     fn correct(
@@ -582,7 +659,18 @@ struct Evaluation {
     f: Vec<f64>,
     forces: Vec<ContactForce>,
     cols: Vec<Col>,
+    /// Contacts frozen open, with their gaps.
+    inactive: Vec<(ContactId, f64)>,
 }
+
+/// Contacts are detected up to this gap over the element size, so that one
+/// frozen closed can still be followed when it opens slightly.
+const DETECT_GAP_REL: f64 = 0.05;
+
+/// Changes of a contact's open/closed state within one Newton solve after
+/// which it is frozen closed (a penalty law with a kink at `g = 0` can
+/// otherwise make Newton alternate between its two sides).
+const NORMAL_TOGGLES: usize = 3;
 
 /// The normal penalty pressure per unit penetration, `factor E / h` (Pa/m).
 fn frame_eps(params: &SimulationParams) -> f64 {
@@ -653,9 +741,11 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
             last = bl;
         }
     }
-    let mut cmat = DMatrix::<f64>::zeros(m, m);
+    // C is sparse: two columns couple only through a grain (or the platen)
+    // they both touch, so it is assembled as triplets and factorised sparse.
+    let mut trip: Vec<Triplet<usize, usize, f64>> = Vec::with_capacity(m * 16);
     for (q, c) in cols.iter().enumerate() {
-        cmat[(q, q)] += 1.0 / c.weight;
+        trip.push(Triplet::new(q, q, 1.0 / c.weight));
     }
     for (bl, list) in by_block.iter().enumerate() {
         if list.is_empty() {
@@ -667,7 +757,7 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
             let vval = |c: &Col| (0..c.len).filter(|&e| c.idx[e] == zp).map(|e| c.vval[e]).sum::<f64>();
             for &p in list {
                 for &q in list {
-                    cmat[(p, q)] += vval(&cols[p]) * s_platen * val(&cols[q]);
+                    trip.push(Triplet::new(p, q, vval(&cols[p]) * s_platen * val(&cols[q])));
                 }
             }
             continue;
@@ -690,25 +780,29 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
                         }
                     }
                 }
-                cmat[(p, q)] += acc;
+                trip.push(Triplet::new(p, q, acc));
             }
         }
     }
-    let v = DVector::from_iterator(
-        m,
-        cols.iter()
-            .map(|c| (0..c.len).map(|e| c.vval[e] * r[c.idx[e]]).sum::<f64>()),
-    );
+    let cmat = SparseColMat::<usize, f64>::try_new_from_triplets(m, m, &trip)
+        .map_err(|e| Error::Numerical(format!("contact matrix assembly: {e:?}")))?;
+    let mut w: Vec<f64> = cols
+        .iter()
+        .map(|c| (0..c.len).map(|e| c.vval[e] * r[c.idx[e]]).sum::<f64>())
+        .collect();
     let symmetric = cols.iter().all(|c| c.val[..c.len] == c.vval[..c.len]);
-    let w = if symmetric {
-        cmat.cholesky()
-            .ok_or_else(|| Error::Numerical("contact matrix C is not positive definite".into()))?
-            .solve(&v)
-    } else {
-        cmat.lu()
-            .solve(&v)
-            .ok_or_else(|| Error::Numerical("contact matrix C is singular".into()))?
-    };
+    {
+        let rhs = MatMut::from_column_major_slice_mut(&mut w, m, 1);
+        if symmetric {
+            cmat.sp_cholesky(Side::Lower)
+                .map_err(|e| Error::Numerical(format!("contact matrix C is not positive definite ({e:?})")))?
+                .solve_in_place(rhs);
+        } else {
+            cmat.sp_lu()
+                .map_err(|e| Error::Numerical(format!("contact matrix C is singular ({e:?})")))?
+                .solve_in_place(rhs);
+        }
+    }
     let mut g = vec![0.0; r.len()];
     for (q, c) in cols.iter().enumerate() {
         for e in 0..c.len {
@@ -789,6 +883,7 @@ fn detect(fr: &Frame, z: &[f64]) -> Vec<Contact> {
         .collect();
     let dy = if fr.platen_free { z[fr.zp()] } else { 0.0 };
     let r = fr.params.radius_m;
+    let max_gap = DETECT_GAP_REL * fr.params.mesh.size_m;
     for &(a, bgr) in &fr.pairs {
         for (slave, master) in [(a, bgr), (bgr, a)] {
             let gm = &scene.grains[master];
@@ -820,7 +915,7 @@ fn detect(fr: &Frame, z: &[f64]) -> Vec<Contact> {
                     grain: slave as u32,
                     pos: k as u32,
                 };
-                if let Some(ct) = node_boundary(id, sn, xs, master as u32, mpts, guess, 0.0, d.tributary_m[k]) {
+                if let Some(ct) = node_boundary(id, sn, xs, master as u32, mpts, guess, max_gap, d.tributary_m[k]) {
                     out.push(ct);
                 }
             }
@@ -853,7 +948,7 @@ fn detect(fr: &Frame, z: &[f64]) -> Vec<Contact> {
                 grain: g as u32,
                 pos: k as u32,
             };
-            if let Some(ct) = node_disk(id, sn, pos[g * n + k], centre, radius, node, 0.0, d.tributary_m[k]) {
+            if let Some(ct) = node_disk(id, sn, pos[g * n + k], centre, radius, node, max_gap, d.tributary_m[k]) {
                 out.push(ct);
             }
         }
@@ -871,7 +966,7 @@ fn detect(fr: &Frame, z: &[f64]) -> Vec<Contact> {
                 grain: g as u32,
                 pos: k as u32,
             };
-            if let Some(ct) = node_wall(id, sn, pos[g * n + k], x, 0.0, d.tributary_m[k]) {
+            if let Some(ct) = node_wall(id, sn, pos[g * n + k], x, max_gap, d.tributary_m[k]) {
                 out.push(ct);
             }
         }

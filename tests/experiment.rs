@@ -1,0 +1,75 @@
+//! The virtual shear experiment end to end (dynamic mode, protocol
+//! defaults), against the independent small-strain computation quoted in
+//! PROTOCOL.md section 3 and against its own invariants.
+
+use metagrain::experiment::{simulate, Flag, SimulationParams};
+use metagrain::geometry::{Design, DEFAULT_RADIUS_M};
+
+fn run(columns: usize, rows: usize, pressure_pa: f64) -> (SimulationParams, metagrain::experiment::Outcome) {
+    let mut p = SimulationParams::new(Design::DONUT, columns, rows);
+    p.protocol.pressure_pa = pressure_pa;
+    let o = simulate(&p, &mut |_| {}).expect("the run completes");
+    (p, o)
+}
+
+/// Platen drop at the end of compression, in units of R.
+fn drop_r(p: &SimulationParams, o: &metagrain::experiment::Outcome) -> f64 {
+    o.compression_strain * p.layout().unwrap().height_m() / DEFAULT_RADIUS_M
+}
+
+#[test]
+fn one_donut_compresses_as_the_independent_computation_says() {
+    // PROTOCOL.md: one donut, the top platen comes down 0.02 R at 10 kPa and
+    // 0.16 R at 0.1 MPa (the latter beyond small strain).
+    let (p, o) = run(1, 1, 10e3);
+    let d = drop_r(&p, &o);
+    assert!((0.018..0.023).contains(&d), "drop at 10 kPa: {d} R");
+    let (p, o) = run(1, 1, 100e3);
+    let d = drop_r(&p, &o);
+    assert!((0.15..0.17).contains(&d), "drop at 0.1 MPa: {d} R");
+    assert!(o.flags.contains(&Flag::BeyondSmallStrain), "{:?}", o.flags);
+}
+
+#[test]
+fn one_donut_sheared_gives_a_sound_positive_modulus() {
+    let (p, o) = run(1, 1, 10e3);
+    let lx = p.layout().unwrap().width_m();
+    // Before shear the packing is symmetric: F_x about zero against P Lx.
+    assert!(
+        o.fx_before_shear.abs() < 0.02 * p.protocol.pressure_pa * lx,
+        "F_x before shear {}",
+        o.fx_before_shear
+    );
+    assert!(o.g_pa > 0.2e6 && o.g_pa < 0.35e6, "G = {} Pa", o.g_pa);
+    assert!(o.fit_r2 > 0.98, "R^2 {}", o.fit_r2);
+    assert!(o.valid, "flags {:?}", o.flags);
+    assert!(o.max_penetration_rel < 1e-3, "penetration {} h", o.max_penetration_rel);
+    assert!(o.g_pa.is_finite() && o.anisotropy.is_finite() && o.max_strain.is_finite());
+    // The record: every step present, gamma increasing to gamma_max in the shear.
+    let shear: Vec<_> = o.curve.iter().filter(|r| r.stage == "shear").collect();
+    assert!(shear.windows(2).all(|w| w[1].gamma > w[0].gamma));
+    assert!((shear.last().unwrap().gamma - p.protocol.gamma_max).abs() < 1e-12);
+}
+
+#[test]
+fn five_donuts_penetrate_within_tolerance_at_every_step() {
+    let (_, o) = run(2, 3, 10e3);
+    assert!(o.g_pa > 0.0 && o.g_pa.is_finite(), "G = {}", o.g_pa);
+    assert!(
+        o.curve.iter().all(|r| r.max_penetration_rel < 0.02),
+        "worst {}",
+        o.max_penetration_rel
+    );
+    assert!(!o.flags.contains(&Flag::PenetrationExceeded));
+    assert!(o.anisotropy > 0.0 && o.anisotropy <= 1.0, "anisotropy {}", o.anisotropy);
+}
+
+/// About 40 s: `cargo test --release -- --ignored`.
+#[test]
+#[ignore]
+fn five_donuts_compress_as_the_independent_computation_says() {
+    // PROTOCOL.md: five donuts come down 0.90 R at 0.1 MPa.
+    let (p, o) = run(2, 3, 100e3);
+    let d = drop_r(&p, &o);
+    assert!((0.87..0.93).contains(&d), "drop at 0.1 MPa: {d} R");
+}
