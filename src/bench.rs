@@ -98,3 +98,53 @@ pub fn fem(repeats: usize) -> Result<Vec<FemRow>> {
     }
     Ok(rows)
 }
+
+/// One row of the simulation benchmark.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct SimulateRow {
+    /// Number of grains.
+    pub grains: usize,
+    /// Design label.
+    pub design: String,
+    /// DOFs per grain.
+    pub dofs_per_grain: usize,
+    /// Steps of the run.
+    pub steps: usize,
+    /// Mean Newton iterations per step.
+    pub newton_per_step: f64,
+    /// Wall time of the whole run, median (s).
+    pub wall_s: f64,
+    /// Time per step, median run (ms).
+    pub step_ms: f64,
+    /// G of the run (Pa).
+    pub g_pa: f64,
+}
+
+/// `metagrain simulate` at the protocol defaults for each named size in
+/// `grains` (peanuts, uniform theta = 0), `repeats` runs each.
+pub fn simulate(grains: &[usize], repeats: usize) -> Result<Vec<SimulateRow>> {
+    use crate::experiment::{simulate, SimulationParams};
+    use crate::geometry::CellLayout;
+    let mut rows = Vec::new();
+    for &n in grains {
+        let layout = CellLayout::named(n, crate::geometry::DEFAULT_RADIUS_M)?;
+        let p = SimulationParams::new(Design::peanut(), layout.columns, layout.rows);
+        let mut runs = Vec::new();
+        for _ in 0..repeats.max(1) {
+            runs.push(simulate(&p, &mut |_| {})?);
+        }
+        runs.sort_by(|a, b| a.wall_s.total_cmp(&b.wall_s));
+        let o = &runs[runs.len() / 2];
+        rows.push(SimulateRow {
+            grains: n,
+            design: p.design.label(),
+            dofs_per_grain: o.dofs_per_grain,
+            steps: o.steps,
+            newton_per_step: o.newton_iterations as f64 / o.steps.max(1) as f64,
+            wall_s: o.wall_s,
+            step_ms: 1e3 * o.steps_s / o.steps.max(1) as f64,
+            g_pa: o.g_pa,
+        });
+    }
+    Ok(rows)
+}

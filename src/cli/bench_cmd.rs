@@ -16,6 +16,10 @@ pub struct BenchArgs {
     /// Also write the rows as JSON to FILE.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
+    /// Also time `simulate` (peanuts, protocol defaults) on these named
+    /// sizes, comma separated (e.g. 1,5,39; 39 grains take minutes).
+    #[arg(long, value_delimiter = ',', value_name = "SIZES")]
+    simulate: Vec<usize>,
 }
 
 /// `metagrain bench`.
@@ -55,11 +59,33 @@ pub fn bench(a: BenchArgs) -> Result<()> {
             r.solve_s * 1e3
         );
     }
+    let sim = crate::bench::simulate(&a.simulate, a.repeat.min(3))?;
+    if !sim.is_empty() {
+        println!();
+        println!(
+            "simulate, peanuts (N=2, A=0.16), protocol defaults, dynamic; median of {} runs",
+            a.repeat.min(3)
+        );
+        println!(
+            "{:>6} {:>8} {:>7} {:>12} {:>9} {:>10} {:>10}",
+            "grains", "DOFs/gr", "steps", "Newton/step", "wall s", "ms/step", "G MPa"
+        );
+        for r in &sim {
+            println!(
+                "{:>6} {:>8} {:>7} {:>12.2} {:>9.2} {:>10.2} {:>10.5}",
+                r.grains,
+                r.dofs_per_grain,
+                r.steps,
+                r.newton_per_step,
+                r.wall_s,
+                r.step_ms,
+                r.g_pa * 1e-6
+            );
+        }
+    }
     if let Some(p) = a.json {
-        write_atomic(
-            &p,
-            serde_json::to_string_pretty(&rows).expect("rows serialise").as_bytes(),
-        )?;
+        let v = serde_json::json!({ "fem": rows, "simulate": sim });
+        write_atomic(&p, serde_json::to_string_pretty(&v).expect("rows serialise").as_bytes())?;
     }
     Ok(())
 }
