@@ -73,3 +73,35 @@ fn five_donuts_compress_as_the_independent_computation_says() {
     let d = drop_r(&p, &o);
     assert!((0.87..0.93).contains(&d), "drop at 0.1 MPa: {d} R");
 }
+
+#[test]
+fn g_does_not_depend_on_the_penalty_once_it_is_large_enough() {
+    let g = |factor: f64| {
+        let mut p = SimulationParams::new(Design::DONUT, 1, 1);
+        p.contact.penalty_factor = factor;
+        simulate(&p, &mut |_| {}).unwrap().g_pa
+    };
+    let (g1, g10) = (g(1000.0), g(10_000.0));
+    assert!(
+        (g10 / g1 - 1.0).abs() < 5e-3,
+        "G {g1} at the default penalty, {g10} at ten times it"
+    );
+}
+
+#[test]
+fn the_donuts_g_does_not_depend_on_its_orientation() {
+    // The donut is isotropic: G may vary with the mesh's rotation only by the
+    // discretisation (1.8 % at the default mesh; 0.4 % at outer resolution 8).
+    let gs: Vec<f64> = [0.0, 7.0, 15.0, 22.0, 30.0]
+        .iter()
+        .map(|&t| {
+            let mut p = SimulationParams::new(Design::DONUT, 1, 1);
+            p.orientation = metagrain::geometry::OrientationProtocol::Uniform { theta_deg: t };
+            simulate(&p, &mut |_| {}).unwrap().g_pa
+        })
+        .collect();
+    let (lo, hi) = gs
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &g| (a.min(g), b.max(g)));
+    assert!(hi / lo - 1.0 < 0.025, "G over theta: {gs:?}");
+}

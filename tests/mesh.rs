@@ -87,22 +87,28 @@ fn meshed_areas_converge_under_refinement() {
         let errs: Vec<(f64, f64)> = [1.0, 0.5, 0.25]
             .iter()
             .map(|s| {
-                let q = mesh(n, a, 0.5e-3 * s).quality();
-                (q.void_area_rel_error.abs(), q.solid_area_rel_error.abs())
+                let m = mesh(n, a, 0.5e-3 * s);
+                let q = m.quality();
+                let r = DEFAULT_RADIUS_M;
+                let outer = polygon_area(&m.outer_polygon()) / (std::f64::consts::PI * r * r) - 1.0;
+                (q.void_area_rel_error.abs(), outer.abs())
             })
             .collect();
         // Void: the chordal tolerance shrinks with size^2: second order.
         for w in errs.windows(2) {
             assert!(w[0].0 / w[1].0 > 2.8, "N={n} A={a}: void errors {errs:?}");
         }
-        // Solid: dominated by the outer polygon, whose vertex count also
-        // depends on where the refinement split it: decreasing, and at
-        // least first order over the two halvings.
+        // Outer polygon: its vertex count also depends on where the
+        // refinement split it: decreasing, and at least first order over the
+        // two halvings.
         assert!(
             errs[1].1 < errs[0].1 && errs[2].1 < errs[1].1,
-            "N={n} A={a}: solid errors {errs:?}"
+            "N={n} A={a}: outer polygon errors {errs:?}"
         );
-        assert!(errs[0].1 / errs[2].1 > 4.0, "N={n} A={a}: solid errors {errs:?}");
+        assert!(
+            errs[0].1 / errs[2].1 > 4.0,
+            "N={n} A={a}: outer polygon errors {errs:?}"
+        );
     }
 }
 
@@ -157,8 +163,8 @@ fn meshing_is_deterministic() {
     );
 }
 
-const PEANUT_COUNTS: (usize, usize, usize, usize) = (945, 1554, 132, 204);
-const PEANUT_MOMENT: f64 = 2.0277393303561597e-2;
+const PEANUT_COUNTS: (usize, usize, usize, usize) = (1281, 2106, 252, 204);
+const PEANUT_MOMENT: f64 = 3.2092698898996255e-2;
 
 #[test]
 fn invalid_mesh_parameters_are_rejected() {

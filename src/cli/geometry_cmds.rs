@@ -25,6 +25,10 @@ pub struct DesignArgs {
     /// void is meshed finer (at most half this, and 3 segments per lobe width).
     #[arg(long, default_value_t = 0.5, value_name = "MM")]
     pub size: f64,
+    /// Outer-boundary segments per mesh size: the outer circle is cut into
+    /// segments of about size / outer-resolution (a multiple of 12 of them).
+    #[arg(long, default_value_t = 4.0)]
+    pub outer_resolution: f64,
 }
 
 impl DesignArgs {
@@ -32,7 +36,10 @@ impl DesignArgs {
     pub fn shape_and_mesh(&self) -> Result<(GrainShape, MeshParams)> {
         let design = Design::new(self.lobes, self.amplitude)?;
         let shape = GrainShape::new(design, self.radius * 1e-3)?;
-        let params = MeshParams::with_size(self.size * 1e-3);
+        let params = MeshParams {
+            outer_resolution: self.outer_resolution,
+            ..MeshParams::with_size(self.size * 1e-3)
+        };
         params.validate(shape.radius_m)?;
         Ok((shape, params))
     }

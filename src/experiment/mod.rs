@@ -176,6 +176,15 @@ pub fn run_with(params: &SimulationParams, design: DesignData, progress: &mut dy
             steps,
         });
     }
+    // The fit uses step-midpoint averages `(F_n + F_n+1) / 2`: average
+    // acceleration (the trapezoidal rule) leaves heavily damped stiff modes
+    // alternating at the Nyquist frequency, which these cancel; they are
+    // second-order accurate like the scheme. Quasi-static increments have no
+    // such mode and are fitted as they are.
+    if matches!(params.mode, Mode::Dynamic { .. }) && gammas.len() > 2 {
+        gammas = gammas.windows(2).map(|w| 0.5 * (w[0] + w[1])).collect();
+        fxs = fxs.windows(2).map(|w| 0.5 * (w[0] + w[1])).collect();
+    }
     outcome::finish(
         params,
         &scene,

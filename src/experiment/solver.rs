@@ -471,19 +471,30 @@ impl StepSolver {
         for c in contacts {
             let eps = fr.eps_n * c.tributary_m;
             let linear = self.multipliers.get(&c.id).copied().unwrap_or(0.0) - eps * c.gap;
-            let lambda = match normal.get(&c.id) {
-                Some(true) => linear,
+            // The penalty law, C1-smoothed over a force band of
+            // `eps NORMAL_SMOOTHING_REL h` around its kink, and its slope.
+            let band = eps * NORMAL_SMOOTHING_REL * fr.params.mesh.size_m;
+            let (lambda, slope) = match normal.get(&c.id) {
+                Some(true) => (linear, eps),
                 Some(false) => {
                     inactive.push((c.id, c.gap));
                     continue;
                 }
-                None => linear.max(0.0),
+                None if linear >= band => (linear, eps),
+                None if linear <= -band => (0.0, 0.0),
+                None => (
+                    (linear + band).powi(2) / (4.0 * band),
+                    eps * (linear + band) / (2.0 * band),
+                ),
             };
-            if lambda == 0.0 {
+            if lambda == 0.0 || slope <= 1e-12 * eps {
                 continue;
             }
             let mut trial = 0.0;
-            let (tau, stick) = if mu > 0.0 {
+            // A contact frozen closed hovers at zero gap, where the cone
+            // `mu lambda` is nil: it carries no friction.
+            let hovering = normal.get(&c.id) == Some(&true);
+            let (tau, stick) = if mu > 0.0 && lambda > 0.0 && !hovering {
                 let mut ds = 0.0;
                 for k in 0..c.n_nodes {
                     let (x, x0) = match c.nodes[k] {
@@ -516,7 +527,7 @@ impl StepSolver {
                 val: [0.0; 7],
                 vval: [0.0; 7],
                 len: 0,
-                weight: eps,
+                weight: slope,
             };
             let mut tcol = Col {
                 weight: fr.params.contact.tangential_ratio * eps,
@@ -550,13 +561,13 @@ impl StepSolver {
                     _ => {}
                 }
             }
-            if mu > 0.0 {
+            if mu > 0.0 && lambda > 0.0 && !hovering {
                 if stick {
                     // d(tau T)/dx = eps T T^T.
                     cols.push(tcol);
                 } else {
                     // Sliding: tau = mu lambda sgn, so d(tau T)/dx = -mu sgn eps T N^T.
-                    let mut slip = Col { weight: eps, ..tcol };
+                    let mut slip = Col { weight: slope, ..tcol };
                     let sg = -mu * tau.signum();
                     for e in 0..slip.len {
                         slip.vval[e] = sg * ncol.val[e];
@@ -662,6 +673,12 @@ struct Evaluation {
     /// Contacts frozen open, with their gaps.
     inactive: Vec<(ContactId, f64)>,
 }
+
+/// Half-width, over the element size, of the gap band in which the penalty
+/// law's kink at `g = 0` is smoothed (C1, quadratic): Newton then converges
+/// quadratically on a contact that hovers at zero gap. The force at `g = 0`
+/// is `eps l (this h) / 4`, about 3e-3 N/m at the defaults.
+const NORMAL_SMOOTHING_REL: f64 = 1e-8;
 
 /// Contacts are detected up to this gap over the element size, so that one
 /// frozen closed can still be followed when it opens slightly.

@@ -35,9 +35,10 @@ pub struct MeshParams {
     /// Angle limit handed to the Delaunay refinement (degrees). Default 28.
     pub refine_angle_deg: f64,
     /// Outer-boundary segments per `size_m`: the outer circle is cut into
-    /// segments of about `size_m / outer_resolution`. Default 2, so that the
-    /// faceting (sagitta 1.6 um at the default size) stays small against the
-    /// compression's approach of the contacts (about 100 um at 10 kPa).
+    /// segments of about `size_m / outer_resolution`. Default 4 (segments of
+    /// 0.125 mm, sagitta 0.4 um): contact is resolved node by node on this
+    /// boundary, and one donut's G varies with its orientation by 7.5 % at
+    /// 2, 1.8 % at 4 and 0.4 % at 8 (see README).
     pub outer_resolution: f64,
 }
 
@@ -47,7 +48,7 @@ impl Default for MeshParams {
             size_m: DEFAULT_SIZE_M,
             lobe_resolution: 3.0,
             refine_angle_deg: 28.0,
-            outer_resolution: 2.0,
+            outer_resolution: 4.0,
         }
     }
 }
