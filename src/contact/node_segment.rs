@@ -6,8 +6,8 @@ use crate::geometry::Point;
 /// Gap of the point `xs` against the segment `x1 -> x2` of a boundary that
 /// runs counter-clockwise around its solid (outward normal to the right of
 /// the segment). Returns `(gap, normal, xi)` when the projection falls on
-/// the segment (`0 <= xi <= 1`).
-pub fn node_segment(xs: Point, x1: Point, x2: Point) -> Option<(f64, Point, f64)> {
+/// the segment extended by `slack` at each end (`-slack <= xi <= 1 + slack`).
+pub fn node_segment(xs: Point, x1: Point, x2: Point, slack: f64) -> Option<(f64, Point, f64)> {
     let a = [x2[0] - x1[0], x2[1] - x1[1]];
     let l2 = a[0] * a[0] + a[1] * a[1];
     if l2 <= 0.0 {
@@ -15,7 +15,7 @@ pub fn node_segment(xs: Point, x1: Point, x2: Point) -> Option<(f64, Point, f64)
     }
     let d = [xs[0] - x1[0], xs[1] - x1[1]];
     let xi = (d[0] * a[0] + d[1] * a[1]) / l2;
-    if !(0.0..=1.0).contains(&xi) {
+    if !(-slack..=1.0 + slack).contains(&xi) {
         return None;
     }
     let l = l2.sqrt();
@@ -23,9 +23,18 @@ pub fn node_segment(xs: Point, x1: Point, x2: Point) -> Option<(f64, Point, f64)
     Some((d[0] * n[0] + d[1] * n[1], n, xi))
 }
 
+/// How far (in segment lengths) a slave node may slide past the end of the
+/// master segment it was paired with earlier in the same step before the
+/// pairing is searched again.
+pub const SEGMENT_SLACK: f64 = 0.25;
+
 /// The closest segment of the master boundary `points` (counter-clockwise,
-/// closed) to `xs`, starting the search at segment `guess` and walking to the
-/// nearest one. Returns the contact if the gap is below `max_gap`.
+/// closed) to `xs`, among the five around segment `guess`; or, if `kept` is
+/// given and `xs` still projects within `SEGMENT_SLACK` of it, that segment.
+/// Keeping a pairing within a Newton solve keeps the gap smooth: where a
+/// slave node sits on a master vertex, the closest segment would otherwise
+/// flip between the vertex's two segments from one iterate to the next.
+/// Returns the contact if the gap is below `max_gap`.
 #[allow(clippy::too_many_arguments)]
 pub fn node_boundary(
     id: ContactId,
@@ -34,13 +43,16 @@ pub fn node_boundary(
     master_grain: u32,
     points: &[Point],
     guess: usize,
+    kept: Option<usize>,
     max_gap: f64,
     tributary_m: f64,
 ) -> Option<Contact> {
     let m = points.len();
-    let eval = |k: usize| node_segment(xs, points[k % m], points[(k + 1) % m]).map(|(g, n, xi)| (k % m, g, n, xi));
-    // Search a window around the guess, then keep walking while it improves.
-    let mut best: Option<(usize, f64, Point, f64)> = None;
+    let eval_with = |k: usize, slack: f64| {
+        node_segment(xs, points[k % m], points[(k + 1) % m], slack).map(|(g, n, xi)| (k % m, g, n, xi))
+    };
+    let eval = |k: usize| eval_with(k, 0.0);
+    let mut best: Option<(usize, f64, Point, f64)> = kept.and_then(|k| eval_with(k, SEGMENT_SLACK));
     let consider = |best: &mut Option<(usize, f64, Point, f64)>, k: usize| {
         if let Some(c) = eval(k) {
             if best.is_none_or(|b| c.1.abs() < b.1.abs()) {
@@ -48,8 +60,10 @@ pub fn node_boundary(
             }
         }
     };
-    for off in 0..5 {
-        consider(&mut best, (guess + m + off).wrapping_sub(2) % m);
+    if best.is_none() {
+        for off in 0..5 {
+            consider(&mut best, (guess + m + off).wrapping_sub(2) % m);
+        }
     }
     let (k, g, n, xi) = best?;
     if g >= max_gap {

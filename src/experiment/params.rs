@@ -92,7 +92,7 @@ pub struct NewtonParams {
     /// and the last increment are below `tolerance_rel * h` (m), `h` the
     /// element size. Default 1e-9.
     pub tolerance_rel: f64,
-    /// Iterations before a step fails. Default 30.
+    /// Iterations before a step fails. Default 50.
     pub max_iterations: usize,
 }
 
@@ -100,7 +100,7 @@ impl Default for NewtonParams {
     fn default() -> Self {
         NewtonParams {
             tolerance_rel: 1e-9,
-            max_iterations: 30,
+            max_iterations: 50,
         }
     }
 }

@@ -248,6 +248,8 @@ impl StepSolver {
         let mut states: BTreeMap<ContactId, FrictionState> = BTreeMap::new();
         let mut flips: BTreeMap<ContactId, usize> = BTreeMap::new();
         let mut normal: BTreeMap<ContactId, bool> = BTreeMap::new();
+        // The master segment of every grain-grain contact, kept within the step.
+        let mut segments: BTreeMap<ContactId, usize> = BTreeMap::new();
         let mut friction_rounds = 0;
         // What the Newton tolerance resolves of a trial tangential force.
         let precision = |c: &ContactForce| {
@@ -258,9 +260,9 @@ impl StepSolver {
                 * h
         };
         loop {
-            let mut seen: Vec<BTreeSet<(ContactId, bool)>> = Vec::new();
+            let mut seen: Vec<(BTreeSet<(ContactId, bool)>, f64)> = Vec::new();
             let mut last_set: Option<BTreeSet<(ContactId, bool)>> = None;
-            evaluation = self.evaluate(&frame, &z, &states, &normal);
+            evaluation = self.evaluate(&frame, &z, &states, &normal, &segments);
             let mut toggles: BTreeMap<ContactId, usize> = BTreeMap::new();
             let mut closed: BTreeSet<ContactId> = evaluation.forces.iter().map(|c| c.contact.id).collect();
             let mut r = residual(&frame, s_platen, &z, &b, &evaluation.f);
@@ -285,7 +287,10 @@ impl StepSolver {
                         &evaluation,
                     ));
                 }
-                if it >= 20 && seen.contains(&set) && last_set.as_ref() != Some(&set) {
+                // Cycling: an earlier active set comes back without the
+                // residual having halved since.
+                if it >= 10 && last_set.as_ref() != Some(&set) && seen.iter().any(|(s, r)| *s == set && rnorm > 0.5 * r)
+                {
                     return Err(self.diagnostic(
                         label,
                         "active set is cycling",
@@ -294,8 +299,14 @@ impl StepSolver {
                         &evaluation,
                     ));
                 }
-                seen.push(set.clone());
+                seen.push((set.clone(), rnorm));
                 last_set = Some(set);
+                // Keep the master segment of every grain-grain contact met so far.
+                for c in &evaluation.forces {
+                    if let (Master::Grain(_), BodyNode::Grain { pos, .. }) = (c.contact.id.master, c.contact.nodes[1]) {
+                        segments.entry(c.contact.id).or_insert(pos as usize);
+                    }
+                }
                 // Freeze the stick/slip state of every contact met so far.
                 for c in &evaluation.forces {
                     states.entry(c.contact.id).or_insert(if c.stick {
@@ -311,7 +322,7 @@ impl StepSolver {
                 let mut alpha = 1.0;
                 loop {
                     let trial: Vec<f64> = z.iter().zip(&delta).map(|(a, d)| a + alpha * d).collect();
-                    let ev = self.evaluate(&frame, &trial, &states, &normal);
+                    let ev = self.evaluate(&frame, &trial, &states, &normal, &segments);
                     let rt = residual(&frame, s_platen, &trial, &b, &ev.f);
                     let rtn = inf_norm(&rt);
                     if rtn <= (1.0 - 1e-4 * alpha) * rnorm || alpha < 1.0 / 16.0 || rtn <= tol {
@@ -461,8 +472,9 @@ impl StepSolver {
         z: &[f64],
         states: &BTreeMap<ContactId, FrictionState>,
         normal: &BTreeMap<ContactId, bool>,
+        segments: &BTreeMap<ContactId, usize>,
     ) -> Evaluation {
-        let contacts = detect(fr, z);
+        let contacts = detect(fr, z, segments);
         let mu = fr.params.contact.friction;
         let mut f = vec![0.0; z.len()];
         let mut forces = Vec::with_capacity(contacts.len());
@@ -677,8 +689,8 @@ struct Evaluation {
 /// Half-width, over the element size, of the gap band in which the penalty
 /// law's kink at `g = 0` is smoothed (C1, quadratic): Newton then converges
 /// quadratically on a contact that hovers at zero gap. The force at `g = 0`
-/// is `eps l (this h) / 4`, about 3e-3 N/m at the defaults.
-const NORMAL_SMOOTHING_REL: f64 = 1e-8;
+/// is `eps l (this h) / 4`, about 0.016 N/m at the defaults.
+const NORMAL_SMOOTHING_REL: f64 = 1e-7;
 
 /// Contacts are detected up to this gap over the element size, so that one
 /// frozen closed can still be followed when it opens slightly.
@@ -889,7 +901,7 @@ fn broad_phase(fr: &mut Frame) {
 }
 
 /// Narrow phase at boundary increments `z`: every penetrating node contact.
-fn detect(fr: &Frame, z: &[f64]) -> Vec<Contact> {
+fn detect(fr: &Frame, z: &[f64], segments: &BTreeMap<ContactId, usize>) -> Vec<Contact> {
     let scene = fr.scene;
     let d = &scene.design;
     let n = fr.n_outer;
@@ -932,7 +944,9 @@ fn detect(fr: &Frame, z: &[f64]) -> Vec<Contact> {
                     grain: slave as u32,
                     pos: k as u32,
                 };
-                if let Some(ct) = node_boundary(id, sn, xs, master as u32, mpts, guess, max_gap, d.tributary_m[k]) {
+                let kept = segments.get(&id).copied();
+                if let Some(ct) = node_boundary(id, sn, xs, master as u32, mpts, guess, kept, max_gap, d.tributary_m[k])
+                {
                     out.push(ct);
                 }
             }
