@@ -127,19 +127,41 @@ pub fn mesh(a: MeshArgs) -> Result<()> {
     Ok(())
 }
 
+/// The system size: a named size or columns x rows.
+#[derive(Debug, Args)]
+pub struct SizeArgs {
+    /// Named system size: 1, 5, 39 or 137 grains.
+    #[arg(long, conflicts_with_all = ["columns", "rows"], required_unless_present_all = ["columns", "rows"])]
+    pub grains: Option<usize>,
+    /// Number of columns c (grains in an even row).
+    #[arg(long, requires = "rows")]
+    pub columns: Option<usize>,
+    /// Number of rows r (odd).
+    #[arg(long, requires = "columns")]
+    pub rows: Option<usize>,
+}
+
+impl SizeArgs {
+    /// The cell layout for grains of radius `radius_m`.
+    pub fn layout(&self, radius_m: f64) -> Result<CellLayout> {
+        match (self.grains, self.columns, self.rows) {
+            (Some(n), _, _) => CellLayout::named(n, radius_m),
+            (None, Some(c), Some(r)) => CellLayout::new(c, r, radius_m),
+            _ => Err(Error::invalid(
+                "--grains",
+                "(missing)",
+                "a named size, or --columns and --rows",
+            )),
+        }
+    }
+}
+
 /// Arguments of `metagrain cell`.
 #[derive(Debug, Args)]
 #[command(allow_negative_numbers = true)]
 pub struct CellArgs {
-    /// Named system size: 1, 5, 39 or 137 grains.
-    #[arg(long, conflicts_with_all = ["columns", "rows"], required_unless_present_all = ["columns", "rows"])]
-    grains: Option<usize>,
-    /// Number of columns c (grains in an even row).
-    #[arg(long, requires = "rows")]
-    columns: Option<usize>,
-    /// Number of rows r (odd).
-    #[arg(long, requires = "columns")]
-    rows: Option<usize>,
+    #[command(flatten)]
+    size: SizeArgs,
     #[command(flatten)]
     design: DesignArgs,
     /// Uniform orientation: every grain at theta degrees.
@@ -153,28 +175,10 @@ pub struct CellArgs {
     svg: PathBuf,
 }
 
-/// Resolves `--grains` or `--columns/--rows` into a layout.
-pub fn layout_from(
-    grains: Option<usize>,
-    columns: Option<usize>,
-    rows: Option<usize>,
-    radius_m: f64,
-) -> Result<CellLayout> {
-    match (grains, columns, rows) {
-        (Some(n), _, _) => CellLayout::named(n, radius_m),
-        (None, Some(c), Some(r)) => CellLayout::new(c, r, radius_m),
-        _ => Err(Error::invalid(
-            "--grains",
-            "(missing)",
-            "a named size, or --columns and --rows",
-        )),
-    }
-}
-
 /// `metagrain cell`.
 pub fn cell(a: CellArgs) -> Result<()> {
     let (shape, params) = a.design.shape_and_mesh()?;
-    let layout = layout_from(a.grains, a.columns, a.rows, shape.radius_m)?;
+    let layout = a.size.layout(shape.radius_m)?;
     let protocol = match (a.theta, a.seed) {
         (Some(t), _) if !t.is_finite() => return Err(Error::invalid("--theta", t, "a finite angle in degrees")),
         (Some(t), _) => OrientationProtocol::Uniform { theta_deg: t },

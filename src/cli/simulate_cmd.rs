@@ -13,21 +13,14 @@ use crate::geometry::OrientationProtocol;
 use crate::io::write_atomic;
 use crate::mesh::MeshParams;
 
-use super::geometry_cmds::{layout_from, DesignArgs};
+use super::geometry_cmds::{DesignArgs, SizeArgs};
 
 /// Arguments of `metagrain simulate`.
 #[derive(Debug, Args)]
 #[command(allow_negative_numbers = true)]
 pub struct SimulateArgs {
-    /// Named system size: 1, 5, 39 or 137 grains.
-    #[arg(long, conflicts_with_all = ["columns", "rows"], required_unless_present_all = ["columns", "rows"])]
-    grains: Option<usize>,
-    /// Number of columns c.
-    #[arg(long, requires = "rows")]
-    columns: Option<usize>,
-    /// Number of rows r (odd).
-    #[arg(long, requires = "columns")]
-    rows: Option<usize>,
+    #[command(flatten)]
+    size: SizeArgs,
     #[command(flatten)]
     design: DesignArgs,
     /// Uniform orientation of every grain (degrees). Default 0 unless --seed.
@@ -81,7 +74,7 @@ impl SimulateArgs {
     /// The simulation's parameters, validated.
     pub fn params(&self) -> Result<SimulationParams> {
         let (shape, mesh) = self.design.shape_and_mesh()?;
-        let layout = layout_from(self.grains, self.columns, self.rows, shape.radius_m)?;
+        let layout = self.size.layout(shape.radius_m)?;
         let mut p = SimulationParams::new(shape.design, layout.columns, layout.rows);
         p.radius_m = shape.radius_m;
         p.mesh = MeshParams { ..mesh };

@@ -250,7 +250,7 @@ impl StepSolver {
         let mut normal: BTreeMap<ContactId, bool> = BTreeMap::new();
         // The master segment of every grain-grain contact, kept within the step.
         let mut segments: BTreeMap<ContactId, usize> = BTreeMap::new();
-        let mut friction_rounds = 0;
+        let mut rounds = 0;
         // What the Newton tolerance resolves of a trial tangential force.
         let precision = |c: &ContactForce| {
             10.0 * params.contact.tangential_ratio
@@ -363,22 +363,9 @@ impl StepSolver {
                     normal_changed = true;
                 }
             }
-            if normal_changed {
-                friction_rounds += 1;
-                if friction_rounds > 30 {
-                    return Err(self.diagnostic(
-                        label,
-                        "contact states did not settle in 30 rounds",
-                        &history,
-                        report.active_set_changes,
-                        &evaluation,
-                    ));
-                }
-                continue;
-            }
-            // Friction: repeat with corrected states until every contact obeys Coulomb.
+            // Friction: correct the states of contacts that break Coulomb's law.
+            let mut friction_changed = false;
             if params.contact.friction > 0.0 {
-                let mut changed = false;
                 for c in &evaluation.forces {
                     let st = states.get(&c.contact.id).copied().unwrap_or(FrictionState::Stick);
                     if matches!(st, FrictionState::Locked(_)) {
@@ -389,30 +376,24 @@ impl StepSolver {
                         // edge: it is locked there for the rest of the step.
                         let n = flips.entry(c.contact.id).or_insert(0);
                         *n += 1;
-                        states.insert(
-                            c.contact.id,
-                            if *n >= 4 {
-                                FrictionState::Locked(c.trial.signum())
-                            } else {
-                                fix
-                            },
-                        );
-                        changed = true;
+                        let next = if *n >= 4 {
+                            FrictionState::Locked(c.trial.signum())
+                        } else {
+                            fix
+                        };
+                        states.insert(c.contact.id, next);
+                        friction_changed = true;
                     }
                 }
-                if changed {
-                    friction_rounds += 1;
-                    if friction_rounds > 30 {
-                        return Err(self.diagnostic(
-                            label,
-                            "friction states did not settle in 30 rounds",
-                            &history,
-                            report.active_set_changes,
-                            &evaluation,
-                        ));
-                    }
-                    continue;
+            }
+            // Repeat the solve with the corrected states until none changes.
+            if normal_changed || friction_changed {
+                rounds += 1;
+                if rounds > MAX_ROUNDS {
+                    let what = format!("contact states did not settle in {MAX_ROUNDS} rounds");
+                    return Err(self.diagnostic(label, &what, &history, report.active_set_changes, &evaluation));
                 }
+                continue;
             }
             // Augmented Lagrangian: update multipliers until the penetration is small.
             if let Enforcement::AugmentedLagrangian { tolerance } = params.contact.enforcement {
@@ -685,6 +666,9 @@ struct Evaluation {
     /// Contacts frozen open, with their gaps.
     inactive: Vec<(ContactId, f64)>,
 }
+
+/// Solves with corrected stick/slip and open/closed states before a step fails.
+const MAX_ROUNDS: usize = 30;
 
 /// Half-width, over the element size, of the gap band in which the penalty
 /// law's kink at `g = 0` is smoothed (C1, quadratic): Newton then converges
