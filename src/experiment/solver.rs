@@ -558,8 +558,10 @@ impl StepSolver {
                 if stick {
                     // d(tau T)/dx = eps T T^T.
                     cols.push(tcol);
-                } else {
+                } else if mu >= SLIP_COUPLING_MU {
                     // Sliding: tau = mu lambda sgn, so d(tau T)/dx = -mu sgn eps T N^T.
+                    // (Below SLIP_COUPLING_MU this term is left out: Newton
+                    // loses a factor mu per iteration, and C stays symmetric.)
                     let mut slip = Col { weight: slope, ..tcol };
                     let sg = -mu * tau.signum();
                     for e in 0..slip.len {
@@ -666,6 +668,11 @@ struct Evaluation {
     /// Contacts frozen open, with their gaps.
     inactive: Vec<(ContactId, f64)>,
 }
+
+/// Friction coefficient from which the tangent includes the coupling of a
+/// sliding contact's force to its normal gap (a non-symmetric term that makes
+/// `C` need an LU factorisation instead of a Cholesky one).
+const SLIP_COUPLING_MU: f64 = 0.05;
 
 /// Solves with corrected stick/slip and open/closed states before a step fails.
 const MAX_ROUNDS: usize = 30;
@@ -912,7 +919,7 @@ fn detect(fr: &Frame, z: &[f64], segments: &BTreeMap<ContactId, usize>) -> Vec<C
             for k in 0..n {
                 let xs = pos[slave * n + k];
                 let dx = [xs[0] - c[0], xs[1] - c[1]];
-                if dx[0].hypot(dx[1]) > 1.1 * r {
+                if dx[0] * dx[0] + dx[1] * dx[1] > 1.21 * r * r {
                     continue;
                 }
                 let mut ang = dx[1].atan2(dx[0]) - gm.theta;
