@@ -105,3 +105,49 @@ fn the_donuts_g_does_not_depend_on_its_orientation() {
         .fold((f64::INFINITY, 0.0f64), |(a, b), &g| (a.min(g), b.max(g)));
     assert!(hi / lo - 1.0 < 0.025, "G over theta: {gs:?}");
 }
+
+#[test]
+fn contact_half_width_on_a_platen_disk_follows_hertz() {
+    use metagrain::contact::Master;
+    // One donut compressed at 10 kPa, frictionless, on a fine mesh (size
+    // 0.125 mm, outer segments of 31 um, so about ten nodes across the
+    // contact and elements smaller than it beneath): the contact with a bottom disk is a
+    // cylinder-cylinder line contact, a = sqrt(4 F R* / (pi E*)), with
+    // R* = R/2 and E* = E / (1 - nu^2) (plane strain, rigid disk). The
+    // half-width is measured from the nodal forces' second moment along the
+    // disk, a^2 = 4 <s^2> for Hertz's elliptical pressure.
+    let mut p = SimulationParams::new(Design::DONUT, 1, 1);
+    p.mesh = metagrain::mesh::MeshParams {
+        outer_resolution: 4.0,
+        ..metagrain::mesh::MeshParams::with_size(0.125e-3)
+    };
+    p.contact.friction = 0.0;
+    let (_, solver, flags) = metagrain::experiment::compressed(&p).unwrap();
+    assert!(flags.is_empty(), "{flags:?}");
+    let contact: Vec<_> = solver
+        .contacts
+        .iter()
+        .filter(|c| c.contact.id.master == Master::BottomDisk(0))
+        .collect();
+    assert!(contact.len() >= 6, "only {} nodes in contact", contact.len());
+    let force: f64 = contact.iter().map(|c| c.lambda).sum();
+    let angle = |c: &&metagrain::experiment::ContactForce| c.contact.normal[1].atan2(c.contact.normal[0]);
+    let mean = contact.iter().map(|c| c.lambda * angle(c)).sum::<f64>() / force;
+    let var = contact
+        .iter()
+        .map(|c| c.lambda * (angle(c) - mean).powi(2))
+        .sum::<f64>()
+        / force;
+    let a = 2.0 * DEFAULT_RADIUS_M * var.sqrt();
+    let e_star = p.material.youngs_pa / (1.0 - p.material.poisson.powi(2));
+    let a_hertz = (4.0 * force * 0.5 * DEFAULT_RADIUS_M / (std::f64::consts::PI * e_star)).sqrt();
+    println!(
+        "half-width {a:e} m, Hertz {a_hertz:e} m, F = {force} N/m, {} nodes",
+        contact.len()
+    );
+    assert!(
+        (a / a_hertz - 1.0).abs() < 0.05,
+        "half-width {a:e} m, Hertz {a_hertz:e} m (F = {force} N/m, {} nodes)",
+        contact.len()
+    );
+}

@@ -50,72 +50,9 @@ pub fn run_with(params: &SimulationParams, design: DesignData, progress: &mut dy
     let mut solver = StepSolver::new();
     let mut records: Vec<StepRecord> = Vec::new();
     let mut flags: Vec<Flag> = Vec::new();
-    let lx = scene.layout.width_m();
     let h0 = scene.layout.height_m();
     let p = params.protocol;
-    let load = p.pressure_pa * lx;
-    let mut steps = 0usize;
-    let mut t = 0.0;
-    let smooth = |x: f64| {
-        let x = x.clamp(0.0, 1.0);
-        x * x * (3.0 - 2.0 * x)
-    };
-    // Compression.
-    match params.mode {
-        Mode::Dynamic { dt_s } => {
-            let max_steps = ((p.ramp_s + p.hold_max_s) / dt_s).ceil() as usize;
-            let mut equilibrated = false;
-            for k in 1..=max_steps {
-                t = k as f64 * dt_s;
-                let force_y = -load * smooth(t / p.ramp_s);
-                let rep = solver.step(
-                    &mut scene,
-                    params,
-                    PlatenDrive::Force { force_y },
-                    &format!("compression step {k} (t = {t:.6} s)"),
-                )?;
-                steps += 1;
-                records.push(StepRecord::new("compression", t, 0.0, &rep, kinetic(&scene)));
-                progress(Progress {
-                    stage: "compression",
-                    fraction: (t / (p.ramp_s + p.hold_max_s)).min(1.0),
-                    steps,
-                });
-                if t >= p.ramp_s && k % 5 == 0 {
-                    let ke = kinetic(&scene);
-                    let se = strain(&scene);
-                    if scene.platen.vy.abs() <= p.equilibrium_speed_m_s && ke <= p.equilibrium_kinetic_rel * se {
-                        equilibrated = true;
-                        break;
-                    }
-                }
-            }
-            if !equilibrated {
-                flags.push(Flag::NotEquilibrated);
-            }
-        }
-        Mode::QuasiStatic {
-            compression_increments: n,
-            ..
-        } => {
-            for k in 1..=n {
-                let force_y = -load * k as f64 / n as f64;
-                let rep = solver.step(
-                    &mut scene,
-                    params,
-                    PlatenDrive::Force { force_y },
-                    &format!("compression increment {k}"),
-                )?;
-                steps += 1;
-                records.push(StepRecord::new("compression", k as f64 / n as f64, 0.0, &rep, 0.0));
-                progress(Progress {
-                    stage: "compression",
-                    fraction: k as f64 / n as f64,
-                    steps,
-                });
-            }
-        }
-    }
+    let (mut t, mut steps) = compress(params, &mut scene, &mut solver, &mut records, &mut flags, progress)?;
     let compression_strain = -scene.platen.y / h0;
     if !solver
         .contacts
@@ -198,6 +135,96 @@ pub fn run_with(params: &SimulationParams, design: DesignData, progress: &mut dy
         steps,
         start.elapsed().as_secs_f64(),
     )
+}
+
+/// The compression stage: the top platen pushed down by `P Lx` (ramped, then
+/// held to equilibrium in dynamic mode; in load increments in quasi-static
+/// mode). Appends to `records` and `flags`; returns the time reached and
+/// the steps taken.
+pub fn compress(
+    params: &SimulationParams,
+    scene: &mut Scene,
+    solver: &mut StepSolver,
+    records: &mut Vec<StepRecord>,
+    flags: &mut Vec<Flag>,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<(f64, usize)> {
+    let mut steps = 0usize;
+    let mut t = 0.0;
+    let load = params.protocol.pressure_pa * scene.layout.width_m();
+    let p = params.protocol;
+    let smooth = |x: f64| {
+        let x = x.clamp(0.0, 1.0);
+        x * x * (3.0 - 2.0 * x)
+    };
+    // Compression.
+    match params.mode {
+        Mode::Dynamic { dt_s } => {
+            let max_steps = ((p.ramp_s + p.hold_max_s) / dt_s).ceil() as usize;
+            let mut equilibrated = false;
+            for k in 1..=max_steps {
+                t = k as f64 * dt_s;
+                let force_y = -load * smooth(t / p.ramp_s);
+                let rep = solver.step(
+                    scene,
+                    params,
+                    PlatenDrive::Force { force_y },
+                    &format!("compression step {k} (t = {t:.6} s)"),
+                )?;
+                steps += 1;
+                records.push(StepRecord::new("compression", t, 0.0, &rep, kinetic(scene)));
+                progress(Progress {
+                    stage: "compression",
+                    fraction: (t / (p.ramp_s + p.hold_max_s)).min(1.0),
+                    steps,
+                });
+                if t >= p.ramp_s && k % 5 == 0 {
+                    let ke = kinetic(scene);
+                    let se = strain(scene);
+                    if scene.platen.vy.abs() <= p.equilibrium_speed_m_s && ke <= p.equilibrium_kinetic_rel * se {
+                        equilibrated = true;
+                        break;
+                    }
+                }
+            }
+            if !equilibrated {
+                flags.push(Flag::NotEquilibrated);
+            }
+        }
+        Mode::QuasiStatic {
+            compression_increments: n,
+            ..
+        } => {
+            for k in 1..=n {
+                let force_y = -load * k as f64 / n as f64;
+                let rep = solver.step(
+                    scene,
+                    params,
+                    PlatenDrive::Force { force_y },
+                    &format!("compression increment {k}"),
+                )?;
+                steps += 1;
+                records.push(StepRecord::new("compression", k as f64 / n as f64, 0.0, &rep, 0.0));
+                progress(Progress {
+                    stage: "compression",
+                    fraction: k as f64 / n as f64,
+                    steps,
+                });
+            }
+        }
+    }
+    Ok((t, steps))
+}
+
+/// A cell compressed to `P` and not sheared, with its solver (contacts and
+/// their forces): for looking at the packing, and for tests.
+pub fn compressed(params: &SimulationParams) -> Result<(Scene, StepSolver, Vec<Flag>)> {
+    params.validate()?;
+    let mut scene = Scene::new(params, DesignData::build(params)?)?;
+    let mut solver = StepSolver::new();
+    let (mut records, mut flags) = (Vec::new(), Vec::new());
+    compress(params, &mut scene, &mut solver, &mut records, &mut flags, &mut |_| {})?;
+    Ok((scene, solver, flags))
 }
 
 /// Kinetic energy of all grains (J/m).
