@@ -21,8 +21,9 @@ pub struct DesignArgs {
     /// Outer grain radius R in mm.
     #[arg(long, default_value_t = 5.0, value_name = "MM")]
     pub radius: f64,
-    /// Target element size on the outer boundary and in the bulk, in mm; the
-    /// void is meshed finer (at most half this, and 3 segments per lobe width).
+    /// Target element size in the bulk, in mm; the outer boundary is cut
+    /// finer (see --outer-resolution) and the void too (at most half this,
+    /// and 3 segments per lobe width).
     #[arg(long, default_value_t = 0.5, value_name = "MM")]
     pub size: f64,
     /// Outer-boundary segments per mesh size: the outer circle is cut into
