@@ -155,3 +155,43 @@ fn simulate_writes_the_documented_json_and_csv() {
     assert_eq!(code, 2);
     assert!(err.contains("invalid friction mu = -1"), "{err}");
 }
+
+#[test]
+fn simulate_writes_vtu_snapshots_for_paraview() {
+    let dir = std::env::temp_dir().join(format!("metagrain-vtu-{}", std::process::id()));
+    let (code, _, err) = metagrain(&[
+        "simulate",
+        "--grains",
+        "1",
+        "--vtu-dir",
+        dir.to_str().unwrap(),
+        "--every",
+        "100",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let pvd = std::fs::read_to_string(dir.join("cell.pvd")).unwrap();
+    let files: Vec<&str> = pvd.lines().filter(|l| l.contains("<DataSet")).collect();
+    assert!(files.len() >= 3, "{pvd}");
+    // The last snapshot: every node of the grain, displacement and stress arrays.
+    let last = files
+        .last()
+        .unwrap()
+        .split("file=\"")
+        .nth(1)
+        .unwrap()
+        .trim_end_matches("\"/>");
+    let vtu = std::fs::read_to_string(dir.join(last)).unwrap();
+    let piece = vtu.lines().find(|l| l.contains("<Piece")).unwrap();
+    assert!(
+        piece.contains("NumberOfPoints=\"")
+            && vtu.contains("Name=\"displacement\"")
+            && vtu.contains("Name=\"sigma_xy\"")
+    );
+    let contacts = std::fs::read_to_string(dir.join(last.replace("cell_", "contacts_"))).unwrap();
+    assert!(contacts.contains("Name=\"force\""));
+    assert!(
+        !contacts.contains("NumberOfPoints=\"0\""),
+        "no contacts at the end of shear"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

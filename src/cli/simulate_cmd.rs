@@ -68,6 +68,13 @@ pub struct SimulateArgs {
     /// Write the per-step record as CSV to FILE.
     #[arg(long, value_name = "FILE")]
     csv: Option<PathBuf>,
+    /// Write the deformed cell (displacements, stresses) and the contact
+    /// forces as VTU files for ParaView into DIR, with .pvd collections.
+    #[arg(long, value_name = "DIR")]
+    vtu_dir: Option<PathBuf>,
+    /// With --vtu-dir: a snapshot every K steps (and at the last step).
+    #[arg(long, default_value_t = 20, value_name = "K", requires = "vtu_dir")]
+    every: usize,
 }
 
 impl SimulateArgs {
@@ -138,12 +145,29 @@ pub fn simulate_cmd(a: SimulateArgs) -> Result<()> {
     } else {
         None
     };
+    let mut snapshots = match &a.vtu_dir {
+        Some(dir) => Some(crate::report::snapshot::SnapshotWriter::new(dir)?),
+        None => None,
+    };
+    if a.every == 0 {
+        return Err(Error::invalid("--every", 0, "a number of steps >= 1"));
+    }
+    let mut snapshot_error = None;
     let outcome = simulate(&params, &mut |pr| {
         if let Some(b) = &bar {
             b.set_message(pr.stage);
             b.set_position((pr.fraction * 1000.0) as u64);
         }
+        if let Some(w) = snapshots.as_mut() {
+            let last = pr.stage == "shear" && pr.fraction >= 1.0;
+            if snapshot_error.is_none() && (pr.steps % a.every == 0 || last) {
+                snapshot_error = w.write(pr.scene, pr.contacts, pr.steps, pr.t).err();
+            }
+        }
     });
+    if let Some(e) = snapshot_error {
+        return Err(e);
+    }
     if let Some(b) = &bar {
         b.finish_and_clear();
     }

@@ -17,15 +17,24 @@ use std::time::Instant;
 
 use crate::error::Result;
 
-/// Progress of a run, reported after every step.
-#[derive(Debug, Clone, Copy)]
-pub struct Progress {
+/// Progress of a run, reported after every step, with the state reached
+/// (for a progress bar, or for pictures of the cell as it deforms).
+#[derive(Clone, Copy)]
+pub struct Progress<'a> {
     /// `"compression"` or `"shear"`.
     pub stage: &'static str,
     /// Fraction of the stage done, 0 to 1.
     pub fraction: f64,
     /// Steps done so far.
     pub steps: usize,
+    /// Time (s; dynamic mode) or load fraction (quasi-static compression).
+    pub t: f64,
+    /// Shear strain.
+    pub gamma: f64,
+    /// The cell.
+    pub scene: &'a Scene,
+    /// The contacts and their forces at the end of the step.
+    pub contacts: &'a [ContactForce],
 }
 
 /// Runs one simulation: builds the design's model (mesh, assembly,
@@ -111,6 +120,10 @@ pub fn run_with(params: &SimulationParams, design: DesignData, progress: &mut dy
             stage: "shear",
             fraction: k as f64 / n_shear as f64,
             steps,
+            t,
+            gamma,
+            scene: &scene,
+            contacts: &solver.contacts,
         });
     }
     // The fit uses step-midpoint averages `(F_n + F_n+1) / 2`: average
@@ -177,6 +190,10 @@ pub fn compress(
                     stage: "compression",
                     fraction: (t / (p.ramp_s + p.hold_max_s)).min(1.0),
                     steps,
+                    t,
+                    gamma: 0.0,
+                    scene,
+                    contacts: &solver.contacts,
                 });
                 if t >= p.ramp_s && k % 5 == 0 {
                     let ke = kinetic(scene);
@@ -209,6 +226,10 @@ pub fn compress(
                     stage: "compression",
                     fraction: k as f64 / n as f64,
                     steps,
+                    t: k as f64 / n as f64,
+                    gamma: 0.0,
+                    scene,
+                    contacts: &solver.contacts,
                 });
             }
         }
