@@ -238,13 +238,14 @@ impl SimulationParams {
                     regularisation_per_s2,
                     "a finite value > 0 in 1/s^2",
                 )?;
-                // Refused until it works: from the undeformed state the
-                // force-driven platen and the contact-held grains fly apart in
-                // the first increment instead of finding their contacts.
+                // Refused until it converges: under the small pseudo-inertia a
+                // grain held by contacts alone is nearly free, and a Newton
+                // step that opens a contact throws it off (a proximal
+                // iteration with a stiffer regularisation is the way on).
                 return Err(Error::invalid(
                     "mode",
                     "quasi-static",
-                    "dynamic (the quasi-static compression does not yet find its contacts from the undeformed state)",
+                    "dynamic (the quasi-static solver does not converge yet: a grain held by contacts alone is nearly free under its small regularisation, and a Newton step can throw it off)",
                 ));
             }
         }

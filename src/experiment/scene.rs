@@ -27,6 +27,8 @@ pub struct DesignData {
     pub outer_angle: Vec<f64>,
     /// Tributary length of each outer-loop node (m).
     pub tributary_m: Vec<f64>,
+    /// Mass of one grain (kg per metre of depth), from its mass matrix.
+    pub mass_kg_m: f64,
 }
 
 impl DesignData {
@@ -61,6 +63,7 @@ impl DesignData {
             })
             .collect();
         let compliance = Arc::new(BoundaryCompliance::new(&factor, model.outer_dofs()));
+        let mass_kg_m = model.mass_total_kg_m();
         DesignData {
             model,
             factor,
@@ -68,6 +71,7 @@ impl DesignData {
             outer_ref,
             outer_angle,
             tributary_m,
+            mass_kg_m,
         }
     }
 

@@ -237,7 +237,19 @@ impl StepSolver {
                 *zi = bi - s;
             }
         }
-        let tol = params.newton.tolerance_rel * h;
+        // The residual is a displacement: where a body is nearly free (the
+        // force-driven platen, a grain's rigid motion in quasi-static mode)
+        // its compliance multiplies the round-off of the contact forces, so
+        // the tolerance is never set below that floor.
+        let rigid_compliance = match factor.scheme {
+            Scheme::Newmark { dt_s, .. } => dt_s * dt_s / (4.0 * scene.design.mass_kg_m.max(1e-300)),
+            Scheme::QuasiStatic { regularisation_per_s2 } => {
+                1.0 / (regularisation_per_s2 * scene.design.mass_kg_m.max(1e-300))
+            }
+        };
+        let compliance = s_platen.max(rigid_compliance);
+        let floor = 100.0 * f64::EPSILON * frame_eps(params) * h * params.radius_m * compliance;
+        let tol = (params.newton.tolerance_rel * h).max(floor);
         let mut report = StepReport::default();
         let mut history: Vec<f64> = Vec::new();
         let max_aug = match params.contact.enforcement {

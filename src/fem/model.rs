@@ -386,6 +386,12 @@ impl GrainModel {
         &self.symbolic
     }
 
+    /// Total mass of the grain (kg per metre of depth), from its mass matrix.
+    pub fn mass_total_kg_m(&self) -> f64 {
+        let ones: Vec<f64> = (0..self.n_dofs()).map(|i| if i % 2 == 0 { 1.0 } else { 0.0 }).collect();
+        sparse::bilinear(&self.mass, &ones, &ones)
+    }
+
     /// Area of the discretised grain (m^2), by quadrature of the element maps.
     pub fn area_m2(&self) -> f64 {
         self.area_m2
