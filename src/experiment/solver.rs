@@ -914,7 +914,6 @@ fn detect(fr: &Frame, z: &[f64], segments: &BTreeMap<ContactId, usize>) -> Vec<C
         .map(|(g, k)| fr.node_pos(z, g, k))
         .collect();
     let dy = if fr.platen_free { z[fr.zp()] } else { 0.0 };
-    let r = fr.params.radius_m;
     let max_gap = DETECT_GAP_REL * fr.params.mesh.size_m;
     for &(a, bgr) in &fr.pairs {
         for (slave, master) in [(a, bgr), (bgr, a)] {
@@ -928,10 +927,17 @@ fn detect(fr: &Frame, z: &[f64], segments: &BTreeMap<ContactId, usize>) -> Vec<C
                 cy += p[1];
             }
             let c = [cx / n as f64, cy / n as f64];
+            // Only slave nodes within the master's farthest boundary node
+            // (plus the detection band) can touch it, however it deforms.
+            let reach = mpts
+                .iter()
+                .map(|p| (p[0] - c[0]).hypot(p[1] - c[1]))
+                .fold(0.0, f64::max)
+                + max_gap;
             for k in 0..n {
                 let xs = pos[slave * n + k];
                 let dx = [xs[0] - c[0], xs[1] - c[1]];
-                if dx[0] * dx[0] + dx[1] * dx[1] > 1.21 * r * r {
+                if dx[0] * dx[0] + dx[1] * dx[1] > reach * reach {
                     continue;
                 }
                 let mut ang = dx[1].atan2(dx[0]) - gm.theta;
