@@ -903,6 +903,21 @@ fn broad_phase(fr: &mut Frame) {
     }
 }
 
+/// The identity of the contact of grain `g`'s outer node `k` with `master`, and that node.
+fn slave_node(g: usize, k: usize, master: Master) -> (ContactId, BodyNode) {
+    (
+        ContactId {
+            grain: g as u32,
+            pos: k as u32,
+            master,
+        },
+        BodyNode::Grain {
+            grain: g as u32,
+            pos: k as u32,
+        },
+    )
+}
+
 /// Narrow phase at boundary increments `z`: every penetrating node contact.
 fn detect(fr: &Frame, z: &[f64], segments: &BTreeMap<ContactId, usize>) -> Vec<Contact> {
     let scene = fr.scene;
@@ -944,15 +959,7 @@ fn detect(fr: &Frame, z: &[f64], segments: &BTreeMap<ContactId, usize>) -> Vec<C
                 let a0 = d.outer_angle[0];
                 ang = a0 + (ang - a0).rem_euclid(2.0 * std::f64::consts::PI);
                 let guess = d.outer_angle.partition_point(|&p| p <= ang).saturating_sub(1);
-                let id = ContactId {
-                    grain: slave as u32,
-                    pos: k as u32,
-                    master: Master::Grain(master as u32),
-                };
-                let sn = BodyNode::Grain {
-                    grain: slave as u32,
-                    pos: k as u32,
-                };
+                let (id, sn) = slave_node(slave, k, Master::Grain(master as u32));
                 let kept = segments.get(&id).copied();
                 if let Some(ct) = node_boundary(id, sn, xs, master as u32, mpts, guess, kept, max_gap, d.tributary_m[k])
                 {
@@ -979,15 +986,7 @@ fn detect(fr: &Frame, z: &[f64], segments: &BTreeMap<ContactId, usize>) -> Vec<C
             _ => continue,
         };
         for k in 0..n {
-            let id = ContactId {
-                grain: g as u32,
-                pos: k as u32,
-                master: m,
-            };
-            let sn = BodyNode::Grain {
-                grain: g as u32,
-                pos: k as u32,
-            };
+            let (id, sn) = slave_node(g, k, m);
             if let Some(ct) = node_disk(id, sn, pos[g * n + k], centre, radius, node, max_gap, d.tributary_m[k]) {
                 out.push(ct);
             }
@@ -997,15 +996,7 @@ fn detect(fr: &Frame, z: &[f64], segments: &BTreeMap<ContactId, usize>) -> Vec<C
     for &(g, m) in &fr.walls {
         let x = if m == Master::LeftWall { 0.0 } else { lx };
         for k in 0..n {
-            let id = ContactId {
-                grain: g as u32,
-                pos: k as u32,
-                master: m,
-            };
-            let sn = BodyNode::Grain {
-                grain: g as u32,
-                pos: k as u32,
-            };
+            let (id, sn) = slave_node(g, k, m);
             if let Some(ct) = node_wall(id, sn, pos[g * n + k], x, max_gap, d.tributary_m[k]) {
                 out.push(ct);
             }
