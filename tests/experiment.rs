@@ -151,3 +151,26 @@ fn contact_half_width_on_a_platen_disk_follows_hertz() {
         contact.len()
     );
 }
+
+#[test]
+fn the_extreme_design_ends_with_a_result_or_a_flagged_reason() {
+    // A = 0.30, N_lobe = 42: on one grain a (flagged) G; on five grains the
+    // packing collapses at 10 kPa (strains above 50 %) and the run is stopped
+    // before shear with the reason, never a Newton failure or a silent NaN.
+    for (c, r) in [(1, 1), (2, 3)] {
+        let p = SimulationParams::new(Design::new(42, 0.30).unwrap(), c, r);
+        let o = simulate(&p, &mut |_| {}).expect("the run ends with an outcome");
+        assert!(o.compression_strain.is_finite() && o.max_strain.is_finite() && o.anisotropy.is_finite());
+        if o.valid {
+            assert!(o.g_pa > 0.0);
+        } else {
+            assert!(!o.flags.is_empty());
+            assert!(o.g_pa.is_finite() || o.flags.contains(&Flag::NoFit), "{:?}", o.flags);
+        }
+        if (c, r) == (1, 1) {
+            assert!(o.g_pa > 0.0 && o.g_pa < 0.1e6, "G = {}", o.g_pa);
+        } else {
+            assert!(o.flags.contains(&Flag::Collapsed), "{:?}", o.flags);
+        }
+    }
+}

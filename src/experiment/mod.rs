@@ -63,6 +63,22 @@ pub fn run_with(params: &SimulationParams, design: DesignData, progress: &mut dy
     let p = params.protocol;
     let (mut t, mut steps) = compress(params, &mut scene, &mut solver, &mut records, &mut flags, progress)?;
     let compression_strain = -scene.platen.y / h0;
+    if flags.contains(&Flag::Collapsed) {
+        let fx = records.last().map(|r| r.fx).unwrap_or(0.0);
+        return outcome::finish(
+            params,
+            &scene,
+            &solver,
+            records,
+            flags,
+            compression_strain,
+            fx,
+            &[0.0],
+            &[fx],
+            steps,
+            start.elapsed().as_secs_f64(),
+        );
+    }
     if !solver
         .contacts
         .iter()
@@ -195,6 +211,13 @@ pub fn compress(
                     scene,
                     contacts: &solver.contacts,
                 });
+                // A packing that leaves the small-strain model by far (or
+                // inverts an element) is stopped and flagged, not pushed on
+                // until Newton gives up.
+                if k % 10 == 0 && collapsed(scene) {
+                    flags.push(Flag::Collapsed);
+                    return Ok((t, steps));
+                }
                 if t >= p.ramp_s && k % 5 == 0 {
                     let ke = kinetic(scene);
                     let se = strain(scene);
@@ -246,6 +269,15 @@ pub fn compressed(params: &SimulationParams) -> Result<(Scene, StepSolver, Vec<F
     let (mut records, mut flags) = (Vec::new(), Vec::new());
     compress(params, &mut scene, &mut solver, &mut records, &mut flags, &mut |_| {})?;
     Ok((scene, solver, flags))
+}
+
+/// Whether any grain has a strain above `COLLAPSE_STRAIN` or an inverted element.
+fn collapsed(scene: &Scene) -> bool {
+    let m = &scene.design.model;
+    scene.grains.iter().any(|g| {
+        m.min_jacobian_ratio(&g.state.u) <= 0.0
+            || m.max_strain(&g.state.u).map_or(true, |e| e > outcome::COLLAPSE_STRAIN)
+    })
 }
 
 /// Kinetic energy of all grains (J/m).

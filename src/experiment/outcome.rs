@@ -16,6 +16,9 @@ pub const PENETRATION_TOL_REL: f64 = 0.02;
 pub const MIN_FIT_R2: f64 = 0.98;
 /// Largest principal strain accepted as small strain.
 pub const SMALL_STRAIN_LIMIT: f64 = 0.1;
+/// Largest strain at which a compression goes on: beyond it the packing has
+/// left the small-strain model so far that the run is stopped and flagged.
+pub const COLLAPSE_STRAIN: f64 = 0.5;
 /// Largest quasi-static regularisation moment, relative to `max |F_x| R`.
 pub const REGULARISATION_MOMENT_REL: f64 = 1e-3;
 
@@ -41,6 +44,8 @@ pub enum Flag {
     NoFit,
     /// The top platen touched no grain at the end of the compression.
     LostContact,
+    /// The compression was stopped: a strain above 50 % or an inverted element.
+    Collapsed,
 }
 
 impl Flag {
@@ -56,6 +61,7 @@ impl Flag {
             Flag::RegularisationMoment => "the quasi-static regularisation moment is not small against F_x R",
             Flag::NoFit => "too few points for the fit",
             Flag::LostContact => "the top platen touched no grain at the end of the compression",
+            Flag::Collapsed => "the packing collapsed under compression (a strain above 50 % or an inverted element): stopped before shear",
         }
     }
 }
