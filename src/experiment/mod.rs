@@ -186,76 +186,63 @@ pub fn compress(
         let x = x.clamp(0.0, 1.0);
         x * x * (3.0 - 2.0 * x)
     };
-    // Compression.
-    match params.mode {
-        Mode::Dynamic { dt_s } => {
-            let max_steps = ((p.ramp_s + p.hold_max_s) / dt_s).ceil() as usize;
-            let mut equilibrated = false;
-            for k in 1..=max_steps {
-                t = k as f64 * dt_s;
-                let force_y = -load * smooth(t / p.ramp_s);
-                let rep = solver.step(
-                    scene,
-                    params,
-                    PlatenDrive::Force { force_y },
-                    &format!("compression step {k} (t = {t:.6} s)"),
-                )?;
-                steps += 1;
-                records.push(StepRecord::new("compression", t, 0.0, &rep, kinetic(scene)));
-                progress(Progress {
-                    stage: "compression",
-                    fraction: (t / (p.ramp_s + p.hold_max_s)).min(1.0),
-                    steps,
-                    t,
-                    gamma: 0.0,
-                    scene,
-                    contacts: &solver.contacts,
-                });
-                // A packing that leaves the small-strain model by far (or
-                // inverts an element) is stopped and flagged, not pushed on
-                // until Newton gives up.
-                if k % 10 == 0 && collapsed(scene) {
-                    flags.push(Flag::Collapsed);
-                    return Ok((t, steps));
-                }
-                if t >= p.ramp_s && k % 5 == 0 {
-                    let ke = kinetic(scene);
-                    let se = strain(scene);
-                    if scene.platen.vy.abs() <= p.equilibrium_speed_m_s && ke <= p.equilibrium_kinetic_rel * se {
-                        equilibrated = true;
-                        break;
-                    }
-                }
-            }
-            if !equilibrated {
-                flags.push(Flag::NotEquilibrated);
-            }
-        }
+    // Dynamic: the smoothstep ramp, then the hold until equilibrium.
+    // Quasi-static: equal load increments.
+    let (n, dt) = match params.mode {
+        Mode::Dynamic { dt_s } => (((p.ramp_s + p.hold_max_s) / dt_s).ceil() as usize, Some(dt_s)),
         Mode::QuasiStatic {
-            compression_increments: n,
-            ..
-        } => {
-            for k in 1..=n {
-                let force_y = -load * k as f64 / n as f64;
-                let rep = solver.step(
-                    scene,
-                    params,
-                    PlatenDrive::Force { force_y },
-                    &format!("compression increment {k}"),
-                )?;
-                steps += 1;
-                records.push(StepRecord::new("compression", k as f64 / n as f64, 0.0, &rep, 0.0));
-                progress(Progress {
-                    stage: "compression",
-                    fraction: k as f64 / n as f64,
-                    steps,
-                    t: k as f64 / n as f64,
-                    gamma: 0.0,
-                    scene,
-                    contacts: &solver.contacts,
-                });
+            compression_increments, ..
+        } => (compression_increments, None),
+    };
+    let mut equilibrated = dt.is_none();
+    for k in 1..=n {
+        let (load_fraction, fraction, label) = match dt {
+            Some(dt) => {
+                t = k as f64 * dt;
+                let label = format!("compression step {k} (t = {t:.6} s)");
+                (smooth(t / p.ramp_s), (t / (p.ramp_s + p.hold_max_s)).min(1.0), label)
+            }
+            None => {
+                t = k as f64 / n as f64;
+                (t, t, format!("compression increment {k}"))
+            }
+        };
+        let rep = solver.step(
+            scene,
+            params,
+            PlatenDrive::Force {
+                force_y: -load * load_fraction,
+            },
+            &label,
+        )?;
+        steps += 1;
+        let ke = if dt.is_some() { kinetic(scene) } else { 0.0 };
+        records.push(StepRecord::new("compression", t, 0.0, &rep, ke));
+        progress(Progress {
+            stage: "compression",
+            fraction,
+            steps,
+            t,
+            gamma: 0.0,
+            scene,
+            contacts: &solver.contacts,
+        });
+        // A packing that leaves the small-strain model by far (or inverts an
+        // element) is stopped and flagged, not pushed on until Newton gives up.
+        if k % 10 == 0 && collapsed(scene) {
+            flags.push(Flag::Collapsed);
+            return Ok((t, steps));
+        }
+        if dt.is_some() && t >= p.ramp_s && k % 5 == 0 {
+            let se = strain(scene);
+            if scene.platen.vy.abs() <= p.equilibrium_speed_m_s && ke <= p.equilibrium_kinetic_rel * se {
+                equilibrated = true;
+                break;
             }
         }
+    }
+    if !equilibrated {
+        flags.push(Flag::NotEquilibrated);
     }
     Ok((t, steps))
 }

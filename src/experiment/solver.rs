@@ -720,23 +720,13 @@ fn inf_norm(v: &[f64]) -> f64 {
     v.iter().fold(0.0, |m, x| m.max(x.abs()))
 }
 
-/// `S x` over z. `x` is sparse in practice (contact forces live on a few
-/// boundary nodes), so only its non-zero entries are visited: each costs one
-/// row of `S` (which is symmetric).
+/// `S x` over z (block diagonal: each grain's compliance, and the platen's).
 fn apply_s(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
     let cmp = &fr.scene.design.compliance;
     let nb = 2 * fr.n_outer;
     let mut y = vec![0.0; x.len()];
     for g in 0..fr.n_grains {
-        let xb = &x[nb * g..nb * (g + 1)];
-        let yb = &mut y[nb * g..nb * (g + 1)];
-        for (j, &xj) in xb.iter().enumerate() {
-            if xj != 0.0 {
-                for (yi, sij) in yb.iter_mut().zip(&cmp.s[j * nb..(j + 1) * nb]) {
-                    *yi += sij * xj;
-                }
-            }
-        }
+        cmp.apply_sparse_add(&x[nb * g..nb * (g + 1)], &mut y[nb * g..nb * (g + 1)]);
     }
     if fr.platen_free {
         y[fr.zp()] = s_platen * x[fr.zp()];

@@ -61,12 +61,17 @@ impl BoundaryCompliance {
         self.dofs.is_empty()
     }
 
-    /// `y += S x` for vectors over the condensed DOFs.
-    pub fn apply_add(&self, x: &[f64], y: &mut [f64]) {
+    /// `y += S x` for vectors over the condensed DOFs, visiting only the
+    /// non-zero entries of `x` (contact forces live on a few nodes): each
+    /// costs one row of `S`, which is symmetric.
+    pub fn apply_sparse_add(&self, x: &[f64], y: &mut [f64]) {
         let nb = self.dofs.len();
-        for (i, yi) in y.iter_mut().enumerate().take(nb) {
-            let row = &self.s[i * nb..(i + 1) * nb];
-            *yi += row.iter().zip(x).map(|(a, b)| a * b).sum::<f64>();
+        for (j, &xj) in x.iter().enumerate().take(nb) {
+            if xj != 0.0 {
+                for (yi, sij) in y.iter_mut().zip(&self.s[j * nb..(j + 1) * nb]) {
+                    *yi += sij * xj;
+                }
+            }
         }
     }
 }

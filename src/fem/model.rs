@@ -502,12 +502,6 @@ impl GrainModel {
         element::strain_at(self.space.order, &x[..k], &ue[..2 * k], l)
     }
 
-    /// The physical point (m) of barycentric point `l` of element `e`.
-    pub fn element_point(&self, e: usize, l: [f64; 3]) -> Point {
-        let (x, _) = self.gather(e, &[]);
-        element::map_point(self.space.order, &x[..self.space.order.nodes_per_element()], l)
-    }
-
     /// The largest principal strain magnitude over every element's
     /// quadrature points, for displacements `u`.
     pub fn max_strain(&self, u: &[f64]) -> Result<f64> {

@@ -178,13 +178,4 @@ impl SolveWorkspace {
     pub fn new(factor: &Cholesky, ncols: usize) -> Self {
         SolveWorkspace(MemBuffer::new(factor.solve_scratch(ncols)))
     }
-
-    /// Scratch big enough for every factorisation in `factors`.
-    pub fn for_all<'a>(factors: impl IntoIterator<Item = &'a Cholesky>, ncols: usize) -> Self {
-        let req = factors
-            .into_iter()
-            .map(|f| f.solve_scratch(ncols))
-            .fold(StackReq::empty(), StackReq::or);
-        SolveWorkspace(MemBuffer::new(req))
-    }
 }

@@ -220,9 +220,4 @@ impl GrainShape {
     pub fn solid_area_exact(&self) -> f64 {
         PI * self.radius_m * self.radius_m - self.void_area_exact()
     }
-
-    /// Smallest distance (metres) from the void to the outer boundary, `R - r0 - A`.
-    pub fn ligament_m(&self) -> f64 {
-        self.radius_m - self.r0_m() - self.amplitude_m()
-    }
 }
