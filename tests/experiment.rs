@@ -174,3 +174,120 @@ fn the_extreme_design_ends_with_a_result_or_a_flagged_reason() {
         }
     }
 }
+
+#[test]
+fn the_donuts_quasi_static_g_matches_its_slow_dynamic_g() {
+    use metagrain::experiment::Mode;
+    // Quasi-static: proximal increments, no inertia, no damping.
+    let mut qs = SimulationParams::new(Design::DONUT, 1, 1);
+    qs.mode = Mode::QUASI_STATIC;
+    let q = simulate(&qs, &mut |_| {}).expect("quasi-static run");
+    // Dynamic, slow enough to be quasi-static: the viscous stress
+    // beta G gamma_dot of the protocol's beta = 1e-3 s at Vx = 0.1 m/s is
+    // about 1.7 kPa, 10 % of the elastic stress at gamma = 3 %, and it
+    // follows the tangent stiffness; beta and Vx ten times smaller make it 100 times smaller.
+    let mut dy = SimulationParams::new(Design::DONUT, 1, 1);
+    dy.damping.beta_s = 1e-4;
+    dy.protocol.shear_speed_m_s = 0.01;
+    let d = simulate(&dy, &mut |_| {}).expect("dynamic run");
+    let rel = (q.g_pa - d.g_pa).abs() / d.g_pa;
+    assert!(
+        rel < 0.015,
+        "quasi-static G {} Pa, slow dynamic G {} Pa: {rel}",
+        q.g_pa,
+        d.g_pa
+    );
+    // The same compression.
+    let dc = (q.compression_strain - d.compression_strain).abs() / d.compression_strain;
+    assert!(
+        dc < 5e-3,
+        "compression {} vs {}",
+        q.compression_strain,
+        d.compression_strain
+    );
+    // The regularisation is torque-free at convergence: its moment is recorded and small.
+    let lx = qs.layout().unwrap().width_m();
+    let fx_r = q.g_pa * lx * qs.protocol.gamma_max * qs.radius_m;
+    assert!(q.max_regularisation_moment > 0.0, "the moment is recorded");
+    assert!(
+        q.max_regularisation_moment < 1e-3 * fx_r,
+        "moment {} N m/m",
+        q.max_regularisation_moment
+    );
+    assert!(!q.flags.contains(&Flag::RegularisationMoment));
+    assert!(q.valid || q.flags == [Flag::PoorFit], "{:?}", q.flags);
+    assert!(q
+        .curve
+        .iter()
+        .all(|r| r.stage == "compression" || r.proximal_iterations >= 1));
+    // The protocol's dynamic G is lower by the viscous stress: stated in the README.
+    let protocol = simulate(&SimulationParams::new(Design::DONUT, 1, 1), &mut |_| {}).unwrap();
+    let viscous = (q.g_pa - protocol.g_pa) / q.g_pa;
+    assert!(
+        (0.05..0.2).contains(&viscous),
+        "protocol dynamic G {} Pa vs quasi-static {} Pa",
+        protocol.g_pa,
+        q.g_pa
+    );
+}
+
+#[test]
+fn quasi_static_packings_are_refused_before_any_work() {
+    use metagrain::experiment::Mode;
+    let mut p = SimulationParams::new(Design::DONUT, 2, 3);
+    p.mode = Mode::QUASI_STATIC;
+    let e = simulate(&p, &mut |_| {}).unwrap_err().to_string();
+    assert!(
+        e.contains("mode") && e.contains("5 grains") && e.contains("single grain"),
+        "{e}"
+    );
+}
+
+#[test]
+fn contacts_obey_coulombs_law_and_both_stick_and_slide() {
+    // One donut at mu = 0.5, sheared: at every step every node contact has
+    // |tau| <= mu lambda; a sliding one sits on the cone, a sticking one's
+    // elastic trial force lies inside it. Both states occur.
+    let mu = 0.5;
+    let mut p = SimulationParams::new(Design::DONUT, 1, 1);
+    p.contact.friction = mu;
+    p.protocol.gamma_max = 0.01;
+    let (mut stick, mut slip) = (0usize, 0usize);
+    let mut worst: f64 = 0.0;
+    simulate(&p, &mut |pr| {
+        for c in pr.contacts {
+            let cap = mu * c.lambda.max(0.0);
+            let scale = cap.max(1e-6);
+            worst = worst.max((c.tau.abs() - cap) / scale);
+            if c.stick {
+                stick += 1;
+                assert!(
+                    c.trial.abs() <= cap * (1.0 + 2e-3),
+                    "stick outside the cone: {} > {cap}",
+                    c.trial
+                );
+                assert!(
+                    (c.tau - c.trial).abs() <= 1e-9 * scale + 1e-12,
+                    "a sticking force is its trial force"
+                );
+            } else {
+                slip += 1;
+                assert!(
+                    (c.tau.abs() - cap).abs() <= 1e-6 * scale,
+                    "slip off the cone: |{}| vs {cap}",
+                    c.tau
+                );
+                // Within the hysteresis of the frozen stick/slip states (what the Newton tolerance resolves).
+                assert!(
+                    c.trial.abs() >= cap * (1.0 - 2e-3),
+                    "slip inside the cone: {} < {cap}",
+                    c.trial
+                );
+            }
+        }
+    })
+    .expect("the run completes");
+    // Within the hysteresis of the frozen stick/slip states (what the Newton tolerance resolves).
+    assert!(worst <= 2e-3, "|tau| beyond mu lambda by {worst}");
+    assert!(stick > 0 && slip > 0, "stick {stick}, slip {slip}");
+}

@@ -50,6 +50,15 @@ pub struct SimulateArgs {
     /// Plane stress instead of plane strain.
     #[arg(long)]
     plane_stress: bool,
+    /// Horizontal speed Vx of the top platen during shear, in m/s (dynamic mode).
+    #[arg(long, value_name = "M_PER_S", default_value_t = 0.1)]
+    shear_speed: f64,
+    /// Rayleigh damping: stiffness-proportional coefficient beta in s (dynamic mode).
+    #[arg(long, value_name = "S", default_value_t = 1e-3)]
+    beta: f64,
+    /// Rayleigh damping: mass-proportional coefficient alpha in 1/s (dynamic mode).
+    #[arg(long, value_name = "PER_S", default_value_t = 0.0)]
+    alpha: f64,
     /// Final shear strain gamma_max.
     #[arg(long, default_value_t = 0.03)]
     gamma_max: f64,
@@ -106,17 +115,26 @@ impl SimulateArgs {
                 Mode::QuasiStatic {
                     compression_increments,
                     regularisation_per_s2,
+                    proximal_tolerance_rel,
+                    max_proximal_iterations,
                     ..
                 } => Mode::QuasiStatic {
                     compression_increments,
                     shear_increments: self.increments,
                     regularisation_per_s2,
+                    proximal_tolerance_rel,
+                    max_proximal_iterations,
                 },
                 m => m,
             },
         };
         p.protocol.pressure_pa = self.pressure;
         p.protocol.gamma_max = self.gamma_max;
+        p.protocol.shear_speed_m_s = self.shear_speed;
+        p.damping = crate::fem::Damping {
+            alpha_per_s: self.alpha,
+            beta_s: self.beta,
+        };
         p.contact = ContactParams {
             penalty_factor: self.penalty,
             friction: self.friction,
@@ -180,10 +198,10 @@ pub fn simulate_cmd(a: SimulateArgs) -> Result<()> {
         write_atomic(p, serde_json::to_string_pretty(&v).expect("serialises").as_bytes())?;
     }
     if let Some(p) = &a.csv {
-        let mut s = String::from("stage,t,gamma,fx_n_per_m,fy_n_per_m,active_contacts,newton_iterations,max_penetration_rel,kinetic_energy_j_per_m\n");
+        let mut s = String::from("stage,t,gamma,fx_n_per_m,fy_n_per_m,active_contacts,newton_iterations,max_penetration_rel,kinetic_energy_j_per_m,proximal_iterations,regularisation_moment_n\n");
         for r in &outcome.curve {
             s.push_str(&format!(
-                "{},{:e},{:e},{:e},{:e},{},{},{:e},{:e}\n",
+                "{},{:e},{:e},{:e},{:e},{},{},{:e},{:e},{},{:e}\n",
                 r.stage,
                 r.t,
                 r.gamma,
@@ -192,7 +210,9 @@ pub fn simulate_cmd(a: SimulateArgs) -> Result<()> {
                 r.active_contacts,
                 r.newton_iterations,
                 r.max_penetration_rel,
-                r.kinetic_energy
+                r.kinetic_energy,
+                r.proximal_iterations,
+                r.regularisation_moment
             ));
         }
         write_atomic(p, s.as_bytes())?;

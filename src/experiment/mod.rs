@@ -120,7 +120,8 @@ pub fn run_with(params: &SimulationParams, design: DesignData, progress: &mut dy
     for k in 1..=n_shear {
         t += dt_shear;
         let dx = x_of(k) - x_of(k - 1);
-        let rep = solver.step(
+        let rep = advance(
+            &mut solver,
             &mut scene,
             params,
             PlatenDrive::Prescribed { dx },
@@ -207,7 +208,8 @@ pub fn compress(
                 (t, t, format!("compression increment {k}"))
             }
         };
-        let rep = solver.step(
+        let rep = advance(
+            solver,
             scene,
             params,
             PlatenDrive::Force {
@@ -245,6 +247,62 @@ pub fn compress(
         flags.push(Flag::NotEquilibrated);
     }
     Ok((t, steps))
+}
+
+/// One step (dynamic) or one load or strain increment (quasi-static).
+///
+/// Quasi-static: the increment's solve carries the regularisation force
+/// `c M du`; it is repeated from the state reached, with the platen held
+/// (same force, no further displacement), until that force, the residual
+/// of the unregularised equilibrium, is below the proximal tolerance: the
+/// state is then the unregularised equilibrium to that tolerance, and the
+/// moment the force still applies at the last solve is kept in the report. The
+/// report's Newton iterations count every solve of the increment.
+fn advance(
+    solver: &mut StepSolver,
+    scene: &mut Scene,
+    params: &SimulationParams,
+    drive: PlatenDrive,
+    label: &str,
+) -> Result<StepReport> {
+    let mut rep = solver.step(scene, params, drive, label)?;
+    let Mode::QuasiStatic {
+        proximal_tolerance_rel,
+        max_proximal_iterations,
+        ..
+    } = params.mode
+    else {
+        return Ok(rep);
+    };
+    let hold = match drive {
+        PlatenDrive::Force { .. } => drive,
+        PlatenDrive::Prescribed { .. } => PlatenDrive::Prescribed { dx: 0.0 },
+    };
+    let p = params.protocol.pressure_pa;
+    let tol = proximal_tolerance_rel * p * params.mesh.size_m;
+    let tol_moment = proximal_tolerance_rel * p * scene.layout.width_m() * params.radius_m;
+    let mut newton = rep.newton_iterations;
+    let mut history = vec![rep.regularisation_force];
+    for it in 1.. {
+        if rep.regularisation_force <= tol && rep.regularisation_moment <= tol_moment {
+            break;
+        }
+        if it > max_proximal_iterations {
+            let tail: Vec<String> = history.iter().rev().take(8).rev().map(|d| format!("{d:.3e}")).collect();
+            return Err(crate::error::Error::Numerical(format!(
+                "quasi-static increment did not settle at {label}: after {max_proximal_iterations} proximal solves the regularisation force is {:.3e} N/m at its largest node (tolerance {tol:.3e} N/m; last values [{}]) and its moment {:.3e} N m/m (tolerance {tol_moment:.3e}); raise the iteration limit or lower the regularisation `c`",
+                rep.regularisation_force,
+                tail.join(", "),
+                rep.regularisation_moment
+            )));
+        }
+        rep = solver.step(scene, params, hold, &format!("{label}, proximal solve {it}"))?;
+        newton += rep.newton_iterations;
+        history.push(rep.regularisation_force);
+        rep.proximal_iterations = it;
+    }
+    rep.newton_iterations = newton;
+    Ok(rep)
 }
 
 /// A cell compressed to `P` and not sheared, with its solver (contacts and

@@ -87,6 +87,11 @@ pub struct StepRecord {
     pub max_penetration_rel: f64,
     /// Kinetic energy (J/m).
     pub kinetic_energy: f64,
+    /// Quasi-static: proximal solves of the increment.
+    pub proximal_iterations: usize,
+    /// Quasi-static: the regularisation's largest moment about a grain
+    /// centre at the increment's last solve (N m / m).
+    pub regularisation_moment: f64,
 }
 
 impl StepRecord {
@@ -101,6 +106,8 @@ impl StepRecord {
             newton_iterations: r.newton_iterations,
             max_penetration_rel: r.max_penetration_rel,
             kinetic_energy: ke,
+            proximal_iterations: r.proximal_iterations,
+            regularisation_moment: r.regularisation_moment,
         }
     }
 }
@@ -244,8 +251,9 @@ pub(super) fn finish(
         flags.push(Flag::PenetrationExceeded);
     }
     let fx_max = fxs.iter().fold(0.0f64, |m, f| m.max(f.abs()));
+    let max_moment = curve.iter().map(|r| r.regularisation_moment).fold(0.0, f64::max);
     if matches!(params.mode, Mode::QuasiStatic { .. })
-        && solver.max_regularisation_moment > REGULARISATION_MOMENT_REL * fx_max * params.radius_m
+        && max_moment > REGULARISATION_MOMENT_REL * fx_max * params.radius_m
     {
         flags.push(Flag::RegularisationMoment);
     }
@@ -259,7 +267,7 @@ pub(super) fn finish(
         max_strain,
         fx_before_shear,
         max_penetration_rel: max_pen,
-        max_regularisation_moment: solver.max_regularisation_moment,
+        max_regularisation_moment: max_moment,
         steps,
         newton_iterations: curve.iter().map(|r| r.newton_iterations).sum(),
         dofs_per_grain: model.n_dofs(),

@@ -23,8 +23,22 @@ pub enum Mode {
         /// Strain increments of the shear to `gamma_max`. Default 60.
         shear_increments: usize,
         /// Pseudo-inertia `c` (1/s^2) that regularises rigid-body modes:
-        /// each increment adds `c M du` to a grain. Default 1000.
+        /// each solve adds `c M du` to a grain. The solves of an increment
+        /// are repeated from the state reached (a proximal point iteration)
+        /// until `du` vanishes, and with it the regularisation force: the
+        /// converged increment is the unregularised equilibrium. Default
+        /// 1e7: below about 1e6 a Newton solve of a grain held by contacts
+        /// alone cycles; above, the proximal iteration needs more solves.
         regularisation_per_s2: f64,
+        /// The proximal iteration has converged when the regularisation
+        /// force left at the last solve (the equilibrium residual of the
+        /// unregularised problem), at its largest node or on the platen, is
+        /// below this fraction of `P h`, the pressure's force on one
+        /// element edge, and its moment about any grain centre below this
+        /// fraction of `P Lx R`. Default 1e-5.
+        proximal_tolerance_rel: f64,
+        /// Proximal solves per increment before the run fails. Default 400.
+        max_proximal_iterations: usize,
     },
 }
 
@@ -35,7 +49,9 @@ impl Mode {
     pub const QUASI_STATIC: Mode = Mode::QuasiStatic {
         compression_increments: 20,
         shear_increments: 60,
-        regularisation_per_s2: 1000.0,
+        regularisation_per_s2: 1e7,
+        proximal_tolerance_rel: 1e-5,
+        max_proximal_iterations: 400,
     };
 }
 
@@ -222,6 +238,8 @@ impl SimulationParams {
                 compression_increments,
                 shear_increments,
                 regularisation_per_s2,
+                proximal_tolerance_rel,
+                max_proximal_iterations,
             } => {
                 if compression_increments == 0 || compression_increments > 100_000 {
                     return Err(Error::invalid(
@@ -238,15 +256,31 @@ impl SimulationParams {
                     regularisation_per_s2,
                     "a finite value > 0 in 1/s^2",
                 )?;
-                // Refused until it converges: under the small pseudo-inertia a
-                // grain held by contacts alone is nearly free, and a Newton
-                // step that opens a contact throws it off (a proximal
-                // iteration with a stiffer regularisation is the way on).
-                return Err(Error::invalid(
-                    "mode",
-                    "quasi-static",
-                    "dynamic (the quasi-static solver does not converge yet: a grain held by contacts alone is nearly free under its small regularisation, and a Newton step can throw it off)",
-                ));
+                if !(proximal_tolerance_rel.is_finite()
+                    && proximal_tolerance_rel > 0.0
+                    && proximal_tolerance_rel < 1e-2)
+                {
+                    return Err(Error::invalid(
+                        "proximal tolerance",
+                        proximal_tolerance_rel,
+                        "a fraction of P h in (0, 0.01)",
+                    ));
+                }
+                if max_proximal_iterations == 0 {
+                    return Err(Error::invalid("proximal iterations", 0, "at least 1"));
+                }
+                // Packings are refused until their proximal iteration
+                // converges: a grain whose contacts all slip creeps under
+                // its regularisation (slow convergence at large `c`), and
+                // below `c` = 1e6 the Newton solves of such grains cycle.
+                let grains = self.layout()?.n_grains();
+                if grains > 1 {
+                    return Err(Error::invalid(
+                        "mode",
+                        format!("quasi-static with {grains} grains"),
+                        "quasi-static mode for a single grain (packings of several grains run in dynamic mode: their quasi-static iteration does not converge yet)",
+                    ));
+                }
             }
         }
         if !(self.newton.tolerance_rel.is_finite()

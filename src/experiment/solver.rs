@@ -66,6 +66,16 @@ pub struct StepReport {
     pub max_penetration_rel: f64,
     /// Changes of the active set during the Newton iterations.
     pub active_set_changes: usize,
+    /// Largest displacement increment of any grain node or of the platen (m).
+    pub max_increment_m: f64,
+    /// Largest nodal value of the quasi-static regularisation force
+    /// `c M du` on a grain, or `c m du` on the platen (N/m); 0 in dynamic mode.
+    pub regularisation_force: f64,
+    /// Largest moment of the quasi-static regularisation force `c M du`
+    /// about a grain's centre (N m / m); 0 in dynamic mode.
+    pub regularisation_moment: f64,
+    /// Proximal iterations of a quasi-static increment (0 in dynamic mode).
+    pub proximal_iterations: usize,
 }
 
 /// A contact with its forces at the end of a step.
@@ -105,8 +115,6 @@ pub struct StepSolver {
     last_f: Vec<f64>,
     /// The contacts at the end of the last step.
     pub contacts: Vec<ContactForce>,
-    /// Largest QS regularisation moment seen on a grain (N m / m).
-    pub max_regularisation_moment: f64,
 }
 
 struct Frame<'a> {
@@ -150,7 +158,6 @@ impl StepSolver {
             multipliers: BTreeMap::new(),
             last_f: Vec::new(),
             contacts: Vec::new(),
-            max_regularisation_moment: 0.0,
         }
     }
 
@@ -328,8 +335,18 @@ impl StepSolver {
                     });
                 }
                 // Newton increment by Woodbury.
-                let delta = newton_increment(&frame, s_platen, &evaluation.cols, &r)?;
-                let dnorm = inf_norm(&delta);
+                let mut delta = newton_increment(&frame, s_platen, &evaluation.cols, &r)?;
+                let mut dnorm = inf_norm(&delta);
+                // Quasi-static: a body held by contacts alone is nearly free
+                // under the small regularisation, and a linearisation that
+                // has a contact open throws it far off. No Newton iterate
+                // moves anything more than `QS_STEP_LIMIT_REL h` (a trust
+                // region: the physical increments are smaller).
+                if matches!(factor.scheme, Scheme::QuasiStatic { .. }) && dnorm > QS_STEP_LIMIT_REL * h {
+                    let scale = QS_STEP_LIMIT_REL * h / dnorm;
+                    delta.iter_mut().for_each(|d| *d *= scale);
+                    dnorm *= scale;
+                }
                 // Backtracking line search on the residual norm.
                 let mut alpha = 1.0;
                 loop {
@@ -421,7 +438,10 @@ impl StepSolver {
         let ev = evaluation;
         drop(frame);
         // Correct: recover each grain's interior and advance.
-        self.correct(scene, n_outer, &z, &ev.f, drive, &factor);
+        let (max_increment, force, moment) = self.correct(scene, n_outer, &z, &ev.f, drive, &factor);
+        report.max_increment_m = max_increment;
+        report.regularisation_force = force;
+        report.regularisation_moment = moment;
         // Record.
         for c in &ev.forces {
             for k in 0..c.contact.n_nodes {
@@ -607,14 +627,15 @@ impl StepSolver {
         f: &[f64],
         drive: PlatenDrive,
         factor: &crate::fem::StepFactor,
-    ) {
+    ) -> (f64, f64, f64) {
         let n_grains = scene.grains.len();
         let model = scene.design.model.clone();
         let dofs = scene.design.compliance.dofs.clone();
         let mut stepper = GrainStepper::new(&model, factor);
         let n = model.n_dofs();
         let mut rhs = vec![0.0; n];
-        let quasi_static = matches!(factor.scheme, Scheme::QuasiStatic { .. });
+        let (mut max_increment, mut max_force, mut max_moment) = (0.0f64, 0.0f64, 0.0f64);
+        let mut mdu = vec![0.0; n];
         for (g, grain) in scene.grains.iter_mut().enumerate() {
             let block = &f[2 * n_outer * g..2 * n_outer * (g + 1)];
             let mut du = grain.du_free.clone();
@@ -628,22 +649,18 @@ impl StepSolver {
                     *a -= r;
                 }
             }
-            if quasi_static {
-                // The regularisation's moment about the grain centre: c M du.
-                if let Scheme::QuasiStatic {
-                    regularisation_per_s2: c,
-                } = factor.scheme
-                {
-                    let mut mdu = vec![0.0; n];
-                    crate::fem::sparse::matvec(model.mass(), &du, &mut mdu);
-                    let nodes = &model.space.nodes;
-                    let moment: f64 = nodes
-                        .iter()
-                        .enumerate()
-                        .map(|(i, p)| c * (p[0] * mdu[2 * i + 1] - p[1] * mdu[2 * i]))
-                        .sum();
-                    self.max_regularisation_moment = self.max_regularisation_moment.max(moment.abs());
-                }
+            max_increment = max_increment.max(inf_norm(&du));
+            if let Scheme::QuasiStatic {
+                regularisation_per_s2: c,
+            } = factor.scheme
+            {
+                // The regularisation force c M du and its moment about the grain centre.
+                crate::fem::sparse::matvec(model.mass(), &du, &mut mdu);
+                let moment: f64 = (model.space.nodes.iter().enumerate())
+                    .map(|(i, p)| c * (p[0] * mdu[2 * i + 1] - p[1] * mdu[2 * i]))
+                    .sum();
+                max_moment = max_moment.max(moment.abs());
+                max_force = max_force.max(c * inf_norm(&mdu));
             }
             stepper.advance(&mut grain.state, &du);
         }
@@ -663,6 +680,13 @@ impl StepSolver {
                     }
                 }
                 p.y += dy;
+                max_increment = max_increment.max(dy.abs());
+                if let Scheme::QuasiStatic {
+                    regularisation_per_s2: c,
+                } = factor.scheme
+                {
+                    max_force = max_force.max(c * p.mass_kg_m * dy.abs());
+                }
             }
             PlatenDrive::Prescribed { dx } => {
                 p.x += dx;
@@ -670,6 +694,7 @@ impl StepSolver {
                 p.ay = 0.0;
             }
         }
+        (max_increment, max_force, max_moment)
     }
 }
 
@@ -685,6 +710,9 @@ struct Evaluation {
 /// sliding contact's force to its normal gap (a non-symmetric term that makes
 /// `C` need an LU factorisation instead of a Cholesky one).
 const SLIP_COUPLING_MU: f64 = 0.05;
+
+/// Largest Newton iterate change in quasi-static mode, over the element size.
+const QS_STEP_LIMIT_REL: f64 = 0.1;
 
 /// Solves with corrected stick/slip and open/closed states before a step fails.
 const MAX_ROUNDS: usize = 30;
