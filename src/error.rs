@@ -22,6 +22,12 @@ pub enum Error {
     /// A numerical failure (singular matrix, non-convergence...).
     #[error("numerical failure: {0}")]
     Numerical(String),
+    /// The campaign store (SQLite) refused an operation.
+    #[error("campaign store: {0}")]
+    Store(String),
+    /// A job was stopped on request (Ctrl-C) before it finished.
+    #[error("stopped on request")]
+    Cancelled,
     /// Reading or writing a file.
     #[error("{path}: {source}")]
     Io {
@@ -51,5 +57,11 @@ impl Error {
             path: path.as_ref().display().to_string(),
             source,
         }
+    }
+}
+
+impl From<rusqlite::Error> for Error {
+    fn from(e: rusqlite::Error) -> Self {
+        Error::Store(e.to_string())
     }
 }

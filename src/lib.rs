@@ -8,6 +8,7 @@
 
 pub mod analysis;
 pub mod bench;
+pub mod campaign;
 pub mod cli;
 pub mod contact;
 pub mod error;

@@ -3,6 +3,7 @@
 //! millimetres, angles in degrees, `A` in units of `R`; SI inside.
 
 mod bench_cmd;
+mod campaign_cmds;
 mod geometry_cmds;
 mod simulate_cmd;
 
@@ -30,6 +31,20 @@ enum Command {
     Simulate(simulate_cmd::SimulateArgs),
     /// Time the solver's pieces (medians of repeated runs) and print a table.
     Bench(bench_cmd::BenchArgs),
+    /// Expand a campaign spec into jobs in the store (`--dry-run`: count and cost only).
+    Plan(campaign_cmds::PlanArgs),
+    /// Run the store's pending jobs with a pool of workers; resumable, Ctrl-C stops cleanly.
+    Run(campaign_cmds::RunArgs),
+    /// Jobs by state per campaign, failures with their errors, rate and ETA.
+    Status(campaign_cmds::CampaignArg),
+    /// Mean G~ with error bars per design and system size (the `ensemble` view).
+    Aggregate(campaign_cmds::AggregateArgs),
+    /// Results (with G~) or per-step curves as CSV or JSON.
+    Export(campaign_cmds::ExportArgs),
+    /// Requeue the failed jobs.
+    Retry(campaign_cmds::CampaignArg),
+    /// Merge shard stores into one, idempotently.
+    Merge(campaign_cmds::MergeArgs),
 }
 
 /// Runs the command line; returns the process exit code.
@@ -40,6 +55,13 @@ pub fn main() -> std::process::ExitCode {
         Command::Cell(a) => geometry_cmds::cell(a),
         Command::Bench(a) => bench_cmd::bench(a),
         Command::Simulate(a) => simulate_cmd::simulate_cmd(a),
+        Command::Plan(a) => campaign_cmds::plan(a),
+        Command::Run(a) => campaign_cmds::run_cmd(a),
+        Command::Status(a) => campaign_cmds::status(a),
+        Command::Aggregate(a) => campaign_cmds::aggregate(a),
+        Command::Export(a) => campaign_cmds::export(a),
+        Command::Retry(a) => campaign_cmds::retry(a),
+        Command::Merge(a) => campaign_cmds::merge(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -15,6 +15,11 @@ pub use solver::{ContactForce, PlatenDrive, StepReport, StepSolver};
 
 use std::time::Instant;
 
+/// The version of the model's numbers: bumped by every change that alters
+/// a result for the same parameters, and part of every job's id, so that a
+/// store never mixes results of two versions under one id.
+pub const MODEL_VERSION: u32 = 1;
+
 use crate::error::Result;
 
 /// Progress of a run, reported after every step, with the state reached
@@ -42,7 +47,7 @@ pub struct Progress<'a> {
 pub fn simulate(params: &SimulationParams, progress: &mut dyn FnMut(Progress)) -> Result<Outcome> {
     params.validate()?;
     let start = Instant::now();
-    let design = DesignData::build(params)?;
+    let design = std::sync::Arc::new(DesignData::build(params)?);
     let setup_s = start.elapsed().as_secs_f64();
     let mut out = run_with(params, design, progress)?;
     out.setup_s = setup_s;
@@ -52,7 +57,11 @@ pub fn simulate(params: &SimulationParams, progress: &mut dyn FnMut(Progress)) -
 
 /// Runs one simulation with a design's data already built (e.g. shared
 /// from a cache across jobs).
-pub fn run_with(params: &SimulationParams, design: DesignData, progress: &mut dyn FnMut(Progress)) -> Result<Outcome> {
+pub fn run_with(
+    params: &SimulationParams,
+    design: std::sync::Arc<DesignData>,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<Outcome> {
     params.validate()?;
     let start = Instant::now();
     let mut scene = Scene::new(params, design)?;
@@ -309,7 +318,7 @@ fn advance(
 /// their forces): for looking at the packing, and for tests.
 pub fn compressed(params: &SimulationParams) -> Result<(Scene, StepSolver, Vec<Flag>)> {
     params.validate()?;
-    let mut scene = Scene::new(params, DesignData::build(params)?)?;
+    let mut scene = Scene::new(params, std::sync::Arc::new(DesignData::build(params)?))?;
     let mut solver = StepSolver::new();
     let (mut records, mut flags) = (Vec::new(), Vec::new());
     compress(params, &mut scene, &mut solver, &mut records, &mut flags, &mut |_| {})?;

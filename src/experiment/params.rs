@@ -122,7 +122,8 @@ impl Default for NewtonParams {
 }
 
 /// Everything one simulation needs.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct SimulationParams {
     /// The void design.
     pub design: Design,

@@ -32,6 +32,22 @@ pub struct DesignData {
 }
 
 impl DesignData {
+    /// What identifies a design's data: two parameter sets with the same
+    /// key share it (design, radius, mesh, element order, material, mass
+    /// treatment and the scheme that the factorisation depends on).
+    pub fn cache_key(params: &SimulationParams) -> String {
+        serde_json::to_string(&(
+            params.design,
+            params.radius_m,
+            params.mesh,
+            params.order,
+            params.material,
+            params.mass,
+            scheme(params),
+        ))
+        .expect("parameters serialise")
+    }
+
     /// Meshes, assembles, factorises and condenses the design of `params`.
     pub fn build(params: &SimulationParams) -> Result<Self> {
         let shape = GrainShape::new(params.design, params.radius_m)?;
@@ -141,7 +157,7 @@ pub struct Scene {
     /// Layout.
     pub layout: CellLayout,
     /// The design's shared data.
-    pub design: DesignData,
+    pub design: Arc<DesignData>,
     /// Grains, in lattice order.
     pub grains: Vec<Grain>,
     /// Bottom platen disks (fixed).
@@ -154,7 +170,7 @@ pub struct Scene {
 
 impl Scene {
     /// The undeformed, unloaded cell.
-    pub fn new(params: &SimulationParams, design: DesignData) -> Result<Self> {
+    pub fn new(params: &SimulationParams, design: Arc<DesignData>) -> Result<Self> {
         let layout = params.layout()?;
         let orientations = Orientations::new(params.orientation, &params.design, layout.n_grains());
         let n = design.model.n_dofs();

@@ -21,10 +21,26 @@ pub const MAX_LOBES: u32 = 256;
 /// `N_lobe = 0, A = 0` is the reference design (the "donut"); any other
 /// combination with either one zero is invalid. A `Design` can only be built
 /// through [`Design::new`], so every value of this type is valid.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(try_from = "DesignFields")]
 pub struct Design {
     lobes: u32,
     amplitude_r: f64,
+}
+
+/// A design as read from JSON, checked by [`Design::new`].
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DesignFields {
+    lobes: u32,
+    amplitude_r: f64,
+}
+
+impl TryFrom<DesignFields> for Design {
+    type Error = Error;
+    fn try_from(f: DesignFields) -> Result<Self> {
+        Design::new(f.lobes, f.amplitude_r)
+    }
 }
 
 impl Design {

@@ -25,7 +25,8 @@ pub const GUARANTEED_MIN_ANGLE_DEG: f64 = 20.0;
 
 /// What a mesh is asked to be. Every length is derived from one knob,
 /// `size_m`, so a refinement study turns one knob.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct MeshParams {
     /// Target edge length on the outer boundary and in the bulk (m).
     pub size_m: f64,

@@ -1,0 +1,15 @@
+//! Campaigns: specs expanded into jobs, kept in a resumable SQLite store,
+//! run by a worker pool, aggregated into `G~` with error bars
+//! (PROTOCOL.md sections 5 to 7).
+
+mod aggregate;
+mod plan;
+mod runner;
+mod spec;
+mod store;
+
+pub use aggregate::{ensemble, export_curves, export_results, EnsembleRow};
+pub use plan::{estimated_cost_s, expand, protocol_name, Job};
+pub use runner::{install_ctrlc, run, DesignCache, RunOptions, RunSummary, STOP};
+pub use spec::{CampaignSpec, OrientationSweep, SolverSetting};
+pub use store::{now_s, Claim, Counts, Filter, PlanReport, ProcessId, Store, MIGRATIONS, UNUSABLE_FLAGS};

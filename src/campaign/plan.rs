@@ -1,0 +1,205 @@
+//! The planner: a spec expanded into jobs, each with complete parameters and
+//! an id that hashes them, so planning twice adds nothing and extending a
+//! spec adds only what is new.
+
+use sha2::{Digest, Sha256};
+
+use super::spec::{prefix, CampaignSpec, OrientationSweep};
+use crate::error::Result;
+use crate::experiment::{Mode, SimulationParams, MODEL_VERSION};
+use crate::fem::ElementOrder;
+use crate::geometry::{Design, OrientationProtocol};
+
+/// One planned simulation.
+#[derive(Debug, Clone)]
+pub struct Job {
+    /// 16 hex digits of the SHA-256 of `canonical`.
+    pub id: String,
+    /// Every parameter.
+    pub params: SimulationParams,
+    /// `{"model_version": V, "params": {...}}` with sorted keys: what the id hashes.
+    pub canonical: String,
+    /// The id of the job's reference group: the hash of its parameters
+    /// without the design and the orientation's angle or seed. A job's
+    /// `G~` divides by the mean `G` of the reference design in its group.
+    pub group_key: String,
+}
+
+fn hex16(bytes: &[u8]) -> String {
+    let d = Sha256::digest(bytes);
+    d.iter().take(8).map(|b| format!("{b:02x}")).collect()
+}
+
+impl Job {
+    /// A job for `params` (checked).
+    pub fn new(params: SimulationParams) -> Result<Self> {
+        params.validate()?;
+        let value = serde_json::to_value(&params).expect("parameters serialise");
+        let doc = serde_json::json!({ "model_version": MODEL_VERSION, "params": value });
+        // serde_json's maps are sorted, floats printed shortest round-trip: canonical.
+        let canonical = serde_json::to_string(&doc).expect("serialises");
+        let mut group = value;
+        group["design"] = serde_json::Value::Null;
+        group["orientation"] = serde_json::Value::String(protocol_name(&params.orientation).into());
+        let group_doc = serde_json::json!({ "model_version": MODEL_VERSION, "params": group });
+        Ok(Job {
+            id: hex16(canonical.as_bytes()),
+            group_key: hex16(serde_json::to_string(&group_doc).expect("serialises").as_bytes()),
+            params,
+            canonical,
+        })
+    }
+
+    /// The job's shard bucket: its id's first 8 hex digits as a number.
+    pub fn shard_key(&self) -> u32 {
+        u32::from_str_radix(&self.id[..8], 16).expect("hex id")
+    }
+}
+
+/// `"uniform"` or `"random"`.
+pub fn protocol_name(o: &OrientationProtocol) -> &'static str {
+    match o {
+        OrientationProtocol::Uniform { .. } => "uniform",
+        OrientationProtocol::Random { .. } => "random",
+    }
+}
+
+/// Every job of a spec, in a deterministic order (axes outer to inner:
+/// solver, size, friction, pressure, orientation protocol, design, angle or seed).
+pub fn expand(spec: &CampaignSpec) -> Result<Vec<Job>> {
+    let mut jobs = Vec::new();
+    let mut seen = std::collections::BTreeSet::new();
+    for (is, s) in spec.solvers.iter().enumerate() {
+        for &(columns, rows) in &spec.sizes {
+            for &mu in &spec.friction {
+                for &p in &spec.pressure_pa {
+                    for o in &spec.orientations {
+                        for &design in &spec.designs {
+                            let protocols: Vec<OrientationProtocol> = match o {
+                                OrientationSweep::Uniform(t) => t
+                                    .iter()
+                                    .map(|&theta_deg| OrientationProtocol::Uniform { theta_deg })
+                                    .collect(),
+                                OrientationSweep::Random(seeds) => {
+                                    seeds.iter().map(|&seed| OrientationProtocol::Random { seed }).collect()
+                                }
+                            };
+                            for orientation in protocols {
+                                let mut params = spec.base.clone();
+                                params.design = design;
+                                params.columns = columns;
+                                params.rows = rows;
+                                params.orientation = orientation;
+                                params.contact.friction = mu;
+                                params.protocol.pressure_pa = p;
+                                apply_solver(&mut params, s);
+                                let job = Job::new(params).map_err(|e| prefix(&format!("$.sweep.solver[{is}]"), e))?;
+                                if seen.insert(job.id.clone()) {
+                                    jobs.push(job);
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Ok(jobs)
+}
+
+fn apply_solver(p: &mut SimulationParams, s: &super::spec::SolverSetting) {
+    match s.quasi_static {
+        Some(true) if !matches!(p.mode, Mode::QuasiStatic { .. }) => p.mode = Mode::QUASI_STATIC,
+        Some(false) if !matches!(p.mode, Mode::Dynamic { .. }) => p.mode = Mode::DYNAMIC,
+        _ => {}
+    }
+    match &mut p.mode {
+        Mode::Dynamic { dt_s } => {
+            if let Some(dt) = s.dt_s {
+                *dt_s = dt;
+            }
+        }
+        Mode::QuasiStatic { shear_increments, .. } => {
+            if let Some(n) = s.shear_increments {
+                *shear_increments = n;
+            }
+        }
+    }
+    if let Some(h) = s.mesh_size_m {
+        p.mesh.size_m = h;
+    }
+    if let Some(o) = s.order {
+        p.order = o;
+    }
+}
+
+/// Typed columns of a job for the store.
+pub struct JobColumns {
+    /// `N_lobe`.
+    pub lobes: u32,
+    /// `A / R`.
+    pub amplitude_r: f64,
+    /// Grains in the cell.
+    pub n_grains: usize,
+    /// `"uniform"` or `"random"`.
+    pub orientation: &'static str,
+    /// Uniform angle (degrees).
+    pub theta_deg: Option<f64>,
+    /// Random seed.
+    pub seed: Option<u64>,
+    /// `"dynamic"` or `"quasi_static"`.
+    pub mode: &'static str,
+    /// Time step (s), dynamic mode.
+    pub dt_s: Option<f64>,
+    /// Element order, 1 or 2.
+    pub element_order: u8,
+}
+
+impl Job {
+    /// The typed columns.
+    pub fn columns(&self) -> Result<JobColumns> {
+        let p = &self.params;
+        let d: Design = p.design;
+        let (theta_deg, seed) = match p.orientation {
+            OrientationProtocol::Uniform { theta_deg } => (Some(theta_deg), None),
+            OrientationProtocol::Random { seed } => (None, Some(seed)),
+        };
+        let (mode, dt_s) = match p.mode {
+            Mode::Dynamic { dt_s } => ("dynamic", Some(dt_s)),
+            Mode::QuasiStatic { .. } => ("quasi_static", None),
+        };
+        Ok(JobColumns {
+            lobes: d.lobes(),
+            amplitude_r: d.amplitude_r(),
+            n_grains: p.layout()?.n_grains(),
+            orientation: protocol_name(&p.orientation),
+            theta_deg,
+            seed,
+            mode,
+            dt_s,
+            element_order: match p.order {
+                ElementOrder::Linear => 1,
+                ElementOrder::Quadratic => 2,
+            },
+        })
+    }
+}
+
+/// Rough single-core cost of one job (s) at the default mesh, from the
+/// benchmark (`metagrain bench --simulate`): 0.25 s for 1 grain, 5.7 s
+/// for 5, 163 s for 39, interpolated as a power law in the grain count,
+/// scaled by the steps (time step, or increments) and the element count.
+pub fn estimated_cost_s(p: &SimulationParams) -> f64 {
+    let n = p.layout().map(|l| l.n_grains()).unwrap_or(1) as f64;
+    let base = 0.25 * n.powf(1.8);
+    let steps = match p.mode {
+        Mode::Dynamic { dt_s } => 4e-5 / dt_s,
+        Mode::QuasiStatic { .. } => 4.0,
+    };
+    let mesh = (crate::mesh::DEFAULT_SIZE_M / p.mesh.size_m).powi(2);
+    let order = match p.order {
+        ElementOrder::Linear => 1.0,
+        ElementOrder::Quadratic => 4.0,
+    };
+    base * steps * mesh.max(0.25) * order
+}
