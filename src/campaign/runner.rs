@@ -103,21 +103,25 @@ impl DesignCache {
     }
 }
 
-/// Test hook: `METAGRAIN_FAULT=panic@THETA` or `error@THETA` makes every
+/// Test hook: `METAGRAIN_FAULT=panic@THETA,error@THETA,...` makes every
 /// job of uniform orientation `THETA` degrees panic or fail, so that the
 /// runner's handling of both can be tested on real processes.
 fn injected_fault(params: &SimulationParams) -> Option<&'static str> {
     let spec = std::env::var("METAGRAIN_FAULT").ok()?;
-    let (kind, theta) = spec.split_once('@')?;
-    let theta: f64 = theta.parse().ok()?;
-    match params.orientation {
-        crate::geometry::OrientationProtocol::Uniform { theta_deg } if theta_deg == theta => match kind {
+    let crate::geometry::OrientationProtocol::Uniform { theta_deg } = params.orientation else {
+        return None;
+    };
+    spec.split(',').find_map(|item| {
+        let (kind, theta) = item.split_once('@')?;
+        if theta.trim().parse::<f64>().ok()? != theta_deg {
+            return None;
+        }
+        match kind.trim() {
             "panic" => Some("panic"),
             "error" => Some("error"),
             _ => None,
-        },
-        _ => None,
-    }
+        }
+    })
 }
 
 /// One job: parse, build (or reuse) the design, run; a stop request

@@ -255,8 +255,8 @@ impl CampaignSpec {
                 number(
                     v,
                     &format!("$.sweep.amplitude[{i}]"),
-                    |x| (0.0..0.48).contains(&x),
-                    "an amplitude A in [0, 0.48) in units of R",
+                    |x| (0.0..0.5).contains(&x),
+                    "an amplitude A in [0, 0.5) in units of R",
                 )
             })
             .collect::<Result<_>>()?;
@@ -420,7 +420,7 @@ fn orientation(v: &Value, path: &str) -> Result<OrientationSweep> {
                     let step = number(
                         s,
                         &format!("{path}.step_deg"),
-                        |x| x >= 0.1 && x <= 360.0,
+                        |x| (0.1..=360.0).contains(&x),
                         "a step in [0.1, 360] degrees",
                     )?;
                     let n = (360.0 / step - 1e-9).ceil() as usize;

@@ -127,6 +127,53 @@ pub struct MergeArgs {
     into: PathBuf,
 }
 
+/// `metagrain demo`.
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// The store to run the demo campaign into.
+    #[arg(long, value_name = "FILE", default_value = "demo.sqlite")]
+    db: PathBuf,
+    /// Worker threads; default: the available cores.
+    #[arg(long)]
+    workers: Option<usize>,
+}
+
+/// The demo campaign, embedded (campaigns/demo.json).
+pub const DEMO_SPEC: &str = include_str!("../../campaigns/demo.json");
+
+/// Plans the embedded demo campaign, runs it (resuming what an earlier
+/// demo left) and prints the aggregated table.
+pub fn demo(a: DemoArgs) -> Result<()> {
+    let spec = CampaignSpec::from_json(DEMO_SPEC)?;
+    let jobs = expand(&spec)?;
+    let r = Store::open(&a.db)?.plan(&spec, &jobs)?;
+    println!(
+        "demo campaign: {} jobs ({} new) in {}; running on {} workers",
+        jobs.len(),
+        r.added,
+        a.db.display(),
+        a.workers.unwrap_or_else(available_cores)
+    );
+    run_cmd(RunArgs {
+        db: DbArg { db: a.db.clone() },
+        campaign: Some(spec.name.clone()),
+        workers: a.workers,
+        limit: None,
+        shard: None,
+        max_attempts: 3,
+        lease: 120.0,
+        quiet: false,
+    })?;
+    println!();
+    aggregate(AggregateArgs {
+        c: CampaignArg {
+            db: DbArg { db: a.db },
+            campaign: Some(spec.name),
+        },
+        format: Format::Table,
+    })
+}
+
 /// Parses `I/N`.
 pub fn parse_shard(s: &str) -> Result<(u32, u32)> {
     let bad = || Error::invalid("--shard", s, "I/N with 0 <= I < N, e.g. 0/4");

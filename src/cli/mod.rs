@@ -31,6 +31,8 @@ enum Command {
     Simulate(simulate_cmd::SimulateArgs),
     /// Time the solver's pieces (medians of repeated runs) and print a table.
     Bench(bench_cmd::BenchArgs),
+    /// Plan and run the embedded demo campaign into demo.sqlite and print its table (resumes if run again).
+    Demo(campaign_cmds::DemoArgs),
     /// Expand a campaign spec into jobs in the store (`--dry-run`: count and cost only).
     Plan(campaign_cmds::PlanArgs),
     /// Run the store's pending jobs with a pool of workers; resumable, Ctrl-C stops cleanly.
@@ -55,6 +57,7 @@ pub fn main() -> std::process::ExitCode {
         Command::Cell(a) => geometry_cmds::cell(a),
         Command::Bench(a) => bench_cmd::bench(a),
         Command::Simulate(a) => simulate_cmd::simulate_cmd(a),
+        Command::Demo(a) => campaign_cmds::demo(a),
         Command::Plan(a) => campaign_cmds::plan(a),
         Command::Run(a) => campaign_cmds::run_cmd(a),
         Command::Status(a) => campaign_cmds::status(a),

@@ -1,0 +1,556 @@
+//! The campaign runner on real processes and real SQLite files: planning,
+//! concurrent workers, a SIGKILL and a restart, failures and panics,
+//! shards and merges, bad specs, migrations, and the aggregation against a
+//! hand computation.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use metagrain::campaign::{ensemble, expand, CampaignSpec, Filter, ProcessId, Store};
+use metagrain::experiment::Outcome;
+
+const BIN: &str = env!("CARGO_BIN_EXE_metagrain");
+
+/// A fresh directory for one test.
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("metagrain-campaign-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A small campaign of quick one-grain jobs (coarse mesh, 1 % shear):
+/// the reference and `lobes` at A = 0.16, uniform angles `thetas`.
+fn spec(name: &str, lobes: &[u32], thetas: &[f64]) -> String {
+    serde_json::json!({
+        "name": name,
+        "description": "test campaign",
+        "base": { "mesh": { "size_m": 1e-3 }, "protocol": { "gamma_max": 0.012 } },
+        "sweep": {
+            "amplitude": [0.16],
+            "lobes": lobes,
+            "sizes": [1],
+            "orientation": [{ "protocol": "uniform", "theta_deg": thetas }]
+        }
+    })
+    .to_string()
+}
+
+fn write(d: &Path, file: &str, text: &str) -> PathBuf {
+    let p = d.join(file);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn metagrain(args: &[&str]) -> Output {
+    Command::new(BIN).args(args).output().expect("metagrain runs")
+}
+
+fn ok(args: &[&str]) -> String {
+    let o = metagrain(args);
+    assert!(
+        o.status.success(),
+        "metagrain {args:?} failed: {}\n{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8(o.stdout).unwrap()
+}
+
+fn spawn_run(db: &Path, extra: &[&str], env: &[(&str, &str)]) -> Child {
+    let mut c = Command::new(BIN);
+    c.args(["run", "--db", db.to_str().unwrap(), "--quiet", "--lease", "5"])
+        .args(extra);
+    for (k, v) in env {
+        c.env(k, v);
+    }
+    c.stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn run")
+}
+
+fn scalar(db: &Path, sql: &str) -> i64 {
+    let s = Store::open(db).unwrap();
+    s.conn().query_row(sql, [], |r| r.get(0)).unwrap()
+}
+
+/// Every job done exactly once: one result and one `done` attempt each, no claim left.
+fn assert_each_done_once(db: &Path) {
+    let jobs = scalar(db, "SELECT COUNT(*) FROM jobs");
+    assert!(jobs > 0);
+    assert_eq!(scalar(db, "SELECT COUNT(*) FROM jobs WHERE state = 'done'"), jobs);
+    assert_eq!(scalar(db, "SELECT COUNT(*) FROM results"), jobs);
+    assert_eq!(
+        scalar(db, "SELECT COUNT(*) FROM (SELECT job_id FROM attempts WHERE outcome = 'done' GROUP BY job_id HAVING COUNT(*) = 1)"),
+        jobs
+    );
+    assert_eq!(scalar(db, "SELECT COUNT(*) FROM attempts WHERE outcome = 'done'"), jobs);
+    assert_eq!(scalar(db, "SELECT COUNT(*) FROM attempts WHERE outcome IS NULL"), 0);
+    assert_eq!(scalar(db, "SELECT COUNT(*) FROM jobs WHERE lease_owner IS NOT NULL"), 0);
+    assert!(scalar(db, "SELECT COUNT(*) FROM curves") > 10 * jobs);
+}
+
+#[test]
+fn planning_twice_adds_nothing_and_an_extension_adds_only_the_new_jobs() {
+    let d = dir("plan");
+    let db = d.join("c.sqlite");
+    let a = write(&d, "a.json", &spec("t", &[2, 4], &[0.0, 20.0]));
+    // Dry run: the total on the first line, nothing written.
+    let out = ok(&["plan", a.to_str().unwrap(), "--db", db.to_str().unwrap(), "--dry-run"]);
+    assert_eq!(out.lines().next().unwrap(), "6 jobs", "{out}");
+    assert!(out.contains("1 grains:"), "{out}");
+    assert!(!db.exists(), "a dry run writes nothing");
+    let out = ok(&["plan", a.to_str().unwrap(), "--db", db.to_str().unwrap()]);
+    assert!(out.contains("6 added, 0 already"), "{out}");
+    let out = ok(&["plan", a.to_str().unwrap(), "--db", db.to_str().unwrap()]);
+    assert!(out.contains("0 added, 6 already"), "{out}");
+    // A new lobe number and a new angle: (3 designs + 1) x 3 angles = 12, of which 6 exist.
+    let b = write(&d, "b.json", &spec("t", &[2, 4, 6], &[0.0, 20.0, 40.0]));
+    let out = ok(&["plan", b.to_str().unwrap(), "--db", db.to_str().unwrap()]);
+    assert!(out.contains("12 jobs") && out.contains("6 added, 6 already"), "{out}");
+    assert_eq!(scalar(&db, "SELECT COUNT(*) FROM jobs"), 12);
+    assert_eq!(scalar(&db, "SELECT COUNT(*) FROM campaign_jobs"), 12);
+    // Ids hash the complete parameters: the same spec gives the same ids in another process.
+    let ids1: Vec<String> = expand(&CampaignSpec::from_json(&spec("t", &[2, 4, 6], &[0.0, 20.0, 40.0])).unwrap())
+        .unwrap()
+        .into_iter()
+        .map(|j| j.id)
+        .collect();
+    let store = Store::open(&db).unwrap();
+    let mut stored: Vec<String> = store
+        .conn()
+        .prepare("SELECT id FROM jobs")
+        .unwrap()
+        .query_map([], |r| r.get(0))
+        .unwrap()
+        .map(|r| r.unwrap())
+        .collect();
+    let mut ids = ids1.clone();
+    ids.sort();
+    stored.sort();
+    assert_eq!(ids, stored);
+}
+
+#[test]
+fn bad_specs_name_the_field_and_write_nothing() {
+    let d = dir("bad");
+    let db = d.join("c.sqlite");
+    let good = write(&d, "good.json", &spec("t", &[2], &[0.0]));
+    ok(&["plan", good.to_str().unwrap(), "--db", db.to_str().unwrap()]);
+    let before = std::fs::read(&db).unwrap();
+    let cases: Vec<(serde_json::Value, &str, &str)> = vec![
+        (
+            serde_json::json!({"name": "t", "sweep": {"amplitude": [0.16], "lobez": [2]}}),
+            "$.sweep.lobez",
+            "one of the fields",
+        ),
+        (
+            serde_json::json!({"name": "t", "sweep": {"amplitude": ["0.16"], "lobes": [2]}}),
+            "$.sweep.amplitude[0]",
+            "an amplitude A in [0, 0.5)",
+        ),
+        (
+            serde_json::json!({"name": "t", "sweep": {"amplitude": [0.16], "lobes": [2, 300]}}),
+            "$.sweep.lobes[1]",
+            "an integer from 0 to 256",
+        ),
+        (
+            serde_json::json!({"name": "t", "sweep": {"amplitude": [0.16], "lobes": [2], "pressure_pa": [-1]}}),
+            "$.sweep.pressure_pa[0]",
+            "a pressure in (0, 1e9] Pa",
+        ),
+        (
+            serde_json::json!({"name": "t", "base": {"protocol": {"presure_pa": 1}}, "sweep": {"amplitude": [0.16], "lobes": [2]}}),
+            "$.base.protocol.presure_pa",
+            "pressure_pa",
+        ),
+        (
+            serde_json::json!({"name": "t", "base": {"protocol": {"pressure_pa": -5}}, "sweep": {"amplitude": [0.16], "lobes": [2]}}),
+            "$.base: pressure P",
+            "a finite pressure > 0",
+        ),
+        (
+            serde_json::json!({"name": "t", "sweep": {"amplitude": [0.49], "lobes": [2]}}),
+            "$.sweep.amplitude[0] with $.sweep.lobes[0]",
+            "void",
+        ),
+        (
+            serde_json::json!({"name": "t", "sweep": {"amplitude": [0.16], "lobes": [2], "sizes": [{"columns": 2, "rows": 4}]}}),
+            "$.sweep.sizes[0]",
+            "odd",
+        ),
+        (
+            serde_json::json!({"name": "t", "sweep": {"amplitude": [0.16], "lobes": [2], "orientation": [{"protocol": "spiral"}]}}),
+            "$.sweep.orientation[0].protocol",
+            "\"uniform\" or \"random\"",
+        ),
+        (
+            serde_json::json!({"name": "t t", "sweep": {"amplitude": [0.16], "lobes": [2]}}),
+            "$.name",
+            "letters, digits",
+        ),
+        (
+            serde_json::json!({"name": "t", "sweep": {"amplitude": [0.16], "lobes": [2], "solver": [{"mode": "dynamic", "order": 3}]}}),
+            "$.sweep.solver[0].order",
+            "1 or 2",
+        ),
+    ];
+    for (i, (bad, path, accepted)) in cases.iter().enumerate() {
+        let f = write(&d, &format!("bad{i}.json"), &bad.to_string());
+        let o = metagrain(&["plan", f.to_str().unwrap(), "--db", db.to_str().unwrap()]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "case {i} accepted");
+        assert!(err.contains(path) && err.contains(accepted), "case {i}: {err}");
+        // A fresh store is not even created.
+        let fresh = d.join(format!("fresh{i}.sqlite"));
+        assert!(
+            !metagrain(&["plan", f.to_str().unwrap(), "--db", fresh.to_str().unwrap()])
+                .status
+                .success()
+        );
+        assert!(!fresh.exists(), "case {i} created a store");
+    }
+    assert_eq!(std::fs::read(&db).unwrap(), before, "a bad spec changed the store");
+}
+
+#[test]
+fn two_run_processes_complete_every_job_exactly_once() {
+    let d = dir("two");
+    let db = d.join("c.sqlite");
+    let s = write(&d, "s.json", &spec("t", &[2, 4, 6], &[0.0, 20.0, 40.0, 60.0]));
+    ok(&["plan", s.to_str().unwrap(), "--db", db.to_str().unwrap()]);
+    let mut a = spawn_run(&db, &["--workers", "1"], &[]);
+    let mut b = spawn_run(&db, &["--workers", "1"], &[]);
+    assert!(a.wait().unwrap().success() && b.wait().unwrap().success());
+    assert_each_done_once(&db);
+    // Both processes took part.
+    assert_eq!(scalar(&db, "SELECT COUNT(DISTINCT pid) FROM attempts"), 2);
+}
+
+#[test]
+fn a_run_killed_mid_campaign_resumes_with_nothing_lost_or_done_twice() {
+    let d = dir("kill");
+    let db = d.join("c.sqlite");
+    let s = write(&d, "s.json", &spec("t", &[2, 4, 6], &[0.0, 20.0, 40.0, 60.0, 80.0]));
+    ok(&["plan", s.to_str().unwrap(), "--db", db.to_str().unwrap()]);
+    let total = scalar(&db, "SELECT COUNT(*) FROM jobs");
+    let mut child = spawn_run(&db, &["--workers", "1"], &[]);
+    let t0 = Instant::now();
+    while scalar(&db, "SELECT COUNT(*) FROM jobs WHERE state = 'done'") < 3 {
+        assert!(t0.elapsed() < Duration::from_secs(120), "no progress");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let done = scalar(&db, "SELECT COUNT(*) FROM jobs WHERE state = 'done'");
+    assert!(done < total, "the campaign finished before the kill");
+    // The restart releases the dead process's claim at once (its lease of 5 s has not expired).
+    let t1 = Instant::now();
+    let out = ok(&["run", "--db", db.to_str().unwrap(), "--workers", "2"]);
+    assert!(out.contains("finished"), "{out}");
+    assert_each_done_once(&db);
+    let abandoned = scalar(&db, "SELECT COUNT(*) FROM attempts WHERE outcome = 'abandoned'");
+    assert!(abandoned <= 1, "{abandoned}");
+    if abandoned == 1 {
+        assert!(out.contains("released 1 claims"), "{out}");
+    }
+    assert!(t1.elapsed() < Duration::from_secs(60));
+}
+
+#[test]
+fn failing_and_panicking_jobs_keep_their_errors_and_the_others_go_on() {
+    let d = dir("fail");
+    let db = d.join("c.sqlite");
+    let s = write(&d, "s.json", &spec("t", &[2], &[0.0, 20.0, 40.0]));
+    ok(&["plan", s.to_str().unwrap(), "--db", db.to_str().unwrap()]);
+    let mut c = spawn_run(
+        &db,
+        &["--workers", "2", "--max-attempts", "2"],
+        &[("METAGRAIN_FAULT", "panic@20,error@40")],
+    );
+    assert!(c.wait().unwrap().success());
+    // 2 designs x 3 angles: the 4 jobs at 20 and 40 degrees failed twice each, the rest done.
+    assert_eq!(scalar(&db, "SELECT COUNT(*) FROM jobs WHERE state = 'done'"), 2);
+    assert_eq!(
+        scalar(&db, "SELECT COUNT(*) FROM jobs WHERE state = 'failed' AND attempts = 2"),
+        4
+    );
+    assert_eq!(
+        scalar(&db, "SELECT COUNT(*) FROM jobs WHERE state = 'failed' AND theta_deg = 20 AND last_error LIKE 'panic: injected fault%'"),
+        2
+    );
+    assert_eq!(
+        scalar(&db, "SELECT COUNT(*) FROM jobs WHERE state = 'failed' AND theta_deg = 40 AND last_error LIKE 'numerical failure: injected fault%'"),
+        2
+    );
+    assert_eq!(
+        scalar(
+            &db,
+            "SELECT COUNT(*) FROM attempts WHERE outcome = 'failed' AND error IS NOT NULL"
+        ),
+        8
+    );
+    let status = ok(&["status", "--db", db.to_str().unwrap()]);
+    assert!(status.contains("injected fault"), "{status}");
+    // retry requeues them; without the fault they complete.
+    assert!(ok(&["retry", "--db", db.to_str().unwrap()]).contains("4 failed jobs requeued"));
+    ok(&["run", "--db", db.to_str().unwrap(), "--quiet"]);
+    assert_eq!(scalar(&db, "SELECT COUNT(*) FROM jobs WHERE state = 'done'"), 6);
+    assert_eq!(scalar(&db, "SELECT COUNT(*) FROM results"), 6);
+}
+
+fn dump(db: &Path) -> Vec<String> {
+    let s = Store::open(db).unwrap();
+    let mut out = Vec::new();
+    for t in ["campaigns", "jobs", "campaign_jobs", "attempts", "results", "curves"] {
+        let mut stmt = s.conn().prepare(&format!("SELECT * FROM {t} ORDER BY 1, 2")).unwrap();
+        let n = stmt.column_count();
+        let rows = stmt
+            .query_map([], |r| {
+                Ok((0..n)
+                    .map(|i| format!("{:?}", r.get::<_, rusqlite::types::Value>(i).unwrap()))
+                    .collect::<Vec<_>>()
+                    .join("|"))
+            })
+            .unwrap();
+        out.extend(rows.map(|r| format!("{t}: {}", r.unwrap())));
+    }
+    out
+}
+
+#[test]
+fn shards_cover_every_job_once_and_merging_twice_equals_merging_once() {
+    let d = dir("shard");
+    let s = write(&d, "s.json", &spec("t", &[2, 4], &[0.0, 20.0, 40.0]));
+    let main = d.join("main.sqlite");
+    ok(&["plan", s.to_str().unwrap(), "--db", main.to_str().unwrap()]);
+    let total = scalar(&main, "SELECT COUNT(*) FROM jobs");
+    let mut shards = Vec::new();
+    let mut seen = std::collections::BTreeSet::new();
+    for i in 0..3 {
+        let p = d.join(format!("shard{i}.sqlite"));
+        ok(&["plan", s.to_str().unwrap(), "--db", p.to_str().unwrap()]);
+        ok(&[
+            "run",
+            "--db",
+            p.to_str().unwrap(),
+            "--shard",
+            &format!("{i}/3"),
+            "--quiet",
+        ]);
+        let st = Store::open(&p).unwrap();
+        let done: Vec<String> = st
+            .conn()
+            .prepare("SELECT id FROM jobs WHERE state = 'done'")
+            .unwrap()
+            .query_map([], |r| r.get(0))
+            .unwrap()
+            .map(|r| r.unwrap())
+            .collect();
+        for id in done {
+            assert!(seen.insert(id), "a job in two shards");
+        }
+        shards.push(p);
+    }
+    assert_eq!(seen.len() as i64, total, "the shards cover every job");
+    let args: Vec<&str> = ["merge"]
+        .into_iter()
+        .chain(shards.iter().map(|p| p.to_str().unwrap()))
+        .chain(["--into", main.to_str().unwrap()])
+        .collect();
+    ok(&args);
+    assert_each_done_once(&main);
+    let once = dump(&main);
+    ok(&args);
+    assert_eq!(dump(&main), once, "merging again changed the store");
+}
+
+#[test]
+fn a_store_of_the_first_schema_version_is_migrated_in_place_without_loss() {
+    let d = dir("migrate");
+    let db = d.join("old.sqlite");
+    let spec = CampaignSpec::from_json(&spec("t", &[2], &[0.0, 20.0])).unwrap();
+    let jobs = expand(&spec).unwrap();
+    {
+        let mut old = Store::open_at_version(&db, 1).unwrap();
+        assert_eq!(old.version().unwrap(), 1);
+        old.plan(&spec, &jobs).unwrap();
+        let views: i64 = old
+            .conn()
+            .query_row("SELECT COUNT(*) FROM sqlite_master WHERE type = 'view'", [], |r| {
+                r.get(0)
+            })
+            .unwrap();
+        assert_eq!(views, 0);
+    }
+    let before = dump(&db);
+    let store = Store::open(&db).unwrap();
+    assert_eq!(store.version().unwrap(), metagrain::campaign::MIGRATIONS.len());
+    assert_eq!(dump(&db), before, "migration changed the data");
+    let n: i64 = store
+        .conn()
+        .query_row("SELECT COUNT(*) FROM campaign_status", [], |r| r.get(0))
+        .unwrap();
+    assert_eq!(n, 1);
+}
+
+/// A synthetic outcome with modulus `g`.
+fn outcome(g: f64) -> Outcome {
+    Outcome {
+        g_pa: g,
+        fit_r2: 0.99,
+        fit_points: 10,
+        anisotropy: 0.1,
+        anisotropy_contacts: 3,
+        compression_strain: 0.005,
+        max_strain: 0.02,
+        fx_before_shear: 0.0,
+        max_penetration_rel: 1e-3,
+        max_regularisation_moment: 0.0,
+        steps: 10,
+        newton_iterations: 30,
+        dofs_per_grain: 100,
+        n_grains: 1,
+        wall_s: 0.1,
+        setup_s: 0.01,
+        steps_s: 0.09,
+        valid: true,
+        flags: vec![],
+        curve: vec![],
+    }
+}
+
+#[test]
+fn aggregation_matches_a_hand_computation() {
+    let d = dir("agg");
+    let db = d.join("c.sqlite");
+    let spec = CampaignSpec::from_json(&spec("t", &[2], &[0.0, 20.0, 40.0])).unwrap();
+    let jobs = expand(&spec).unwrap();
+    let mut store = Store::open(&db).unwrap();
+    store.plan(&spec, &jobs).unwrap();
+    // Reference G 1, 2, 3 (mean 2); peanut G 1, 1.5, 3.5 over the three angles.
+    let me = ProcessId::current();
+    let g_of = |j: &metagrain::campaign::Job| {
+        let theta = match j.params.orientation {
+            metagrain::geometry::OrientationProtocol::Uniform { theta_deg } => theta_deg,
+            _ => unreachable!(),
+        };
+        let k = (theta / 20.0) as usize;
+        if j.params.design.is_reference() {
+            [1.0, 2.0, 3.0][k]
+        } else {
+            [1.0, 1.5, 3.5][k]
+        }
+    };
+    while let Some(c) = store.claim(&me, "test", &Filter::default(), 60.0).unwrap() {
+        let j = jobs.iter().find(|j| j.id == c.job_id).unwrap();
+        assert!(store.complete(&c, &outcome(g_of(j))).unwrap());
+    }
+    let rows = ensemble(&store, &Filter::default()).unwrap();
+    assert_eq!(rows.len(), 2);
+    let peanut = rows.iter().find(|r| r.lobes == 2).unwrap();
+    let reference = rows.iter().find(|r| r.lobes == 0).unwrap();
+    // By hand: G~ = G / 2 -> 0.5, 0.75, 1.75: mean 1.0, sample sd sqrt(((0.5)^2 + (0.25)^2 + (0.75)^2) / 2).
+    let sd = ((0.25f64 + 0.0625 + 0.5625) / 2.0).sqrt();
+    assert!((peanut.g_tilde_mean - 1.0).abs() < 1e-12, "{peanut:?}");
+    assert!((peanut.g_tilde_sd.unwrap() - sd).abs() < 1e-12, "{peanut:?}");
+    assert!((peanut.g_tilde_sem.unwrap() - sd / 3f64.sqrt()).abs() < 1e-12);
+    assert_eq!(peanut.n, 3);
+    assert!((reference.g_tilde_mean - 1.0).abs() < 1e-12);
+    assert!((reference.g_tilde_sd.unwrap() - 0.5).abs() < 1e-12, "{reference:?}");
+    assert!((peanut.g_mean_pa - 2.0).abs() < 1e-12);
+    // The command prints the same numbers (JSON), from the same view.
+    let out = ok(&["aggregate", "--db", db.to_str().unwrap(), "--format", "json"]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let p = v.as_array().unwrap().iter().find(|r| r["lobes"] == 2).unwrap();
+    assert!((p["g_tilde_sd"].as_f64().unwrap() - sd).abs() < 1e-12);
+    // And each job's G~ in the job_g_tilde view.
+    let g: f64 = store
+        .conn()
+        .query_row(
+            "SELECT g_tilde FROM job_g_tilde WHERE lobes = 2 AND theta_deg = 40",
+            [],
+            |r| r.get(0),
+        )
+        .unwrap();
+    assert!((g - 1.75).abs() < 1e-12);
+}
+
+#[test]
+fn the_json_schema_lists_exactly_the_parameters_the_spec_reader_accepts() {
+    let schema: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/schema/campaign.schema.json")).unwrap(),
+    )
+    .unwrap();
+    let defaults = serde_json::to_value(metagrain::experiment::SimulationParams::new(
+        metagrain::geometry::Design::DONUT,
+        1,
+        1,
+    ))
+    .unwrap();
+    // Every object of the defaults against the schema's properties, recursively.
+    fn check(schema: &serde_json::Value, value: &serde_json::Value, path: &str) {
+        let props = schema["properties"]
+            .as_object()
+            .unwrap_or_else(|| panic!("{path}: no properties"));
+        let want: std::collections::BTreeSet<&str> = value.as_object().unwrap().keys().map(String::as_str).collect();
+        let have: std::collections::BTreeSet<&str> = props.keys().map(String::as_str).collect();
+        assert_eq!(have, want, "{path}");
+        for (k, v) in value.as_object().unwrap() {
+            if v.is_object() && props[k].get("properties").is_some() {
+                check(&props[k], v, &format!("{path}.{k}"));
+            }
+        }
+    }
+    let mut base = defaults.clone();
+    for k in ["design", "columns", "rows", "orientation"] {
+        base.as_object_mut().unwrap().remove(k);
+    }
+    check(&schema["properties"]["base"], &base, "$.base");
+    let modes = schema["properties"]["base"]["properties"]["mode"]["oneOf"]
+        .as_array()
+        .unwrap();
+    for (m, mode) in modes.iter().zip([
+        metagrain::experiment::Mode::DYNAMIC,
+        metagrain::experiment::Mode::QUASI_STATIC,
+    ]) {
+        check(m, &serde_json::to_value(mode).unwrap(), "$.base.mode");
+    }
+    let sweep: std::collections::BTreeSet<&str> = schema["properties"]["sweep"]["properties"]
+        .as_object()
+        .unwrap()
+        .keys()
+        .map(String::as_str)
+        .collect();
+    assert_eq!(
+        sweep,
+        [
+            "amplitude",
+            "friction",
+            "lobes",
+            "orientation",
+            "pressure_pa",
+            "sizes",
+            "solver"
+        ]
+        .into_iter()
+        .collect()
+    );
+}
+
+#[test]
+fn every_campaign_in_the_repository_reads_and_plans() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/campaigns");
+    let mut n = 0;
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "json") {
+            let spec = CampaignSpec::from_file(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            assert!(!expand(&spec).unwrap().is_empty());
+            n += 1;
+        }
+    }
+    assert!(n >= 1);
+}
