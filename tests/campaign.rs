@@ -554,3 +554,101 @@ fn every_campaign_in_the_repository_reads_and_plans() {
     }
     assert!(n >= 1);
 }
+
+#[test]
+fn ctrl_c_stops_cleanly_with_nothing_left_claimed() {
+    let d = dir("sigint");
+    let db = d.join("c.sqlite");
+    let s = write(&d, "s.json", &spec("t", &[2, 4, 6], &[0.0, 20.0, 40.0, 60.0, 80.0]));
+    ok(&["plan", s.to_str().unwrap(), "--db", db.to_str().unwrap()]);
+    let mut child = spawn_run(&db, &["--workers", "2"], &[]);
+    let t0 = Instant::now();
+    while scalar(&db, "SELECT COUNT(*) FROM jobs WHERE state = 'done'") < 2 {
+        assert!(t0.elapsed() < Duration::from_secs(120), "no progress");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let pid = child.id().to_string();
+    assert!(Command::new("kill").args(["-INT", &pid]).status().unwrap().success());
+    let status = child.wait().unwrap();
+    assert!(status.success(), "{status:?}");
+    let total = scalar(&db, "SELECT COUNT(*) FROM jobs");
+    let done = scalar(&db, "SELECT COUNT(*) FROM jobs WHERE state = 'done'");
+    assert!(done < total, "finished before the stop");
+    assert_eq!(
+        scalar(
+            &db,
+            "SELECT COUNT(*) FROM jobs WHERE state = 'running' OR lease_owner IS NOT NULL"
+        ),
+        0
+    );
+    assert_eq!(scalar(&db, "SELECT COUNT(*) FROM attempts WHERE outcome IS NULL"), 0);
+    // Released jobs are pending again, their attempts not counted.
+    assert_eq!(
+        scalar(
+            &db,
+            "SELECT COUNT(*) FROM jobs j WHERE state = 'pending' AND attempts != 0"
+        ),
+        0
+    );
+    ok(&["run", "--db", db.to_str().unwrap(), "--quiet"]);
+    assert_each_done_once_but_released(&db);
+}
+
+/// As `assert_each_done_once`, allowing released attempts.
+fn assert_each_done_once_but_released(db: &Path) {
+    let jobs = scalar(db, "SELECT COUNT(*) FROM jobs");
+    assert_eq!(scalar(db, "SELECT COUNT(*) FROM results"), jobs);
+    assert_eq!(scalar(db, "SELECT COUNT(*) FROM attempts WHERE outcome = 'done'"), jobs);
+    assert_eq!(
+        scalar(
+            db,
+            "SELECT COUNT(*) FROM attempts WHERE outcome NOT IN ('done', 'released')"
+        ),
+        0
+    );
+}
+
+#[test]
+fn a_worker_whose_lease_was_taken_over_cannot_overwrite_the_newer_attempt() {
+    let d = dir("lease");
+    let db = d.join("c.sqlite");
+    let spec = CampaignSpec::from_json(&spec("t", &[2], &[0.0])).unwrap();
+    let jobs = expand(&spec).unwrap();
+    let mut store = Store::open(&db).unwrap();
+    store.plan(&spec, &jobs).unwrap();
+    let me = ProcessId::current();
+    let filter = Filter::default();
+    let first = store.claim(&me, "slow", &filter, 0.05).unwrap().unwrap();
+    std::thread::sleep(Duration::from_millis(100));
+    // The lease expired: the job goes back to pending and another worker takes it.
+    assert_eq!(store.recover(&me).unwrap(), 1);
+    let mut other = Store::open(&db).unwrap();
+    let mut second = other.claim(&me, "fast", &filter, 60.0).unwrap().unwrap();
+    while second.job_id != first.job_id {
+        assert!(other.complete(&second, &outcome(1.0)).unwrap());
+        second = other.claim(&me, "fast", &filter, 60.0).unwrap().unwrap();
+    }
+    assert!(
+        !store.complete(&first, &outcome(9.0)).unwrap(),
+        "the stale attempt wrote its result"
+    );
+    assert!(other.complete(&second, &outcome(2.0)).unwrap());
+    let (g, attempt): (f64, String) = other
+        .conn()
+        .query_row(
+            "SELECT g_pa, attempt_id FROM results WHERE job_id = ?1",
+            [&first.job_id],
+            |r| Ok((r.get(0)?, r.get(1)?)),
+        )
+        .unwrap();
+    assert_eq!((g, attempt), (2.0, second.attempt_id.clone()));
+    let outcomes: Vec<String> = other
+        .conn()
+        .prepare("SELECT outcome FROM attempts WHERE job_id = ?1 ORDER BY started_at")
+        .unwrap()
+        .query_map([&first.job_id], |r| r.get(0))
+        .unwrap()
+        .map(|r| r.unwrap())
+        .collect();
+    assert_eq!(outcomes, ["expired", "done"]);
+}

@@ -548,7 +548,8 @@ impl Store {
             params![claim.job_id, claim.attempt_id, max_attempts as i64, error],
         )?;
         tx.execute(
-            "UPDATE attempts SET ended_at = ?2, outcome = 'failed', error = ?3 WHERE id = ?1",
+            "UPDATE attempts SET ended_at = COALESCE(ended_at, ?2), outcome = COALESCE(outcome, 'failed'), error = ?3
+             WHERE id = ?1",
             params![claim.attempt_id, now_s(), error],
         )?;
         tx.commit()?;
@@ -565,7 +566,8 @@ impl Store {
             params![claim.job_id, claim.attempt_id],
         )?;
         tx.execute(
-            "UPDATE attempts SET ended_at = ?2, outcome = 'released', error = 'stopped on request' WHERE id = ?1",
+            "UPDATE attempts SET ended_at = ?2, outcome = 'released', error = 'stopped on request'
+             WHERE id = ?1 AND outcome IS NULL",
             params![claim.attempt_id, now_s()],
         )?;
         tx.commit()?;
@@ -574,7 +576,7 @@ impl Store {
 
     fn end_attempt(&mut self, attempt: &str, outcome: &str, error: Option<&str>) -> Result<()> {
         self.conn.execute(
-            "UPDATE attempts SET ended_at = ?2, outcome = ?3, error = ?4 WHERE id = ?1",
+            "UPDATE attempts SET ended_at = ?2, outcome = ?3, error = ?4 WHERE id = ?1 AND outcome IS NULL",
             params![attempt, now_s(), outcome, error],
         )?;
         Ok(())
