@@ -247,8 +247,13 @@ fn quasi_static_packings_are_refused_before_any_work() {
 fn contacts_obey_coulombs_law_and_both_stick_and_slide() {
     // One donut at mu = 0.5, sheared: at every step every node contact has
     // |tau| <= mu lambda; a sliding one sits on the cone, a sticking one's
-    // elastic trial force lies inside it. Both states occur.
+    // elastic trial force lies inside it. Both states occur. The law holds
+    // within the hysteresis of the frozen stick/slip states: 0.2 % of
+    // mu lambda, or what the Newton tolerance (1e-7 h) resolves of a
+    // tangential force, 10 eps_t l tol h = 6.2e-3 N/m (half a percent of
+    // mu P l, the friction of a boundary node under the pressure P).
     let mu = 0.5;
+    let resolved = 10.0 * 0.01 * 1000.0 * 5e6 / 5e-4 * 1.25e-4 * 1e-7 * 5e-4;
     let mut p = SimulationParams::new(Design::DONUT, 1, 1);
     p.contact.friction = mu;
     p.protocol.gamma_max = 0.01;
@@ -258,11 +263,11 @@ fn contacts_obey_coulombs_law_and_both_stick_and_slide() {
         for c in pr.contacts {
             let cap = mu * c.lambda.max(0.0);
             let scale = cap.max(1e-6);
-            worst = worst.max((c.tau.abs() - cap) / scale);
+            worst = worst.max((c.tau.abs() - cap - resolved) / scale);
             if c.stick {
                 stick += 1;
                 assert!(
-                    c.trial.abs() <= cap * (1.0 + 2e-3),
+                    c.trial.abs() <= cap * (1.0 + 2e-3) + resolved,
                     "stick outside the cone: {} > {cap}",
                     c.trial
                 );
@@ -279,7 +284,7 @@ fn contacts_obey_coulombs_law_and_both_stick_and_slide() {
                 );
                 // Within the hysteresis of the frozen stick/slip states (what the Newton tolerance resolves).
                 assert!(
-                    c.trial.abs() >= cap * (1.0 - 2e-3),
+                    c.trial.abs() >= cap * (1.0 - 2e-3) - resolved,
                     "slip inside the cone: {} < {cap}",
                     c.trial
                 );
@@ -290,4 +295,23 @@ fn contacts_obey_coulombs_law_and_both_stick_and_slide() {
     // Within the hysteresis of the frozen stick/slip states (what the Newton tolerance resolves).
     assert!(worst <= 2e-3, "|tau| beyond mu lambda by {worst}");
     assert!(stick > 0 && slip > 0, "stick {stick}, slip {slip}");
+}
+
+#[test]
+fn five_donuts_at_the_highest_friction_complete_with_a_finite_result() {
+    // mu = 0.9 (PROTOCOL.md's highest): the Newton solves with sliding
+    // friction converge only linearly near the solution; the run must
+    // complete with finite numbers, flagged at most for its large strains.
+    let mut p = SimulationParams::new(Design::DONUT, 2, 3);
+    p.contact.friction = 0.9;
+    let o = simulate(&p, &mut |_| {}).expect("the run completes");
+    assert!(
+        o.g_pa.is_finite() && o.g_pa > 0.5e6 && o.g_pa < 2e6,
+        "G = {} Pa",
+        o.g_pa
+    );
+    assert!(o.fit_r2 > 0.99, "R^2 {}", o.fit_r2);
+    assert!(o.anisotropy.is_finite() && o.max_strain.is_finite());
+    assert!(o.flags.iter().all(|f| *f == Flag::BeyondSmallStrain), "{:?}", o.flags);
+    assert!(o.curve.iter().all(|r| r.max_penetration_rel < 0.02));
 }

@@ -53,6 +53,12 @@ pub struct SimulateArgs {
     /// Horizontal speed Vx of the top platen during shear, in m/s (dynamic mode).
     #[arg(long, value_name = "M_PER_S", default_value_t = 0.1)]
     shear_speed: f64,
+    /// Dashpot on the force-driven top platen during a dynamic compression, as a fraction of critical (0: none).
+    #[arg(long, value_name = "RATIO", default_value_t = 0.5)]
+    platen_damping: f64,
+    /// Newton tolerance on the boundary residual and increment, as a fraction of the element size.
+    #[arg(long, value_name = "REL", default_value_t = 1e-7)]
+    newton_tolerance: f64,
     /// Rayleigh damping: stiffness-proportional coefficient beta in s (dynamic mode).
     #[arg(long, value_name = "S", default_value_t = 1e-3)]
     beta: f64,
@@ -131,6 +137,8 @@ impl SimulateArgs {
         p.protocol.pressure_pa = self.pressure;
         p.protocol.gamma_max = self.gamma_max;
         p.protocol.shear_speed_m_s = self.shear_speed;
+        p.protocol.platen_damping_ratio = self.platen_damping;
+        p.newton.tolerance_rel = self.newton_tolerance;
         p.damping = crate::fem::Damping {
             alpha_per_s: self.alpha,
             beta_s: self.beta,

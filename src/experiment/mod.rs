@@ -229,6 +229,16 @@ pub fn compress(
         steps += 1;
         let ke = if dt.is_some() { kinetic(scene) } else { 0.0 };
         records.push(StepRecord::new("compression", t, 0.0, &rep, ke));
+        // The platen's dashpot follows the packing's secant stiffness
+        // |F_y| / |dy| (at most E Lx / H), so that it stays near the
+        // fraction of critical damping asked for as the packing stiffens.
+        let k_ref = params.material.youngs_pa * scene.layout.width_m() / scene.layout.height_m();
+        let k_sec = if scene.platen.y < 0.0 {
+            (rep.fy.abs() / -scene.platen.y).min(k_ref)
+        } else {
+            k_ref
+        };
+        scene.platen.damping_n_s_m2 = p.platen_damping_ratio * 2.0 * (k_sec * scene.platen.mass_kg_m).sqrt();
         progress(Progress {
             stage: "compression",
             fraction,

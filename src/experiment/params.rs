@@ -82,6 +82,14 @@ pub struct Protocol {
     /// Mass of the top platen (kg per metre of depth) in dynamic mode; `None`
     /// (default) takes its `c + 1` disks as solid rubber of the grains' density.
     pub platen_mass_kg_m: Option<f64>,
+    /// Dynamic compression: a vertical dashpot on the force-driven top
+    /// platen, as a fraction of the critical damping of the platen's mass
+    /// on a spring `E Lx / H` (the cell as solid rubber). It damps the
+    /// platen's ringing on the packing, which otherwise decays slowly and
+    /// makes most of a run's steps, and it changes no equilibrium (it acts
+    /// on the platen's velocity only, which is zero at rest, and not at all
+    /// during shear, when the platen's height is frozen). Default 0.5.
+    pub platen_damping_ratio: f64,
 }
 
 impl Default for Protocol {
@@ -97,6 +105,7 @@ impl Default for Protocol {
             gamma_max: 0.03,
             fit_gamma_min: 0.005,
             platen_mass_kg_m: None,
+            platen_damping_ratio: 0.5,
         }
     }
 }
@@ -106,7 +115,8 @@ impl Default for Protocol {
 pub struct NewtonParams {
     /// Convergence when both the boundary residual (a displacement mismatch)
     /// and the last increment are below `tolerance_rel * h` (m), `h` the
-    /// element size. Default 1e-9.
+    /// element size. Default 1e-7 (5e-11 m at the default mesh: G changes by
+    /// less than 1e-5 between 1e-9 and 1e-7, by 4e-5 at 1e-6; README).
     pub tolerance_rel: f64,
     /// Iterations before a step fails. Default 50.
     pub max_iterations: usize,
@@ -115,7 +125,7 @@ pub struct NewtonParams {
 impl Default for NewtonParams {
     fn default() -> Self {
         NewtonParams {
-            tolerance_rel: 1e-9,
+            tolerance_rel: 1e-7,
             max_iterations: 50,
         }
     }
@@ -223,6 +233,13 @@ impl SimulationParams {
                 "fit gamma_min",
                 p.fit_gamma_min,
                 "a strain >= 0 and below gamma_max",
+            ));
+        }
+        if !(p.platen_damping_ratio.is_finite() && (0.0..=100.0).contains(&p.platen_damping_ratio)) {
+            return Err(Error::invalid(
+                "platen damping ratio",
+                p.platen_damping_ratio,
+                "a fraction of critical damping in [0, 100]",
             ));
         }
         if let Some(m) = p.platen_mass_kg_m {

@@ -19,7 +19,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 
 use faer::prelude::Solve;
-use faer::sparse::{SparseColMat, Triplet};
+use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 use faer::{MatMut, Side};
 
 use crate::contact::{
@@ -113,6 +113,7 @@ pub struct StepSolver {
     multipliers: BTreeMap<ContactId, f64>,
     /// The last converged contact forces over `z` (the next predictor).
     last_f: Vec<f64>,
+
     /// The contacts at the end of the last step.
     pub contacts: Vec<ContactForce>,
 }
@@ -152,11 +153,18 @@ impl Default for StepSolver {
 
 impl StepSolver {
     /// A solver with no history.
+    ///
+    /// Sets faer's global parallelism to sequential: metagrain runs jobs in
+    /// parallel (one per core), never one job on several threads, and
+    /// faer's default thread pool otherwise spins (`sched_yield`) in every
+    /// factorisation of the small contact matrix (8 % of a 39-grain run).
     pub fn new() -> Self {
+        faer::set_global_parallelism(faer::Par::Seq);
         StepSolver {
             friction: BTreeMap::new(),
             multipliers: BTreeMap::new(),
             last_f: Vec::new(),
+
             contacts: Vec::new(),
         }
     }
@@ -223,9 +231,11 @@ impl StepSolver {
         if let PlatenDrive::Force { force_y } = drive {
             let p = &scene_ref.platen;
             let (k_p, rhs) = match factor.scheme {
+                // m a + c v = F + f, average acceleration:
+                // (4 m / dt^2 + 2 c / dt) dy = F + f + m (4 v / dt + a) + c v.
                 Scheme::Newmark { dt_s, .. } => (
-                    4.0 * p.mass_kg_m / (dt_s * dt_s),
-                    force_y + p.mass_kg_m * (4.0 / dt_s * p.vy + p.ay),
+                    4.0 * p.mass_kg_m / (dt_s * dt_s) + 2.0 * p.damping_n_s_m2 / dt_s,
+                    force_y + p.mass_kg_m * (4.0 / dt_s * p.vy + p.ay) + p.damping_n_s_m2 * p.vy,
                 ),
                 Scheme::QuasiStatic { regularisation_per_s2 } => (regularisation_per_s2 * p.mass_kg_m, force_y),
             };
@@ -349,11 +359,20 @@ impl StepSolver {
                 }
                 // Backtracking line search on the residual norm.
                 let mut alpha = 1.0;
+                let mut stalled = false;
                 loop {
                     let trial: Vec<f64> = z.iter().zip(&delta).map(|(a, d)| a + alpha * d).collect();
                     let ev = self.evaluate(&frame, &trial, &states, &normal, &segments);
                     let rt = residual(&frame, s_platen, &trial, &b, &ev.f);
                     let rtn = inf_norm(&rt);
+                    // Stalled within STALL_FACTOR of the tolerance (the
+                    // tangent omits small friction and rotation terms, so
+                    // Newton converges only linearly near the solution at
+                    // high friction): the iterate is kept as converged.
+                    if alpha < 1.0 / 16.0 && rtn > rnorm && rnorm <= STALL_FACTOR * tol {
+                        stalled = true;
+                        break;
+                    }
                     if rtn <= (1.0 - 1e-4 * alpha) * rnorm || alpha < 1.0 / 16.0 || rtn <= tol {
                         z = trial;
                         evaluation = ev;
@@ -364,6 +383,9 @@ impl StepSolver {
                     alpha *= 0.5;
                 }
                 report.newton_iterations += 1;
+                if stalled {
+                    break;
+                }
                 converged_once = alpha * dnorm <= tol;
                 // Contacts that keep opening and closing are frozen closed.
                 let now: BTreeSet<ContactId> = evaluation.forces.iter().map(|c| c.contact.id).collect();
@@ -714,6 +736,10 @@ const SLIP_COUPLING_MU: f64 = 0.05;
 /// Largest Newton iterate change in quasi-static mode, over the element size.
 const QS_STEP_LIMIT_REL: f64 = 0.1;
 
+/// A Newton solve whose line search finds no decrease with the residual
+/// within this factor of the tolerance is taken as converged.
+const STALL_FACTOR: f64 = 10.0;
+
 /// Solves with corrected stick/slip and open/closed states before a step fails.
 const MAX_ROUNDS: usize = 30;
 
@@ -769,6 +795,16 @@ fn residual(fr: &Frame, s_platen: f64, z: &[f64], b: &[f64], f: &[f64]) -> Vec<f
 
 /// `delta = -R + S U C^-1 V^T R`, `C = W^-1 + V^T S U` (Woodbury for the
 /// Newton matrix `I + S U W V^T`).
+/// A column's entries within one block, with block-local indices.
+#[derive(Clone, Copy)]
+struct Part {
+    q: usize,
+    n: usize,
+    local: [usize; 7],
+    val: [f64; 7],
+    vval: [f64; 7],
+}
+
 fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Result<Vec<f64>> {
     let m = cols.len();
     let mut delta: Vec<f64> = r.iter().map(|v| -v).collect();
@@ -777,70 +813,96 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
     }
     let nb = 2 * fr.n_outer;
     let cmp = &fr.scene.design.compliance;
-    // Columns grouped by the block (grain, or the platen) they touch.
+    // Each column's entries grouped by the block (grain, or the platen) they
+    // touch, with block-local indices: a column has at most 7 entries over
+    // at most 3 blocks, and columns are visited in order, so a column is
+    // already in a block's list exactly when it is that list's last.
     let n_blocks = fr.n_grains + 1;
-    let block_of = |i: usize| if i >= fr.zp() { fr.n_grains } else { i / nb };
-    let mut by_block: Vec<Vec<usize>> = vec![Vec::new(); n_blocks];
+    let zp = fr.zp();
+    let mut parts: Vec<Vec<Part>> = vec![Vec::new(); n_blocks];
+    // The blocks each column touches (at most 3), with its part's position there.
+    let mut part_of: Vec<[(usize, usize); 7]> = vec![[(0, 0); 7]; m];
+    let mut n_part: Vec<usize> = vec![0; m];
     for (q, c) in cols.iter().enumerate() {
-        let mut last = usize::MAX;
         for e in 0..c.len {
-            let bl = block_of(c.idx[e]);
-            if bl != last && !by_block[bl].contains(&q) {
-                by_block[bl].push(q);
+            let i = c.idx[e];
+            let (bl, local) = if i >= zp { (fr.n_grains, 0) } else { (i / nb, i % nb) };
+            let list = &mut parts[bl];
+            if list.last().is_none_or(|p| p.q != q) {
+                part_of[q][n_part[q]] = (bl, list.len());
+                n_part[q] += 1;
+                list.push(Part {
+                    q,
+                    n: 0,
+                    local: [0; 7],
+                    val: [0.0; 7],
+                    vval: [0.0; 7],
+                });
             }
-            last = bl;
+            let p = list.last_mut().expect("just pushed");
+            p.local[p.n] = local;
+            p.val[p.n] = c.val[e];
+            p.vval[p.n] = c.vval[e];
+            p.n += 1;
         }
     }
     // C is sparse: two columns couple only through a grain (or the platen)
-    // they both touch, so it is assembled as triplets and factorised sparse.
-    let mut trip: Vec<Triplet<usize, usize, f64>> = Vec::with_capacity(m * 16);
+    // they both touch. It is assembled column by column straight into
+    // compressed-column form (only its lower triangle when symmetric: the
+    // Cholesky factorisation reads no more).
+    let symmetric = cols.iter().all(|c| c.val[..c.len] == c.vval[..c.len]);
+    let mut col_ptr = Vec::with_capacity(m + 1);
+    let mut row_idx: Vec<usize> = Vec::with_capacity(m * 24);
+    let mut values: Vec<f64> = Vec::with_capacity(m * 24);
+    let mut column: Vec<(usize, f64)> = Vec::with_capacity(128);
+    col_ptr.push(0);
     for (q, c) in cols.iter().enumerate() {
-        trip.push(Triplet::new(q, q, 1.0 / c.weight));
-    }
-    for (bl, list) in by_block.iter().enumerate() {
-        if list.is_empty() {
-            continue;
-        }
-        if bl == fr.n_grains {
-            let zp = fr.zp();
-            let val = |c: &Col| (0..c.len).filter(|&e| c.idx[e] == zp).map(|e| c.val[e]).sum::<f64>();
-            let vval = |c: &Col| (0..c.len).filter(|&e| c.idx[e] == zp).map(|e| c.vval[e]).sum::<f64>();
-            for &p in list {
-                for &q in list {
-                    trip.push(Triplet::new(p, q, vval(&cols[p]) * s_platen * val(&cols[q])));
+        column.clear();
+        column.push((q, 1.0 / c.weight));
+        for &(bl, k) in &part_of[q][..n_part[q]] {
+            let b = &parts[bl][k];
+            for a in &parts[bl] {
+                if symmetric && a.q < q {
+                    continue;
                 }
-            }
-            continue;
-        }
-        // (V^T S U)_pq over this grain: a few entries of S per pair.
-        let base = nb * bl;
-        for &p in list {
-            let cp = &cols[p];
-            for &q in list {
-                let cq = &cols[q];
-                let mut acc = 0.0;
-                for e in 0..cp.len {
-                    if block_of(cp.idx[e]) != bl {
-                        continue;
-                    }
-                    let row = &cmp.s[(cp.idx[e] - base) * nb..(cp.idx[e] - base + 1) * nb];
-                    for f in 0..cq.len {
-                        if block_of(cq.idx[f]) == bl {
-                            acc += cp.vval[e] * row[cq.idx[f] - base] * cq.val[f];
+                let v = if bl == fr.n_grains {
+                    let va: f64 = a.vval[..a.n].iter().sum();
+                    let vb: f64 = b.val[..b.n].iter().sum();
+                    va * s_platen * vb
+                } else {
+                    // (V^T S U)_aq over this grain: a few entries of S.
+                    let mut acc = 0.0;
+                    for e in 0..a.n {
+                        let row = &cmp.s[a.local[e] * nb..(a.local[e] + 1) * nb];
+                        let mut inner = 0.0;
+                        for f in 0..b.n {
+                            inner += row[b.local[f]] * b.val[f];
                         }
+                        acc += a.vval[e] * inner;
                     }
-                }
-                trip.push(Triplet::new(p, q, acc));
+                    acc
+                };
+                column.push((a.q, v));
             }
         }
+        column.sort_unstable_by_key(|e| e.0);
+        let mut last = usize::MAX;
+        for &(row, v) in column.iter() {
+            if row == last {
+                *values.last_mut().expect("an entry") += v;
+            } else {
+                row_idx.push(row);
+                values.push(v);
+                last = row;
+            }
+        }
+        col_ptr.push(row_idx.len());
     }
-    let cmat = SparseColMat::<usize, f64>::try_new_from_triplets(m, m, &trip)
-        .map_err(|e| Error::Numerical(format!("contact matrix assembly: {e:?}")))?;
+    let cmat = SparseColMat::<usize, f64>::new(SymbolicSparseColMat::new_checked(m, m, col_ptr, None, row_idx), values);
     let mut w: Vec<f64> = cols
         .iter()
         .map(|c| (0..c.len).map(|e| c.vval[e] * r[c.idx[e]]).sum::<f64>())
         .collect();
-    let symmetric = cols.iter().all(|c| c.val[..c.len] == c.vval[..c.len]);
     {
         let rhs = MatMut::from_column_major_slice_mut(&mut w, m, 1);
         if symmetric {
