@@ -186,12 +186,12 @@ impl Job {
 }
 
 /// Rough single-core cost of one job (s) at the default mesh, from the
-/// benchmark (`metagrain bench --simulate`): 0.25 s for 1 grain, 5.7 s
-/// for 5, 163 s for 39, interpolated as a power law in the grain count,
+/// benchmark (`metagrain bench --simulate`): 0.26 s for 1 grain, 2.1 s
+/// for 5, 55 s for 39, interpolated as a power law in the grain count,
 /// scaled by the steps (time step, or increments) and the element count.
 pub fn estimated_cost_s(p: &SimulationParams) -> f64 {
     let n = p.layout().map(|l| l.n_grains()).unwrap_or(1) as f64;
-    let base = 0.25 * n.powf(1.8);
+    let base = 0.26 * n.powf(1.45);
     let steps = match p.mode {
         Mode::Dynamic { dt_s } => 4e-5 / dt_s,
         Mode::QuasiStatic { .. } => 4.0,

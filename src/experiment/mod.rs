@@ -18,7 +18,8 @@ use std::time::Instant;
 /// The version of the model's numbers: bumped by every change that alters
 /// a result for the same parameters, and part of every job's id, so that a
 /// store never mixes results of two versions under one id.
-pub const MODEL_VERSION: u32 = 1;
+/// 2: the damped top platen in compression, Newton tolerance 1e-7 h.
+pub const MODEL_VERSION: u32 = 2;
 
 use crate::error::Result;
 
