@@ -652,3 +652,83 @@ fn a_worker_whose_lease_was_taken_over_cannot_overwrite_the_newer_attempt() {
         .collect();
     assert_eq!(outcomes, ["expired", "done"]);
 }
+
+#[test]
+fn report_draws_every_figure_with_the_numbers_of_the_views() {
+    let d = dir("report");
+    let db = d.join("c.sqlite");
+    // A small campaign under the name the figures read, run for real.
+    let text = spec("paper-uniform", &[2, 4], &[0.0, 120.0, 240.0]);
+    let s = write(&d, "s.json", &text);
+    ok(&["plan", s.to_str().unwrap(), "--db", db.to_str().unwrap()]);
+    ok(&["run", "--db", db.to_str().unwrap(), "--quiet"]);
+    let out = d.join("figures");
+    let printed = ok(&["report", "--db", db.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(printed.contains("8 figures"), "{printed}");
+    let names = [
+        "uniform_gtilde_vs_lobes",
+        "uniform_reference_g_vs_size",
+        "polar_gtilde_lobes_0",
+        "polar_gtilde_lobes_2",
+        "polar_gtilde_lobes_4",
+        "polar_gtilde_lobes_42",
+        "random_gtilde_vs_lobes",
+        "gtilde_vs_anisotropy",
+    ];
+    let html = std::fs::read_to_string(out.join("index.html")).unwrap();
+    for n in names {
+        let png = std::fs::read(out.join(format!("{n}.png"))).unwrap();
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{n}.png");
+        let svg = std::fs::read_to_string(out.join(format!("{n}.svg"))).unwrap();
+        assert!(svg.contains("<svg") && svg.contains("</svg>"), "{n}.svg");
+        assert!(html.contains(&format!("{n}.png")), "index lacks {n}");
+        assert!(out.join(format!("{n}.csv")).exists());
+    }
+    // The campaign is complete; the others are said not planned, on the figure and in its CSV.
+    let svg = std::fs::read_to_string(out.join("random_gtilde_vs_lobes.svg")).unwrap();
+    assert!(svg.contains("paper-random: not planned"));
+    let csv = std::fs::read_to_string(out.join("uniform_gtilde_vs_lobes.csv")).unwrap();
+    assert!(csv.contains("paper-uniform: complete, 9 jobs"), "{csv}");
+    // The CSV holds exactly the ensemble view's numbers (one grain, N_lobe 2 and 4).
+    let store = Store::open(&db).unwrap();
+    let rows = ensemble(
+        &store,
+        &Filter {
+            campaign: Some("paper-uniform".into()),
+            shard: None,
+        },
+    )
+    .unwrap();
+    let data: Vec<Vec<String>> = csv
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.starts_with("series"))
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect();
+    assert_eq!(data.len(), 2, "{csv}");
+    for line in &data {
+        assert_eq!(line[0], "1 grain");
+        let lobes: f64 = line[1].parse().unwrap();
+        let r = rows
+            .iter()
+            .find(|r| r.lobes as f64 == lobes && r.n_grains == 1)
+            .unwrap();
+        assert_eq!(line[2].parse::<f64>().unwrap(), r.g_tilde_mean);
+        assert_eq!(line[3].parse::<f64>().unwrap(), r.g_tilde_sd.unwrap());
+    }
+    // And `aggregate --format csv` prints the same means.
+    let agg = ok(&["aggregate", "--db", db.to_str().unwrap(), "--format", "csv"]);
+    for r in rows.iter().filter(|r| r.lobes > 0) {
+        assert!(agg.contains(&r.g_tilde_mean.to_string()), "{agg}");
+    }
+    // The polar CSV holds each job's G~ of the job_g_tilde view.
+    let polar = std::fs::read_to_string(out.join("polar_gtilde_lobes_2.csv")).unwrap();
+    let g: f64 = store
+        .conn()
+        .query_row(
+            "SELECT g_tilde FROM job_g_tilde WHERE lobes = 2 AND theta_deg = 120",
+            [],
+            |r| r.get(0),
+        )
+        .unwrap();
+    assert!(polar.contains(&format!("1 grain,120,{g},")), "{polar}");
+}

@@ -174,6 +174,26 @@ pub fn demo(a: DemoArgs) -> Result<()> {
     })
 }
 
+/// `metagrain report`.
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    #[command(flatten)]
+    db: DbArg,
+    /// Directory for the figures (SVG, PNG, CSV) and index.html.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+}
+
+pub fn report(a: ReportArgs) -> Result<()> {
+    let store = Store::open_existing(&a.db.db)?;
+    let figs = crate::report::report(&store, &a.out)?;
+    for f in &figs {
+        println!("{:<32} {}", f.name, f.status.join("; "));
+    }
+    println!("{} figures in {} (open index.html)", figs.len(), a.out.display());
+    Ok(())
+}
+
 /// Parses `I/N`.
 pub fn parse_shard(s: &str) -> Result<(u32, u32)> {
     let bad = || Error::invalid("--shard", s, "I/N with 0 <= I < N, e.g. 0/4");

@@ -47,6 +47,8 @@ enum Command {
     Retry(campaign_cmds::CampaignArg),
     /// Merge shard stores into one, idempotently.
     Merge(campaign_cmds::MergeArgs),
+    /// Draw the figures of PROTOCOL.md section 7 from a store (SVG, PNG, CSV, index.html).
+    Report(campaign_cmds::ReportArgs),
 }
 
 /// Runs the command line; returns the process exit code.
@@ -65,6 +67,7 @@ pub fn main() -> std::process::ExitCode {
         Command::Export(a) => campaign_cmds::export(a),
         Command::Retry(a) => campaign_cmds::retry(a),
         Command::Merge(a) => campaign_cmds::merge(a),
+        Command::Report(a) => campaign_cmds::report(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

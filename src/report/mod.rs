@@ -1,7 +1,9 @@
-//! Reports: figures and pictures. For now, the picture of a shear cell and
-//! snapshots of a deforming cell for ParaView.
+//! Reports: the figures of a campaign store, the picture of a shear cell,
+//! and snapshots of a deforming cell for ParaView.
 
 mod cell;
+pub mod figures;
 pub mod snapshot;
 
 pub use cell::cell_svg;
+pub use figures::{report, Figure, Series};
