@@ -731,4 +731,23 @@ fn report_draws_every_figure_with_the_numbers_of_the_views() {
         )
         .unwrap();
     assert!(polar.contains(&format!("1 grain,120,{g},")), "{polar}");
+    // A job's picture reruns it with its stored parameters: the same G, and the SVG.
+    let (job, g_pa): (String, f64) = store
+        .conn()
+        .query_row("SELECT job_id, g_pa FROM results ORDER BY job_id LIMIT 1", [], |r| {
+            Ok((r.get(0)?, r.get(1)?))
+        })
+        .unwrap();
+    let svg = d.join("job.svg");
+    let out = ok(&[
+        "picture",
+        "--db",
+        db.to_str().unwrap(),
+        "--job",
+        &job,
+        "--svg",
+        svg.to_str().unwrap(),
+    ]);
+    assert!(out.contains(&format!("G = {:.6} MPa", g_pa * 1e-6)), "{out} vs {g_pa}");
+    assert!(std::fs::read_to_string(&svg).unwrap().contains("stroke=\"#c0392b\""));
 }

@@ -195,3 +195,42 @@ fn simulate_writes_vtu_snapshots_for_paraview() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn simulate_draws_the_deformed_cell_with_its_force_network() {
+    let dir = std::env::temp_dir().join(format!("metagrain-net-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let svg = dir.join("net.svg");
+    let (code, _, err) = metagrain(&[
+        "simulate",
+        "--columns",
+        "2",
+        "--rows",
+        "3",
+        "--size",
+        "1",
+        "--gamma-max",
+        "0.01",
+        "--svg",
+        svg.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let text = std::fs::read_to_string(&svg).unwrap();
+    assert!(text.starts_with("<?xml") || text.starts_with("<svg"), "{}", &text[..60]);
+    // Five deformed grains (outer ring and void, one path each), six platen
+    // disks, and force lines whose widths differ with the force.
+    assert_eq!(text.matches("<path").count(), 5);
+    assert_eq!(text.matches("<circle").count(), 6);
+    let widths: Vec<f64> = text
+        .split("stroke=\"#c0392b\" stroke-width=\"")
+        .skip(1)
+        .map(|s| s[..s.find('"').unwrap()].parse().unwrap())
+        .collect();
+    assert!(widths.len() >= 10, "{} force lines", widths.len());
+    let (lo, hi) = widths
+        .iter()
+        .fold((f64::MAX, 0.0f64), |(l, h), &w| (l.min(w), h.max(w)));
+    assert!(hi > 2.0 * lo && (hi - 1.0).abs() < 1e-9, "widths {lo} to {hi} mm");
+    assert!(text.contains("largest") && text.contains("N/m"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

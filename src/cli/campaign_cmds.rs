@@ -184,6 +184,65 @@ pub struct ReportArgs {
     out: PathBuf,
 }
 
+/// `metagrain picture`.
+#[derive(Debug, Args)]
+pub struct PictureArgs {
+    #[command(flatten)]
+    db: DbArg,
+    /// The job's id (16 hex digits; `metagrain export` lists them).
+    #[arg(long)]
+    job: String,
+    /// The SVG file to write.
+    #[arg(long, value_name = "FILE")]
+    svg: PathBuf,
+}
+
+/// Reruns one job of a store (its exact parameters) and draws the deformed
+/// cell with its force network at the end of shear.
+pub fn picture(a: PictureArgs) -> Result<()> {
+    let store = Store::open_existing(&a.db.db)?;
+    let canonical: Option<String> = store
+        .conn()
+        .query_row("SELECT params_json FROM jobs WHERE id = ?1", [&a.job], |r| r.get(0))
+        .ok();
+    let Some(canonical) = canonical else {
+        return Err(Error::invalid(
+            "--job",
+            &a.job,
+            "the id of a job of the store (see `metagrain export`)",
+        ));
+    };
+    let doc: serde_json::Value = serde_json::from_str(&canonical).map_err(|e| Error::Store(e.to_string()))?;
+    let params: crate::experiment::SimulationParams =
+        serde_json::from_value(doc["params"].clone()).map_err(|e| Error::Store(e.to_string()))?;
+    let caption = format!(
+        "job {}: {} grains of {}\ngamma = {:.3}, P = {} Pa, mu = {}",
+        a.job,
+        params.layout()?.n_grains(),
+        params.design.label(),
+        params.protocol.gamma_max,
+        params.protocol.pressure_pa,
+        params.contact.friction
+    );
+    let mut svg = None;
+    let o = crate::experiment::simulate(&params, &mut |pr| {
+        if pr.stage == "shear" && pr.fraction >= 1.0 {
+            svg = Some(crate::report::network_svg(pr.scene, pr.contacts, &caption));
+        }
+    })?;
+    match svg {
+        Some(text) => write_atomic(&a.svg, text.as_bytes())?,
+        None => {
+            return Err(Error::Numerical(format!(
+                "job {} ended before the end of shear: {:?}",
+                a.job, o.flags
+            )))
+        }
+    }
+    println!("{}: G = {:.6} MPa, drawn to {}", a.job, o.g_pa * 1e-6, a.svg.display());
+    Ok(())
+}
+
 pub fn report(a: ReportArgs) -> Result<()> {
     let store = Store::open_existing(&a.db.db)?;
     let figs = crate::report::report(&store, &a.out)?;

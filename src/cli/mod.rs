@@ -49,6 +49,8 @@ enum Command {
     Merge(campaign_cmds::MergeArgs),
     /// Draw the figures of PROTOCOL.md section 7 from a store (SVG, PNG, CSV, index.html).
     Report(campaign_cmds::ReportArgs),
+    /// Rerun one job of a store and draw its deformed cell with the contact-force network (SVG).
+    Picture(campaign_cmds::PictureArgs),
 }
 
 /// Runs the command line; returns the process exit code.
@@ -68,6 +70,7 @@ pub fn main() -> std::process::ExitCode {
         Command::Retry(a) => campaign_cmds::retry(a),
         Command::Merge(a) => campaign_cmds::merge(a),
         Command::Report(a) => campaign_cmds::report(a),
+        Command::Picture(a) => campaign_cmds::picture(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -87,6 +87,10 @@ pub struct SimulateArgs {
     /// forces as VTU files for ParaView into DIR, with .pvd collections.
     #[arg(long, value_name = "DIR")]
     vtu_dir: Option<PathBuf>,
+    /// Draw the deformed cell at the end of shear with its contact-force
+    /// network (line width in proportion to force) as SVG to FILE.
+    #[arg(long, value_name = "FILE")]
+    svg: Option<PathBuf>,
     /// With --vtu-dir: a snapshot every K steps (and at the last step).
     #[arg(long, default_value_t = 20, value_name = "K", requires = "vtu_dir")]
     every: usize,
@@ -179,7 +183,19 @@ pub fn simulate_cmd(a: SimulateArgs) -> Result<()> {
         return Err(Error::invalid("--every", 0, "a number of steps >= 1"));
     }
     let mut snapshot_error = None;
+    let mut picture: Option<String> = None;
+    let caption = format!(
+        "{} grains of {}\ngamma = {:.3}, P = {} Pa, mu = {}",
+        params.layout()?.n_grains(),
+        params.design.label(),
+        params.protocol.gamma_max,
+        params.protocol.pressure_pa,
+        params.contact.friction
+    );
     let outcome = simulate(&params, &mut |pr| {
+        if a.svg.is_some() && pr.stage == "shear" && pr.fraction >= 1.0 {
+            picture = Some(crate::report::network_svg(pr.scene, pr.contacts, &caption));
+        }
         if let Some(b) = &bar {
             b.set_message(pr.stage);
             b.set_position((pr.fraction * 1000.0) as u64);
@@ -199,6 +215,15 @@ pub fn simulate_cmd(a: SimulateArgs) -> Result<()> {
     }
     let outcome = outcome?;
     print_summary(&params, &outcome);
+    if let Some(p) = &a.svg {
+        match &picture {
+            Some(svg) => write_atomic(p, svg.as_bytes())?,
+            None => eprintln!(
+                "no picture: the run ended before the end of shear ({:?})",
+                outcome.flags
+            ),
+        }
+    }
     if let Some(p) = &a.json {
         let mut v = serde_json::to_value(&outcome).map_err(|e| Error::Numerical(e.to_string()))?;
         v["params"] = serde_json::to_value(&params).map_err(|e| Error::Numerical(e.to_string()))?;

@@ -8,7 +8,7 @@ mod params;
 mod scene;
 mod solver;
 
-pub use outcome::{Flag, Outcome, StepRecord};
+pub use outcome::{pair_forces, Body, Flag, Outcome, StepRecord};
 pub use params::{Mode, NewtonParams, Protocol, SimulationParams};
 pub use scene::{scheme, DesignData, Scene};
 pub use solver::{ContactForce, PlatenDrive, StepReport, StepSolver};

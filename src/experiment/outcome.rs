@@ -8,7 +8,7 @@ use crate::geometry::{polygon_self_intersects, rotate, Point};
 
 use super::params::{Mode, SimulationParams};
 use super::scene::Scene;
-use super::solver::{StepReport, StepSolver};
+use super::solver::{ContactForce, StepReport, StepSolver};
 
 /// Worst allowed penetration over the element size.
 pub const PENETRATION_TOL_REL: f64 = 0.02;
@@ -159,6 +159,48 @@ pub struct Outcome {
     pub curve: Vec<StepRecord>,
 }
 
+/// A body of the cell, for the pair forces.
+#[derive(Debug, PartialEq, Eq, PartialOrd, Ord, Clone, Copy)]
+pub enum Body {
+    /// A grain, by index.
+    Grain(u32),
+    /// A platen disk or a wall.
+    Other(Master),
+}
+
+/// The total contact force of each touching pair of bodies (one per pair,
+/// PROTOCOL.md section 5), as `(a, b, force on a)` with `a < b`; only
+/// grain pairs unless `with_boundaries`.
+pub fn pair_forces(contacts: &[ContactForce], with_boundaries: bool) -> Vec<(Body, Body, Point)> {
+    let mut pair_force: std::collections::BTreeMap<(Body, Body), Point> = Default::default();
+    for c in contacts {
+        let ct = &c.contact;
+        let slave = ct.id.grain;
+        let other = match ct.id.master {
+            Master::Grain(j) => Body::Grain(j),
+            m => Body::Other(m),
+        };
+        if !with_boundaries && matches!(other, Body::Other(_)) {
+            continue;
+        }
+        // Force on the slave grain from this node contact, and its pair key
+        // ordered so that both passes of a grain pair land together.
+        let f = [
+            c.lambda * ct.normal[0] - c.tau * ct.tangent[0],
+            c.lambda * ct.normal[1] - c.tau * ct.tangent[1],
+        ];
+        let (key, sign) = if Body::Grain(slave) <= other {
+            ((Body::Grain(slave), other), 1.0)
+        } else {
+            ((other, Body::Grain(slave)), -1.0)
+        };
+        let e = pair_force.entry(key).or_insert([0.0, 0.0]);
+        e[0] += sign * f[0];
+        e[1] += sign * f[1];
+    }
+    pair_force.into_iter().map(|((a, b), f)| (a, b, f)).collect()
+}
+
 #[allow(clippy::too_many_arguments)]
 pub(super) fn finish(
     params: &SimulationParams,
@@ -187,38 +229,8 @@ pub(super) fn finish(
         flags.push(Flag::PoorFit);
     }
     // Anisotropy: one total force per touching pair of bodies.
-    #[derive(PartialEq, Eq, PartialOrd, Ord, Clone, Copy)]
-    enum Body {
-        Grain(u32),
-        Other(Master),
-    }
-    let mut pair_force: std::collections::BTreeMap<(Body, Body), Point> = Default::default();
-    for c in &solver.contacts {
-        let ct = &c.contact;
-        let slave = ct.id.grain;
-        let other = match ct.id.master {
-            Master::Grain(j) => Body::Grain(j),
-            m => Body::Other(m),
-        };
-        if !params.anisotropy_with_boundaries && matches!(other, Body::Other(_)) {
-            continue;
-        }
-        // Force on the slave grain from this node contact, and its pair key
-        // ordered so that both passes of a grain pair land together.
-        let f = [
-            c.lambda * ct.normal[0] - c.tau * ct.tangent[0],
-            c.lambda * ct.normal[1] - c.tau * ct.tangent[1],
-        ];
-        let (key, sign) = if Body::Grain(slave) <= other {
-            ((Body::Grain(slave), other), 1.0)
-        } else {
-            ((other, Body::Grain(slave)), -1.0)
-        };
-        let e = pair_force.entry(key).or_insert([0.0, 0.0]);
-        e[0] += sign * f[0];
-        e[1] += sign * f[1];
-    }
-    let forces: Vec<Point> = pair_force.values().copied().collect();
+    let pairs = pair_forces(&solver.contacts, params.anisotropy_with_boundaries);
+    let forces: Vec<Point> = pairs.iter().map(|p| p.2).collect();
     let model = &scene.design.model;
     let mut max_strain: f64 = 0.0;
     for g in &scene.grains {

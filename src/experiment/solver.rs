@@ -737,8 +737,12 @@ const SLIP_COUPLING_MU: f64 = 0.05;
 const QS_STEP_LIMIT_REL: f64 = 0.1;
 
 /// A Newton solve whose line search finds no decrease with the residual
-/// within this factor of the tolerance is taken as converged.
-const STALL_FACTOR: f64 = 10.0;
+/// within this factor of the tolerance (1e-5 h at the default tolerance) is
+/// taken as converged: at mu = 0.5 to 0.9 the inexact friction tangent
+/// stalls Newton at 1e-6 to 1e-5 h in some steps (five N = 4 grains at
+/// mu = 0.5 stalled at 5.6e-10 m and failed at 10x). G does not move with
+/// the tolerance there: 0.653491 MPa at 1e-6 h, 0.653476 at 1e-7 h.
+const STALL_FACTOR: f64 = 100.0;
 
 /// Solves with corrected stick/slip and open/closed states before a step fails.
 const MAX_ROUNDS: usize = 30;

@@ -3,7 +3,9 @@
 
 mod cell;
 pub mod figures;
+mod network;
 pub mod snapshot;
 
 pub use cell::cell_svg;
 pub use figures::{report, Figure, Series};
+pub use network::network_svg;
