@@ -28,7 +28,7 @@ enum Command {
     /// Draw the shear cell: every grain with its void, the platen disks, the walls.
     Cell(geometry_cmds::CellArgs),
     /// Run one virtual shear experiment and print G (compression to P, then shear to gamma_max).
-    Simulate(simulate_cmd::SimulateArgs),
+    Simulate(Box<simulate_cmd::SimulateArgs>),
     /// Time the solver's pieces (medians of repeated runs) and print a table.
     Bench(bench_cmd::BenchArgs),
     /// Plan and run the embedded demo campaign into demo.sqlite and print its table (resumes if run again).
@@ -60,7 +60,7 @@ pub fn main() -> std::process::ExitCode {
         Command::Mesh(a) => geometry_cmds::mesh(a),
         Command::Cell(a) => geometry_cmds::cell(a),
         Command::Bench(a) => bench_cmd::bench(a),
-        Command::Simulate(a) => simulate_cmd::simulate_cmd(a),
+        Command::Simulate(a) => simulate_cmd::simulate_cmd(*a),
         Command::Demo(a) => campaign_cmds::demo(a),
         Command::Plan(a) => campaign_cmds::plan(a),
         Command::Run(a) => campaign_cmds::run_cmd(a),
