@@ -18,5 +18,6 @@ pub mod geometry;
 pub mod io;
 pub mod mesh;
 pub mod report;
+pub mod study;
 
 pub use error::{Error, Result};

@@ -234,3 +234,16 @@ fn simulate_draws_the_deformed_cell_with_its_force_network() {
     assert!(text.contains("largest") && text.contains("N/m"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn study_accuracy_refuses_a_bad_design_before_any_run() {
+    let (code, _, err) = metagrain(&["study", "accuracy", "--designs", "2-0.16"]);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("invalid --designs = 2-0.16") && err.contains("N_LOBE:A"),
+        "{err}"
+    );
+    let (code, _, err) = metagrain(&["study", "accuracy", "--grains", "7"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("grains"), "{err}");
+}

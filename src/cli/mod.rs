@@ -6,6 +6,7 @@ mod bench_cmd;
 mod campaign_cmds;
 mod geometry_cmds;
 mod simulate_cmd;
+mod study_cmd;
 
 use clap::{Parser, Subcommand};
 
@@ -49,6 +50,8 @@ enum Command {
     Merge(campaign_cmds::MergeArgs),
     /// Draw the figures of PROTOCOL.md section 7 from a store (SVG, PNG, CSV, index.html).
     Report(campaign_cmds::ReportArgs),
+    /// Numerical studies: `study accuracy` varies one knob at a time and tabulates G.
+    Study(study_cmd::StudyArgs),
     /// Rerun one job of a store and draw its deformed cell with the contact-force network (SVG).
     Picture(campaign_cmds::PictureArgs),
 }
@@ -71,6 +74,7 @@ pub fn main() -> std::process::ExitCode {
         Command::Merge(a) => campaign_cmds::merge(a),
         Command::Report(a) => campaign_cmds::report(a),
         Command::Picture(a) => campaign_cmds::picture(a),
+        Command::Study(a) => study_cmd::study(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

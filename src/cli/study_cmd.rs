@@ -1,0 +1,100 @@
+//! `metagrain study accuracy`.
+
+use std::path::PathBuf;
+
+use clap::{Args, Subcommand};
+
+use crate::error::{Error, Result};
+use crate::geometry::Design;
+use crate::io::write_atomic;
+
+/// `metagrain study`.
+#[derive(Debug, Args)]
+pub struct StudyArgs {
+    #[command(subcommand)]
+    what: Study,
+}
+
+#[derive(Debug, Subcommand)]
+enum Study {
+    /// Vary one numerical knob at a time around the defaults (mesh size,
+    /// element order, time step, mode, penalty); print G, its difference
+    /// from the knob's finest setting and the wall time, and a Richardson
+    /// estimate of the default mesh's error.
+    Accuracy(AccuracyArgs),
+}
+
+#[derive(Debug, Args)]
+struct AccuracyArgs {
+    /// System sizes (named grain counts), comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "1,5")]
+    grains: Vec<usize>,
+    /// Designs as N_LOBE:A, comma-separated (default: the donut, the peanut and the extreme 42:0.30).
+    #[arg(long, value_delimiter = ',', default_value = "0:0,2:0.16,42:0.30")]
+    designs: Vec<String>,
+    /// Write every run and the Richardson estimates as JSON to FILE.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+}
+
+fn design(s: &str) -> Result<Design> {
+    let bad = || Error::invalid("--designs", s, "N_LOBE:A, e.g. 2:0.16 (0:0 for the donut)");
+    let (n, a) = s.split_once(':').ok_or_else(bad)?;
+    Design::new(
+        n.trim().parse().map_err(|_| bad())?,
+        a.trim().parse().map_err(|_| bad())?,
+    )
+}
+
+pub fn study(a: StudyArgs) -> Result<()> {
+    let Study::Accuracy(a) = a.what;
+    let designs: Vec<Design> = a.designs.iter().map(|s| design(s)).collect::<Result<_>>()?;
+    for &n in &a.grains {
+        crate::geometry::CellLayout::named(n, crate::geometry::DEFAULT_RADIUS_M)?;
+    }
+    println!(
+        "{:<14} {:>6} {:<14} {:<28} {:>10} {:>10} {:>8}  notes",
+        "design", "grains", "knob", "level", "G MPa", "vs finest", "wall s"
+    );
+    let (runs, rich) = crate::study::accuracy(&designs, &a.grains, &mut |r| {
+        println!(
+            "{:<14} {:>6} {:<14} {:<28} {:>10} {:>10} {:>8.2}  {}",
+            r.design,
+            r.n_grains,
+            r.knob,
+            format!("{}{}", r.level, if r.default { " (default)" } else { "" }),
+            r.g_pa.map_or("-".into(), |g| format!("{:.5}", g * 1e-6)),
+            "",
+            r.wall_s,
+            r.note
+        );
+    })?;
+    println!("\nrelative to the finest setting of each knob:");
+    for r in &runs {
+        println!(
+            "{:<14} {:>6} {:<14} {:<28} {:>10} {:>10}",
+            r.design,
+            r.n_grains,
+            r.knob,
+            r.level,
+            r.g_pa.map_or("-".into(), |g| format!("{:.5}", g * 1e-6)),
+            r.rel_to_finest.map_or("-".into(), |d| format!("{:+.2} %", 100.0 * d))
+        );
+    }
+    println!("\nRichardson (mesh 0.5, 0.35, 0.25 mm):");
+    for r in &rich {
+        println!(
+            "{:<14} {:>6} order {:.2}, G* = {:.5} MPa, default mesh error {:+.2} %",
+            r.design,
+            r.n_grains,
+            r.order,
+            r.g_extrapolated_pa * 1e-6,
+            100.0 * r.default_error_rel
+        );
+    }
+    if let Some(p) = &a.json {
+        let v = serde_json::json!({ "runs": runs, "richardson": rich });
+        write_atomic(p, serde_json::to_string_pretty(&v).expect("serialises").as_bytes())?;
+    }
+    Ok(())
+}
