@@ -51,9 +51,12 @@ pub struct Richardson {
     pub default_error_rel: f64,
 }
 
+/// One level of a knob: its label, whether it is the default, and how it sets the parameters.
+type Level = (String, bool, Box<dyn Fn(&mut SimulationParams)>);
+
 /// The study's knobs and levels (the last of each is its finest).
-fn levels(n_grains: usize) -> Vec<(&'static str, Vec<(String, bool, Box<dyn Fn(&mut SimulationParams)>)>)> {
-    let mut knobs: Vec<(&'static str, Vec<(String, bool, Box<dyn Fn(&mut SimulationParams)>)>)> = Vec::new();
+fn levels(n_grains: usize) -> Vec<(&'static str, Vec<Level>)> {
+    let mut knobs: Vec<(&'static str, Vec<Level>)> = Vec::new();
     knobs.push((
         "mesh size",
         [1.0, 0.7, 0.5, 0.35, 0.25]
@@ -85,8 +88,7 @@ fn levels(n_grains: usize) -> Vec<(&'static str, Vec<(String, bool, Box<dyn Fn(&
             .collect(),
     ));
     if n_grains == 1 {
-        let mut modes: Vec<(String, bool, Box<dyn Fn(&mut SimulationParams)>)> =
-            vec![("dynamic".to_string(), true, Box::new(|_p: &mut SimulationParams| {}))];
+        let mut modes: Vec<Level> = vec![("dynamic".to_string(), true, Box::new(|_p: &mut SimulationParams| {}))];
         for n in [30usize, 60, 120] {
             modes.push((
                 format!("quasi-static, {n} increments"),
