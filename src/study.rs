@@ -43,12 +43,16 @@ pub struct Richardson {
     pub design: String,
     /// Grains.
     pub n_grains: usize,
-    /// Observed order in `h`.
-    pub order: f64,
-    /// Extrapolated `G` (Pa).
-    pub g_extrapolated_pa: f64,
-    /// `(G(default h) - G_extrapolated) / G_extrapolated`.
-    pub default_error_rel: f64,
+    /// Observed order in `h`, when the three finest levels are in the
+    /// asymptotic range (monotone, order in [0.5, 4]).
+    pub order: Option<f64>,
+    /// Extrapolated `G` (Pa), then.
+    pub g_extrapolated_pa: Option<f64>,
+    /// `(G(default h) - G_extrapolated) / G_extrapolated`, then.
+    pub default_error_rel: Option<f64>,
+    /// Spread `(max - min) / G(finest)` of the three finest levels: the
+    /// error estimate when there is no asymptotic range.
+    pub spread_rel: f64,
 }
 
 /// One level of a knob: its label, whether it is the default, and how it sets the parameters.
@@ -188,15 +192,16 @@ pub fn accuracy(
                     // The three finest levels 0.5, 0.35, 0.25 mm.
                     let g: Vec<Option<f64>> = these.iter().rev().take(3).map(|r| r.g_pa).collect();
                     if let [Some(g3), Some(g2), Some(g1)] = g[..] {
-                        if let Some(r) = richardson([0.5, 0.35, 0.25], [g1, g2, g3]) {
-                            rich.push(Richardson {
-                                design: design.label(),
-                                n_grains: n,
-                                order: r.0,
-                                g_extrapolated_pa: r.1,
-                                default_error_rel: (g1 - r.1) / r.1,
-                            });
-                        }
+                        let r = richardson([0.5, 0.35, 0.25], [g1, g2, g3]).filter(|r| (0.5..=4.0).contains(&r.0));
+                        let (lo, hi) = (g1.min(g2).min(g3), g1.max(g2).max(g3));
+                        rich.push(Richardson {
+                            design: design.label(),
+                            n_grains: n,
+                            order: r.map(|r| r.0),
+                            g_extrapolated_pa: r.map(|r| r.1),
+                            default_error_rel: r.map(|r| (g1 - r.1) / r.1),
+                            spread_rel: (hi - lo) / g3,
+                        });
                     }
                 }
                 runs.extend(these);

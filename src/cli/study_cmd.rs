@@ -83,14 +83,21 @@ pub fn study(a: StudyArgs) -> Result<()> {
     }
     println!("\nRichardson (mesh 0.5, 0.35, 0.25 mm):");
     for r in &rich {
-        println!(
-            "{:<14} {:>6} order {:.2}, G* = {:.5} MPa, default mesh error {:+.2} %",
-            r.design,
-            r.n_grains,
-            r.order,
-            r.g_extrapolated_pa * 1e-6,
-            100.0 * r.default_error_rel
-        );
+        match (r.order, r.g_extrapolated_pa, r.default_error_rel) {
+            (Some(p), Some(g), Some(e)) => println!(
+                "{:<14} {:>6} order {p:.2}, G* = {:.5} MPa, default mesh error {:+.2} %",
+                r.design,
+                r.n_grains,
+                g * 1e-6,
+                100.0 * e
+            ),
+            _ => println!(
+                "{:<14} {:>6} no asymptotic range (not monotone, or order outside 0.5 to 4); the three finest levels spread {:.2} %",
+                r.design,
+                r.n_grains,
+                100.0 * r.spread_rel
+            ),
+        }
     }
     if let Some(p) = &a.json {
         let v = serde_json::json!({ "runs": runs, "richardson": rich });
