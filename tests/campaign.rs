@@ -751,3 +751,27 @@ fn report_draws_every_figure_with_the_numbers_of_the_views() {
     assert!(out.contains(&format!("G = {:.6} MPa", g_pa * 1e-6)), "{out} vs {g_pa}");
     assert!(std::fs::read_to_string(&svg).unwrap().contains("stroke=\"#c0392b\""));
 }
+
+#[test]
+fn the_demo_runs_end_to_end_and_a_second_run_resumes_at_once() {
+    let d = dir("demo");
+    let db = d.join("demo.sqlite");
+    let out = ok(&["demo", "--coarse", "--db", db.to_str().unwrap(), "--workers", "2"]);
+    assert!(out.contains("demo-coarse campaign: 36 jobs (36 new)"), "{out}");
+    assert!(out.contains("36 done, 0 failed, 0 pending, 0 running of 36"), "{out}");
+    // The table: the reference and two designs, 1 and 5 grains, uniform and random.
+    let table: Vec<&str> = out
+        .lines()
+        .filter(|l| l.starts_with("demo-coarse ") && !l.contains("campaign:"))
+        .collect();
+    assert_eq!(table.len(), 12, "{out}");
+    assert!(table.iter().any(|l| l.contains(" random ")) && table.iter().any(|l| l.contains(" uniform ")));
+    let t = Instant::now();
+    let again = ok(&["demo", "--coarse", "--db", db.to_str().unwrap()]);
+    assert!(
+        again.contains("(0 new)") && again.contains("0 completed here"),
+        "{again}"
+    );
+    assert!(t.elapsed() < Duration::from_secs(5));
+    assert_each_done_once(&db);
+}

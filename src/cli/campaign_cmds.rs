@@ -136,6 +136,10 @@ pub struct DemoArgs {
     /// Worker threads; default: the available cores.
     #[arg(long)]
     workers: Option<usize>,
+    /// A coarse smoke run of the same campaign (mesh 1 mm, shear to 1.2 %),
+    /// planned as its own jobs: seconds instead of a minute, for tests.
+    #[arg(long)]
+    coarse: bool,
 }
 
 /// The demo campaign, embedded (campaigns/demo.json).
@@ -144,11 +148,19 @@ pub const DEMO_SPEC: &str = include_str!("../../campaigns/demo.json");
 /// Plans the embedded demo campaign, runs it (resuming what an earlier
 /// demo left) and prints the aggregated table.
 pub fn demo(a: DemoArgs) -> Result<()> {
-    let spec = CampaignSpec::from_json(DEMO_SPEC)?;
+    let spec = if a.coarse {
+        let mut v: serde_json::Value = serde_json::from_str(DEMO_SPEC).expect("the embedded demo is JSON");
+        v["name"] = "demo-coarse".into();
+        v["base"] = serde_json::json!({ "mesh": { "size_m": 1e-3 }, "protocol": { "gamma_max": 0.012 } });
+        CampaignSpec::from_json(&v.to_string())?
+    } else {
+        CampaignSpec::from_json(DEMO_SPEC)?
+    };
     let jobs = expand(&spec)?;
     let r = Store::open(&a.db)?.plan(&spec, &jobs)?;
     println!(
-        "demo campaign: {} jobs ({} new) in {}; running on {} workers",
+        "{} campaign: {} jobs ({} new) in {}; running on {} workers",
+        spec.name,
         jobs.len(),
         r.added,
         a.db.display(),

@@ -316,10 +316,11 @@ impl StepSolver {
                         &evaluation,
                     ));
                 }
-                // Cycling: an earlier active set comes back without the
-                // residual having halved since.
-                if it >= 10 && last_set.as_ref() != Some(&set) && seen.iter().any(|(s, r)| *s == set && rnorm > 0.5 * r)
-                {
+                // Cycling: an earlier active set comes back with the
+                // residual no lower than when it was seen (a slowly but
+                // steadily converging solve is not cut short: 1 of 5
+                // high-friction failures on five grains went through).
+                if it >= 10 && last_set.as_ref() != Some(&set) && seen.iter().any(|(s, r)| *s == set && rnorm >= *r) {
                     return Err(self.diagnostic(
                         label,
                         "active set is cycling",
