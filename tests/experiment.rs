@@ -315,3 +315,21 @@ fn five_donuts_at_the_highest_friction_complete_with_a_finite_result() {
     assert!(o.flags.iter().all(|f| *f == Flag::BeyondSmallStrain), "{:?}", o.flags);
     assert!(o.curve.iter().all(|r| r.max_penetration_rel < 0.02));
 }
+
+#[test]
+fn a_high_friction_packing_that_used_to_stall_completes() {
+    // Five N = 4, A = 0.16 grains at mu = 0.5, seed 1: a contact unloading
+    // within a Newton solve kept its frozen stick force until it opened and
+    // then dropped it, a jump that stalled Newton at shear step 11. Its
+    // stick force is now held within 1.5 mu lambda (contact::STICK_CAP).
+    let mut p = SimulationParams::new(Design::new(4, 0.16).unwrap(), 2, 3);
+    p.contact.friction = 0.5;
+    p.orientation = metagrain::geometry::OrientationProtocol::Random { seed: 1 };
+    let o = simulate(&p, &mut |_| {}).expect("the run completes");
+    assert!(
+        o.g_pa.is_finite() && o.g_pa > 0.3e6 && o.g_pa < 1.0e6,
+        "G = {} Pa",
+        o.g_pa
+    );
+    assert!(o.fit_r2 > 0.99, "R^2 {}", o.fit_r2);
+}

@@ -55,10 +55,28 @@ pub fn return_map(tau_n: f64, eps_t: f64, ds: f64, mu: f64, lambda: f64) -> Fric
     }
 }
 
+/// How far beyond the cone a frozen sticking contact's force may go before
+/// it is held there: `STICK_CAP mu lambda` (1.5: all 20 five-grain runs of
+/// the high-friction check complete; 2 and 3 left a run cycling).
+pub const STICK_CAP: f64 = 1.5;
+
 /// The force under a frozen state.
-pub fn frozen(state: FrictionState, trial: f64, mu: f64, lambda: f64) -> FrictionOutcome {
+///
+/// A frozen sticking contact takes its trial force, held within
+/// `cap mu lambda`: a contact that unloads within a solve must not keep the
+/// tangential force of the last step up to the moment it opens and then
+/// drop it (a jump that stalls Newton at high friction); held, its force
+/// goes to zero with `lambda`. The consistency check corrects the state
+/// afterwards as before, so a converged solve is within the cone. `cap` is
+/// `STICK_CAP`, or infinite for no hold (at low friction, where the jump is
+/// negligible and a held stick force lets a nearly free grain drift).
+pub fn frozen(state: FrictionState, trial: f64, mu: f64, lambda: f64, cap: f64) -> FrictionOutcome {
     let limit = mu * lambda.max(0.0);
     match state {
+        FrictionState::Stick if trial.abs() > cap * limit => FrictionOutcome {
+            tau: cap * limit * trial.signum(),
+            stick: false,
+        },
         FrictionState::Stick => FrictionOutcome {
             tau: trial,
             stick: true,
@@ -119,12 +137,24 @@ mod tests {
     #[test]
     fn frozen_states_and_their_consistency() {
         use FrictionState::*;
-        assert_eq!(frozen(Slip(-1.0), 3.0, 0.5, 10.0).tau, -5.0);
-        assert_eq!(frozen(Stick, 3.0, 0.5, 10.0).tau, 3.0);
+        let inf = f64::INFINITY;
+        assert_eq!(frozen(Slip(-1.0), 3.0, 0.5, 10.0, inf).tau, -5.0);
+        assert_eq!(frozen(Stick, 3.0, 0.5, 10.0, inf).tau, 3.0);
+        assert_eq!(frozen(Stick, 9.0, 0.5, 10.0, inf).tau, 9.0);
         assert_eq!(
-            frozen(Locked(1.0), -7.0, 0.5, 10.0),
+            frozen(Locked(1.0), -7.0, 0.5, 10.0, inf),
             FrictionOutcome { tau: 5.0, stick: false }
         );
+        // A held stick force: within STICK_CAP mu lambda, and zero with lambda.
+        assert_eq!(frozen(Stick, 7.0, 0.5, 10.0, STICK_CAP).tau, 7.0);
+        assert_eq!(
+            frozen(Stick, -9.0, 0.5, 10.0, STICK_CAP),
+            FrictionOutcome {
+                tau: -7.5,
+                stick: false
+            }
+        );
+        assert_eq!(frozen(Stick, 9.0, 0.5, 0.0, STICK_CAP).tau, 0.0);
         assert_eq!(consistent(Stick, 4.0, 0.5, 10.0, 0.0), None);
         assert_eq!(consistent(Stick, -6.0, 0.5, 10.0, 0.0), Some(Slip(-1.0)));
         assert_eq!(consistent(Slip(1.0), 6.0, 0.5, 10.0, 0.0), None);

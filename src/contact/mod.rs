@@ -24,7 +24,7 @@ mod node_segment;
 mod node_wall;
 
 pub use broad_phase::{candidate_pairs, BodyBox};
-pub use friction::{consistent, frozen, return_map, FrictionOutcome, FrictionState};
+pub use friction::{consistent, frozen, return_map, FrictionOutcome, FrictionState, STICK_CAP};
 pub use node_disk::node_disk;
 pub use node_segment::{node_boundary, node_segment};
 pub use node_wall::node_wall;

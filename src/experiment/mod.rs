@@ -19,7 +19,9 @@ use std::time::Instant;
 /// a result for the same parameters, and part of every job's id, so that a
 /// store never mixes results of two versions under one id.
 /// 2: the damped top platen in compression, Newton tolerance 1e-7 h.
-pub const MODEL_VERSION: u32 = 2;
+/// 3: frozen stick forces held within 1.5 mu lambda at mu >= 0.05 (results
+/// at lower friction are unchanged from 2).
+pub const MODEL_VERSION: u32 = 3;
 
 use crate::error::Result;
 

@@ -24,7 +24,7 @@ use faer::{MatMut, Side};
 
 use crate::contact::{
     candidate_pairs, consistent, frozen, node_boundary, node_disk, node_wall, return_map, BodyBox, BodyNode, Contact,
-    ContactId, Enforcement, FrictionState, Master,
+    ContactId, Enforcement, FrictionState, Master, STICK_CAP,
 };
 use crate::error::{Error, Result};
 use crate::fem::{GrainStepper, Scheme};
@@ -374,6 +374,25 @@ impl StepSolver {
                         stalled = true;
                         break;
                     }
+                    if std::env::var_os("MG_DEBUG").is_some() && label.contains(&std::env::var("MG_DEBUG").unwrap()) {
+                        let cur: BTreeSet<(ContactId, bool)> =
+                            evaluation.forces.iter().map(|c| (c.contact.id, c.stick)).collect();
+                        let new: BTreeSet<(ContactId, bool)> =
+                            ev.forces.iter().map(|c| (c.contact.id, c.stick)).collect();
+                        let imax = rt
+                            .iter()
+                            .enumerate()
+                            .fold((0, 0.0f64), |m, (i, v)| if v.abs() > m.1 { (i, v.abs()) } else { m })
+                            .0;
+                        let icur = r
+                            .iter()
+                            .enumerate()
+                            .fold((0, 0.0f64), |m, (i, v)| if v.abs() > m.1 { (i, v.abs()) } else { m })
+                            .0;
+                        eprintln!("it {it} round {rounds} alpha {alpha} rnorm {rnorm:.3e} rtn {rtn:.3e} dnorm {dnorm:.3e} forces {}->{} gained {:?} lost {:?} argmax r {icur} -> {imax}",
+                            evaluation.forces.len(), ev.forces.len(),
+                            new.difference(&cur).collect::<Vec<_>>(), cur.difference(&new).collect::<Vec<_>>());
+                    }
                     if rtn <= (1.0 - 1e-4 * alpha) * rnorm || alpha < 1.0 / 16.0 || rtn <= tol {
                         z = trial;
                         evaluation = ev;
@@ -561,7 +580,15 @@ impl StepSolver {
                 let tau_n = self.friction.get(&c.id).copied().unwrap_or(0.0);
                 let eps_t = fr.params.contact.tangential_ratio * eps;
                 let fo = match states.get(&c.id) {
-                    Some(&st) => frozen(st, tau_n + eps_t * ds, mu, lambda),
+                    Some(&st) => {
+                        // The stick force is held within STICK_CAP mu lambda at high friction only.
+                        let cap = if mu >= SLIP_COUPLING_MU {
+                            STICK_CAP
+                        } else {
+                            f64::INFINITY
+                        };
+                        frozen(st, tau_n + eps_t * ds, mu, lambda, cap)
+                    }
                     None => return_map(tau_n, eps_t, ds, mu, lambda),
                 };
                 trial = tau_n + eps_t * ds;
@@ -614,11 +641,12 @@ impl StepSolver {
                     // d(tau T)/dx = eps T T^T.
                     cols.push(tcol);
                 } else if mu >= SLIP_COUPLING_MU {
-                    // Sliding: tau = mu lambda sgn, so d(tau T)/dx = -mu sgn eps T N^T.
+                    // Sliding: tau = mu lambda sgn (or a held stick force,
+                    // STICK_CAP mu lambda sgn), so d(tau T)/dx = -(tau / lambda) eps T N^T.
                     // (Below SLIP_COUPLING_MU this term is left out: Newton
                     // loses a factor mu per iteration, and C stays symmetric.)
                     let mut slip = Col { weight: slope, ..tcol };
-                    let sg = -mu * tau.signum();
+                    let sg = -tau / lambda;
                     for e in 0..slip.len {
                         slip.vval[e] = sg * ncol.val[e];
                     }
