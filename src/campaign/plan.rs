@@ -188,7 +188,8 @@ impl Job {
 /// Rough single-core cost of one job (s) at the default mesh, from the
 /// benchmark (`metagrain bench --simulate`): 0.26 s for 1 grain, 2.1 s
 /// for 5, 55 s for 39, interpolated as a power law in the grain count,
-/// scaled by the steps (time step, or increments) and the element count.
+/// scaled by the steps (time step, or increments), the element count and
+/// the friction.
 pub fn estimated_cost_s(p: &SimulationParams) -> f64 {
     let n = p.layout().map(|l| l.n_grains()).unwrap_or(1) as f64;
     let base = 0.26 * n.powf(1.45);
@@ -201,5 +202,9 @@ pub fn estimated_cost_s(p: &SimulationParams) -> f64 {
         ElementOrder::Linear => 1.0,
         ElementOrder::Quadratic => 4.0,
     };
-    base * steps * mesh.max(0.25) * order
+    // Friction from 0.05 on (slip coupling, more Newton iterations and
+    // rounds): five grains at mu = 0.5 take 6.4 s against 2.2 s, 39 grains
+    // 153 s against 55 s.
+    let friction = if p.contact.friction >= 0.05 { 2.8 } else { 1.0 };
+    base * steps * mesh.max(0.25) * order * friction
 }
