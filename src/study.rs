@@ -97,24 +97,7 @@ fn levels(n_grains: usize) -> Vec<(&'static str, Vec<Level>)> {
             modes.push((
                 format!("quasi-static, {n} increments"),
                 false,
-                Box::new(move |p: &mut SimulationParams| {
-                    if let Mode::QuasiStatic {
-                        compression_increments,
-                        regularisation_per_s2,
-                        proximal_tolerance_rel,
-                        max_proximal_iterations,
-                        ..
-                    } = Mode::QUASI_STATIC
-                    {
-                        p.mode = Mode::QuasiStatic {
-                            compression_increments,
-                            shear_increments: n,
-                            regularisation_per_s2,
-                            proximal_tolerance_rel,
-                            max_proximal_iterations,
-                        };
-                    }
-                }),
+                Box::new(move |p: &mut SimulationParams| p.mode = Mode::quasi_static(n)),
             ));
         }
         knobs.push(("mode", modes));

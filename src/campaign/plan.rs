@@ -50,6 +50,15 @@ impl Job {
         })
     }
 
+    /// The parameters of a canonical document `canonical` (as stored in
+    /// `jobs.params_json`) of job `id`: the inverse of [`Job::new`].
+    pub fn params_of(id: &str, canonical: &str) -> Result<SimulationParams> {
+        let doc: serde_json::Value =
+            serde_json::from_str(canonical).map_err(|e| crate::error::Error::Store(format!("job {id}: {e}")))?;
+        serde_json::from_value(doc["params"].clone())
+            .map_err(|e| crate::error::Error::Store(format!("job {id} parameters: {e}")))
+    }
+
     /// The job's shard bucket: its id's first 8 hex digits as a number.
     pub fn shard_key(&self) -> u32 {
         u32::from_str_radix(&self.id[..8], 16).expect("hex id")

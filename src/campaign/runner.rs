@@ -127,10 +127,7 @@ fn injected_fault(params: &SimulationParams) -> Option<&'static str> {
 /// One job: parse, build (or reuse) the design, run; a stop request
 /// unwinds out of the solver's progress callback.
 fn execute(claim: &Claim, cache: &DesignCache) -> Result<Outcome> {
-    let doc: serde_json::Value =
-        serde_json::from_str(&claim.canonical).map_err(|e| Error::Store(format!("job {}: {e}", claim.job_id)))?;
-    let params: SimulationParams = serde_json::from_value(doc["params"].clone())
-        .map_err(|e| Error::Store(format!("job {} parameters: {e}", claim.job_id)))?;
+    let params = super::plan::Job::params_of(&claim.job_id, &claim.canonical)?;
     match injected_fault(&params) {
         Some("panic") => panic!("injected fault (METAGRAIN_FAULT) in job {}", claim.job_id),
         Some(_) => {

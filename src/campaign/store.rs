@@ -38,6 +38,11 @@ pub struct Filter {
 }
 
 impl Filter {
+    /// The jobs of `campaign` (every job without one), unsharded.
+    pub fn campaign(campaign: Option<String>) -> Self {
+        Filter { campaign, shard: None }
+    }
+
     /// The SQL condition on `jobs` aliased `j`, with its parameters.
     fn sql(&self) -> (String, Vec<rusqlite::types::Value>) {
         let mut cond = String::from("1");

@@ -224,18 +224,8 @@ pub fn picture(a: PictureArgs) -> Result<()> {
             "the id of a job of the store (see `metagrain export`)",
         ));
     };
-    let doc: serde_json::Value = serde_json::from_str(&canonical).map_err(|e| Error::Store(e.to_string()))?;
-    let params: crate::experiment::SimulationParams =
-        serde_json::from_value(doc["params"].clone()).map_err(|e| Error::Store(e.to_string()))?;
-    let caption = format!(
-        "job {}: {} grains of {}\ngamma = {:.3}, P = {} Pa, mu = {}",
-        a.job,
-        params.layout()?.n_grains(),
-        params.design.label(),
-        params.protocol.gamma_max,
-        params.protocol.pressure_pa,
-        params.contact.friction
-    );
+    let params = crate::campaign::Job::params_of(&a.job, &canonical)?;
+    let caption = crate::report::caption(&format!("job {}: ", a.job), &params);
     let mut svg = None;
     let o = crate::experiment::simulate(&params, &mut |pr| {
         if pr.stage == "shear" && pr.fraction >= 1.0 {
@@ -468,10 +458,7 @@ fn fmt_opt(x: Option<f64>, digits: usize) -> String {
 
 pub fn aggregate(a: AggregateArgs) -> Result<()> {
     let store = Store::open_existing(&a.c.db.db)?;
-    let filter = Filter {
-        campaign: a.c.campaign,
-        shard: None,
-    };
+    let filter = Filter::campaign(a.c.campaign);
     if let Some(c) = &filter.campaign {
         check_campaign(&store, c)?;
     }
@@ -539,10 +526,7 @@ pub fn aggregate(a: AggregateArgs) -> Result<()> {
 
 pub fn export(a: ExportArgs) -> Result<()> {
     let store = Store::open_existing(&a.c.db.db)?;
-    let filter = Filter {
-        campaign: a.c.campaign,
-        shard: None,
-    };
+    let filter = Filter::campaign(a.c.campaign);
     let (names, rows) = match a.what {
         What::Results => export_results(&store, &filter)?,
         What::Curves => export_curves(&store, &filter)?,
@@ -589,10 +573,7 @@ pub fn retry(a: CampaignArg) -> Result<()> {
     if let Some(c) = &a.campaign {
         check_campaign(&store, c)?;
     }
-    let n = store.retry(&Filter {
-        campaign: a.campaign,
-        shard: None,
-    })?;
+    let n = store.retry(&Filter::campaign(a.campaign))?;
     println!("{n} failed jobs requeued");
     Ok(())
 }

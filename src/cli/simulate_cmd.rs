@@ -121,22 +121,7 @@ impl SimulateArgs {
         };
         p.mode = match self.mode.as_str() {
             "dynamic" => Mode::Dynamic { dt_s: self.dt },
-            _ => match Mode::QUASI_STATIC {
-                Mode::QuasiStatic {
-                    compression_increments,
-                    regularisation_per_s2,
-                    proximal_tolerance_rel,
-                    max_proximal_iterations,
-                    ..
-                } => Mode::QuasiStatic {
-                    compression_increments,
-                    shear_increments: self.increments,
-                    regularisation_per_s2,
-                    proximal_tolerance_rel,
-                    max_proximal_iterations,
-                },
-                m => m,
-            },
+            _ => Mode::quasi_static(self.increments),
         };
         p.protocol.pressure_pa = self.pressure;
         p.protocol.gamma_max = self.gamma_max;
@@ -184,14 +169,7 @@ pub fn simulate_cmd(a: SimulateArgs) -> Result<()> {
     }
     let mut snapshot_error = None;
     let mut picture: Option<String> = None;
-    let caption = format!(
-        "{} grains of {}\ngamma = {:.3}, P = {} Pa, mu = {}",
-        params.layout()?.n_grains(),
-        params.design.label(),
-        params.protocol.gamma_max,
-        params.protocol.pressure_pa,
-        params.contact.friction
-    );
+    let caption = crate::report::caption("", &params);
     let outcome = simulate(&params, &mut |pr| {
         if a.svg.is_some() && pr.stage == "shear" && pr.fraction >= 1.0 {
             picture = Some(crate::report::network_svg(pr.scene, pr.contacts, &caption));

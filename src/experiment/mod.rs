@@ -208,7 +208,19 @@ pub fn compress(
         } => (compression_increments, None),
     };
     let mut equilibrated = dt.is_none();
+    let k_ref = params.material.youngs_pa * scene.layout.width_m() / scene.layout.height_m();
+    let mut last_fy: f64 = 0.0;
     for k in 1..=n {
+        // The platen's dashpot follows the packing's secant stiffness
+        // |F_y| / |dy| after the last step (at most E Lx / H, the cell as
+        // solid rubber, and that before any), so that it stays near the
+        // fraction of critical damping asked for as the packing stiffens.
+        let k_sec = if scene.platen.y < 0.0 {
+            (last_fy.abs() / -scene.platen.y).min(k_ref)
+        } else {
+            k_ref
+        };
+        scene.platen.damping_n_s_m2 = p.platen_damping_ratio * 2.0 * (k_sec * scene.platen.mass_kg_m).sqrt();
         let (load_fraction, fraction, label) = match dt {
             Some(dt) => {
                 t = k as f64 * dt;
@@ -232,16 +244,7 @@ pub fn compress(
         steps += 1;
         let ke = if dt.is_some() { kinetic(scene) } else { 0.0 };
         records.push(StepRecord::new("compression", t, 0.0, &rep, ke));
-        // The platen's dashpot follows the packing's secant stiffness
-        // |F_y| / |dy| (at most E Lx / H), so that it stays near the
-        // fraction of critical damping asked for as the packing stiffens.
-        let k_ref = params.material.youngs_pa * scene.layout.width_m() / scene.layout.height_m();
-        let k_sec = if scene.platen.y < 0.0 {
-            (rep.fy.abs() / -scene.platen.y).min(k_ref)
-        } else {
-            k_ref
-        };
-        scene.platen.damping_n_s_m2 = p.platen_damping_ratio * 2.0 * (k_sec * scene.platen.mass_kg_m).sqrt();
+        last_fy = rep.fy;
         progress(Progress {
             stage: "compression",
             fraction,

@@ -43,6 +43,26 @@ pub enum Mode {
 }
 
 impl Mode {
+    /// The default quasi-static mode with `shear_increments` strain increments.
+    pub fn quasi_static(shear_increments: usize) -> Mode {
+        match Mode::QUASI_STATIC {
+            Mode::QuasiStatic {
+                compression_increments,
+                regularisation_per_s2,
+                proximal_tolerance_rel,
+                max_proximal_iterations,
+                ..
+            } => Mode::QuasiStatic {
+                compression_increments,
+                shear_increments,
+                regularisation_per_s2,
+                proximal_tolerance_rel,
+                max_proximal_iterations,
+            },
+            dynamic => dynamic,
+        }
+    }
+
     /// The protocol's dynamic mode, `dt = 4e-5 s`.
     pub const DYNAMIC: Mode = Mode::Dynamic { dt_s: 4e-5 };
     /// The default quasi-static mode.

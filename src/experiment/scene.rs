@@ -150,7 +150,8 @@ pub struct Platen {
     pub ay: f64,
     /// Mass (kg per metre of depth).
     pub mass_kg_m: f64,
-    /// Vertical dashpot of the force-driven platen (N s / m per metre of depth).
+    /// Vertical dashpot of the force-driven platen (N s / m per metre of
+    /// depth), set by the compression before each step.
     pub damping_n_s_m2: f64,
 }
 
@@ -192,10 +193,6 @@ impl Scene {
             .protocol
             .platen_mass_kg_m
             .unwrap_or(params.material.density_kg_m3 * std::f64::consts::PI * r * r * (layout.columns + 1) as f64);
-        // The dashpot: a fraction of the critical damping of the platen on a
-        // spring of stiffness E Lx / H (the cell as solid rubber, an upper bound).
-        let k_ref = params.material.youngs_pa * layout.width_m() / layout.height_m();
-        let damping = params.protocol.platen_damping_ratio * 2.0 * (k_ref * mass).sqrt();
         Ok(Scene {
             layout,
             grains,
@@ -207,7 +204,7 @@ impl Scene {
                 vy: 0.0,
                 ay: 0.0,
                 mass_kg_m: mass,
-                damping_n_s_m2: damping,
+                damping_n_s_m2: 0.0,
             },
             design,
         })

@@ -66,8 +66,6 @@ pub struct StepReport {
     pub max_penetration_rel: f64,
     /// Changes of the active set during the Newton iterations.
     pub active_set_changes: usize,
-    /// Largest displacement increment of any grain node or of the platen (m).
-    pub max_increment_m: f64,
     /// Largest nodal value of the quasi-static regularisation force
     /// `c M du` on a grain, or `c m du` on the platen (N/m); 0 in dynamic mode.
     pub regularisation_force: f64,
@@ -480,8 +478,7 @@ impl StepSolver {
         let ev = evaluation;
         drop(frame);
         // Correct: recover each grain's interior and advance.
-        let (max_increment, force, moment) = self.correct(scene, n_outer, &z, &ev.f, drive, &factor);
-        report.max_increment_m = max_increment;
+        let (force, moment) = self.correct(scene, n_outer, &z, &ev.f, drive, &factor);
         report.regularisation_force = force;
         report.regularisation_moment = moment;
         // Record.
@@ -531,6 +528,12 @@ impl StepSolver {
     ) -> Evaluation {
         let contacts = detect(fr, z, segments);
         let mu = fr.params.contact.friction;
+        // A frozen stick force is held within STICK_CAP mu lambda at high friction only.
+        let stick_cap = if mu >= SLIP_COUPLING_MU {
+            STICK_CAP
+        } else {
+            f64::INFINITY
+        };
         let mut f = vec![0.0; z.len()];
         let mut forces = Vec::with_capacity(contacts.len());
         let mut cols = Vec::with_capacity(contacts.len() * if mu > 0.0 { 2 } else { 1 });
@@ -580,15 +583,7 @@ impl StepSolver {
                 let tau_n = self.friction.get(&c.id).copied().unwrap_or(0.0);
                 let eps_t = fr.params.contact.tangential_ratio * eps;
                 let fo = match states.get(&c.id) {
-                    Some(&st) => {
-                        // The stick force is held within STICK_CAP mu lambda at high friction only.
-                        let cap = if mu >= SLIP_COUPLING_MU {
-                            STICK_CAP
-                        } else {
-                            f64::INFINITY
-                        };
-                        frozen(st, tau_n + eps_t * ds, mu, lambda, cap)
-                    }
+                    Some(&st) => frozen(st, tau_n + eps_t * ds, mu, lambda, stick_cap),
                     None => return_map(tau_n, eps_t, ds, mu, lambda),
                 };
                 trial = tau_n + eps_t * ds;
@@ -678,14 +673,14 @@ impl StepSolver {
         f: &[f64],
         drive: PlatenDrive,
         factor: &crate::fem::StepFactor,
-    ) -> (f64, f64, f64) {
+    ) -> (f64, f64) {
         let n_grains = scene.grains.len();
         let model = scene.design.model.clone();
         let dofs = scene.design.compliance.dofs.clone();
         let mut stepper = GrainStepper::new(&model, factor);
         let n = model.n_dofs();
         let mut rhs = vec![0.0; n];
-        let (mut max_increment, mut max_force, mut max_moment) = (0.0f64, 0.0f64, 0.0f64);
+        let (mut max_force, mut max_moment) = (0.0f64, 0.0f64);
         let mut mdu = vec![0.0; n];
         for (g, grain) in scene.grains.iter_mut().enumerate() {
             let block = &f[2 * n_outer * g..2 * n_outer * (g + 1)];
@@ -700,7 +695,6 @@ impl StepSolver {
                     *a -= r;
                 }
             }
-            max_increment = max_increment.max(inf_norm(&du));
             if let Scheme::QuasiStatic {
                 regularisation_per_s2: c,
             } = factor.scheme
@@ -731,7 +725,6 @@ impl StepSolver {
                     }
                 }
                 p.y += dy;
-                max_increment = max_increment.max(dy.abs());
                 if let Scheme::QuasiStatic {
                     regularisation_per_s2: c,
                 } = factor.scheme
@@ -745,7 +738,7 @@ impl StepSolver {
                 p.ay = 0.0;
             }
         }
-        (max_increment, max_force, max_moment)
+        (max_force, max_moment)
     }
 }
 

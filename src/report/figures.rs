@@ -83,13 +83,7 @@ fn status_of(store: &Store, campaigns: &[&str]) -> Result<(Vec<String>, bool)> {
 }
 
 fn rows(store: &Store, campaign: &str) -> Result<Vec<EnsembleRow>> {
-    ensemble(
-        store,
-        &Filter {
-            campaign: Some(campaign.to_string()),
-            shard: None,
-        },
-    )
+    ensemble(store, &Filter::campaign(Some(campaign.to_string())))
 }
 
 fn grains(n: i64) -> String {

@@ -8,4 +8,4 @@ pub mod snapshot;
 
 pub use cell::cell_svg;
 pub use figures::{report, Figure, Series};
-pub use network::network_svg;
+pub use network::{caption, network_svg};

@@ -4,9 +4,22 @@
 //! proportion to the pair's force.
 
 use crate::contact::Master;
-use crate::experiment::{pair_forces, Body, ContactForce, Scene};
+use crate::experiment::{pair_forces, Body, ContactForce, Scene, SimulationParams};
 use crate::geometry::{rotate, Point};
 use crate::io::svg::SvgCanvas;
+
+/// The caption of a packing's picture: `prefix`, the cell and the design,
+/// then the loading.
+pub fn caption(prefix: &str, params: &SimulationParams) -> String {
+    format!(
+        "{prefix}{} grains of {}\ngamma = {:.3}, P = {} Pa, mu = {}",
+        params.layout().map_or(0, |l| l.n_grains()),
+        params.design.label(),
+        params.protocol.gamma_max,
+        params.protocol.pressure_pa,
+        params.contact.friction
+    )
+}
 
 /// Deformed position of node `i` of grain `g` (global frame).
 fn node(scene: &Scene, g: usize, i: usize) -> Point {
