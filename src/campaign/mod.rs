@@ -5,6 +5,7 @@
 mod aggregate;
 mod plan;
 mod runner;
+pub mod slurm;
 mod spec;
 mod store;
 
@@ -12,4 +13,4 @@ pub use aggregate::{ensemble, export_curves, export_results, EnsembleRow};
 pub use plan::{estimated_cost_s, expand, protocol_name, Job};
 pub use runner::{install_ctrlc, run, DesignCache, RunOptions, RunSummary, STOP};
 pub use spec::{CampaignSpec, OrientationSweep, SolverSetting};
-pub use store::{now_s, Claim, Counts, Filter, PlanReport, ProcessId, Store, MIGRATIONS, UNUSABLE_FLAGS};
+pub use store::{now_s, Claim, Counts, Filter, PlanReport, ProcessId, Store, Submission, MIGRATIONS, UNUSABLE_FLAGS};

@@ -20,9 +20,10 @@ use crate::error::{Error, Result};
 use crate::experiment::{Flag, Outcome, MODEL_VERSION};
 
 /// The migrations, in order: migration `i` (1-based) brings `user_version` to `i`.
-pub const MIGRATIONS: [(&str, &str); 2] = [
+pub const MIGRATIONS: [(&str, &str); 3] = [
     ("001_tables.sql", include_str!("../../schema/001_tables.sql")),
     ("002_views.sql", include_str!("../../schema/002_views.sql")),
+    ("003_slurm.sql", include_str!("../../schema/003_slurm.sql")),
 ];
 
 /// How long SQLite waits for another writer before an operation fails.
@@ -627,12 +628,156 @@ impl Store {
                    last_error = (SELECT s.last_error FROM shard.jobs s WHERE s.id = jobs.id)
                    WHERE state = 'pending' AND id IN (SELECT id FROM shard.jobs WHERE state = 'failed');",
             )?;
+            // An attempt left open in the shard (its process was killed) does
+            // not hold a lease here: close it, so that it is not taken for live.
+            tx.execute(
+                "UPDATE attempts SET outcome = 'abandoned', ended_at = ?1,
+                   error = 'abandoned: its process stopped without finishing (open in a merged shard)'
+                 WHERE outcome IS NULL
+                   AND id NOT IN (SELECT lease_owner FROM jobs WHERE state = 'running' AND lease_owner IS NOT NULL)",
+                params![now_s()],
+            )?;
             tx.commit()?;
             self.counts(&Filter::default())
         })();
         self.conn.execute("DETACH DATABASE shard", [])?;
         result
     }
+
+    /// Writes a new store at `dst` (replacing any file there, atomically)
+    /// holding the pending jobs selected by `filter`, with their campaigns
+    /// and memberships and nothing else: the seed of a shard that runs
+    /// elsewhere and comes back through [`Store::merge_from`]. Returns the
+    /// number of jobs.
+    pub fn write_subset(&self, dst: &Path, filter: &Filter) -> Result<usize> {
+        let mut partial = dst.as_os_str().to_owned();
+        partial.push(".partial");
+        let partial = PathBuf::from(partial);
+        remove_store_files(&partial)?;
+        drop(Store::open(&partial)?);
+        self.conn
+            .execute("ATTACH DATABASE ?1 AS seed", params![partial.to_string_lossy()])?;
+        let (cond, args) = filter.sql();
+        let result = (|| -> Result<usize> {
+            let n = self.conn.execute(
+                &format!("INSERT INTO seed.jobs SELECT * FROM jobs j WHERE j.state = 'pending' AND {cond}"),
+                rusqlite::params_from_iter(args),
+            )?;
+            self.conn.execute_batch(
+                "INSERT INTO seed.campaigns SELECT * FROM campaigns
+                   WHERE name IN (SELECT campaign FROM campaign_jobs WHERE job_id IN (SELECT id FROM seed.jobs));
+                 INSERT INTO seed.campaign_jobs SELECT * FROM campaign_jobs
+                   WHERE job_id IN (SELECT id FROM seed.jobs);",
+            )?;
+            Ok(n)
+        })();
+        self.conn.execute("DETACH DATABASE seed", [])?;
+        let n = result?;
+        // One self-contained file (no journal beside it), to be copied as is.
+        let c = Connection::open(&partial)?;
+        c.pragma_update(None, "journal_mode", "DELETE")?;
+        drop(c);
+        std::fs::rename(&partial, dst).map_err(|e| Error::Store(format!("{}: {e}", dst.display())))?;
+        Ok(n)
+    }
+
+    /// Records a Slurm submission; returns its number.
+    pub fn record_submission(&mut self, s: &Submission) -> Result<i64> {
+        self.conn.execute(
+            "INSERT INTO slurm_submissions (id, campaign, submitted_at, shard_count, tasks, jobs, array_job_id,
+               merge_job_id, directory, command_line, code_version)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)",
+            params![
+                s.id,
+                s.campaign,
+                if s.submitted_at.is_empty() {
+                    iso_now()
+                } else {
+                    s.submitted_at.clone()
+                },
+                s.shard_count,
+                s.tasks,
+                s.jobs,
+                s.array_job_id,
+                s.merge_job_id,
+                s.directory,
+                s.command_line,
+                env!("CARGO_PKG_VERSION"),
+            ],
+        )?;
+        Ok(s.id)
+    }
+
+    /// The number the next submission will take.
+    pub fn next_submission_id(&self) -> Result<i64> {
+        Ok(self
+            .conn
+            .query_row("SELECT COALESCE(MAX(id), 0) + 1 FROM slurm_submissions", [], |r| {
+                r.get(0)
+            })?)
+    }
+
+    /// The Slurm submissions of `campaign` (all when `None`), oldest first.
+    pub fn submissions(&self, campaign: Option<&str>) -> Result<Vec<Submission>> {
+        let mut stmt = self.conn.prepare(
+            "SELECT id, campaign, submitted_at, shard_count, tasks, jobs, array_job_id, merge_job_id, directory,
+               command_line FROM slurm_submissions WHERE ?1 IS NULL OR campaign IS ?1 ORDER BY id",
+        )?;
+        let rows = stmt.query_map([campaign], |r| {
+            Ok(Submission {
+                id: r.get(0)?,
+                campaign: r.get(1)?,
+                submitted_at: r.get(2)?,
+                shard_count: r.get(3)?,
+                tasks: r.get(4)?,
+                jobs: r.get(5)?,
+                array_job_id: r.get(6)?,
+                merge_job_id: r.get(7)?,
+                directory: r.get(8)?,
+                command_line: r.get(9)?,
+            })
+        })?;
+        Ok(rows.collect::<std::result::Result<_, _>>()?)
+    }
+}
+
+/// A Slurm submission of a store's jobs (`metagrain submit`).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Submission {
+    /// 1, 2, ...
+    pub id: i64,
+    /// The campaign submitted (`None`: every job of the store).
+    pub campaign: Option<String>,
+    /// UTC, ISO 8601 (empty: now, when recorded).
+    pub submitted_at: String,
+    /// N of `--shards`.
+    pub shard_count: i64,
+    /// The array indices submitted, as given to `--array` (without `%M`).
+    pub tasks: String,
+    /// Pending jobs handed to the array.
+    pub jobs: i64,
+    /// Slurm job id of the array.
+    pub array_job_id: String,
+    /// Slurm job id of the dependent merge job.
+    pub merge_job_id: String,
+    /// The submission folder.
+    pub directory: String,
+    /// The `metagrain submit` command line.
+    pub command_line: String,
+}
+
+/// Removes a store file and its journal files, if present.
+fn remove_store_files(path: &Path) -> Result<()> {
+    for suffix in ["", "-wal", "-shm", "-journal"] {
+        let mut p = path.as_os_str().to_owned();
+        p.push(suffix);
+        match std::fs::remove_file(PathBuf::from(p)) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(Error::Store(format!("{}: {e}", path.display()))),
+        }
+    }
+    Ok(())
 }
 
 fn finite(x: f64) -> Option<f64> {

@@ -70,6 +70,16 @@ pub struct CampaignArg {
     campaign: Option<String>,
 }
 
+/// `metagrain status`.
+#[derive(Debug, Args)]
+pub struct StatusArgs {
+    #[command(flatten)]
+    c: CampaignArg,
+    /// Do not ask Slurm about the store's submissions.
+    #[arg(long)]
+    no_slurm: bool,
+}
+
 /// Output formats.
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub enum Format {
@@ -393,7 +403,8 @@ fn check_campaign(store: &Store, name: &str) -> Result<()> {
     Ok(())
 }
 
-pub fn status(a: CampaignArg) -> Result<()> {
+pub fn status(s: StatusArgs) -> Result<()> {
+    let a = s.c;
     let store = Store::open_existing(&a.db.db)?;
     if let Some(c) = &a.campaign {
         check_campaign(&store, c)?;
@@ -448,6 +459,9 @@ pub fn status(a: CampaignArg) -> Result<()> {
                 err.unwrap_or_default()
             );
         }
+    }
+    if !s.no_slurm {
+        super::submit_cmd::print_submissions(&store, a.campaign.as_deref())?;
     }
     Ok(())
 }

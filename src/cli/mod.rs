@@ -7,6 +7,7 @@ mod campaign_cmds;
 mod geometry_cmds;
 mod simulate_cmd;
 mod study_cmd;
+mod submit_cmd;
 
 use clap::{Parser, Subcommand};
 
@@ -39,7 +40,7 @@ enum Command {
     /// Run the store's pending jobs with a pool of workers; resumable, Ctrl-C stops cleanly.
     Run(campaign_cmds::RunArgs),
     /// Jobs by state per campaign, failures with their errors, rate and ETA.
-    Status(campaign_cmds::CampaignArg),
+    Status(campaign_cmds::StatusArgs),
     /// Mean G~ with error bars per design and system size (the `ensemble` view).
     Aggregate(campaign_cmds::AggregateArgs),
     /// Results (with G~) or per-step curves as CSV or JSON.
@@ -48,6 +49,8 @@ enum Command {
     Retry(campaign_cmds::CampaignArg),
     /// Merge shard stores into one, idempotently.
     Merge(campaign_cmds::MergeArgs),
+    /// Run a campaign on a Slurm cluster: one job array of shards and a dependent merge job.
+    Submit(submit_cmd::SubmitArgs),
     /// Draw the figures of PROTOCOL.md section 7 from a store (SVG, PNG, CSV, index.html).
     Report(campaign_cmds::ReportArgs),
     /// Numerical studies: `study accuracy` varies one knob at a time and tabulates G.
@@ -72,6 +75,7 @@ pub fn main() -> std::process::ExitCode {
         Command::Export(a) => campaign_cmds::export(a),
         Command::Retry(a) => campaign_cmds::retry(a),
         Command::Merge(a) => campaign_cmds::merge(a),
+        Command::Submit(a) => submit_cmd::submit(a),
         Command::Report(a) => campaign_cmds::report(a),
         Command::Picture(a) => campaign_cmds::picture(a),
         Command::Study(a) => study_cmd::study(a),
