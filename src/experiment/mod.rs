@@ -21,7 +21,10 @@ use std::time::Instant;
 /// 2: the damped top platen in compression, Newton tolerance 1e-7 h.
 /// 3: frozen stick forces held within 1.5 mu lambda at mu >= 0.05 (results
 /// at lower friction are unchanged from 2).
-pub const MODEL_VERSION: u32 = 3;
+/// 4: Newton stops on the residual alone, takes full steps through
+/// active-set changes (dynamic mode), freezes stick/slip states near the
+/// solution; G moves within the Newton tolerance (1e-5 relative).
+pub const MODEL_VERSION: u32 = 4;
 
 use crate::error::Result;
 

@@ -7,7 +7,7 @@ use std::sync::Arc;
 use crate::error::Result;
 use crate::fem::condensed::BoundaryCompliance;
 use crate::fem::{GrainModel, NewmarkState, Scheme, StepFactor};
-use crate::geometry::{rotate, CellLayout, Disk, GrainShape, Orientations, Point};
+use crate::geometry::{rotate_sc, CellLayout, Disk, GrainShape, Orientations, Point};
 use crate::mesh::GrainMesh;
 
 use super::params::{Mode, SimulationParams};
@@ -116,6 +116,8 @@ pub struct Grain {
     pub centre: Point,
     /// Orientation (radians).
     pub theta: f64,
+    /// `theta.sin_cos()`, computed once.
+    pub sin_cos: (f64, f64),
     /// Displacement, velocity, acceleration in the grain's own frame.
     pub state: NewmarkState,
     /// This step's contact-free displacement increment (own frame).
@@ -132,7 +134,7 @@ impl Grain {
             x[0] + self.state.u[2 * d] + dz[0],
             x[1] + self.state.u[2 * d + 1] + dz[1],
         ];
-        let q = rotate(p, self.theta);
+        let q = rotate_sc(p, self.sin_cos);
         [self.centre[0] + q[0], self.centre[1] + q[1]]
     }
 }
@@ -184,6 +186,7 @@ impl Scene {
             .map(|(centre, theta)| Grain {
                 centre,
                 theta,
+                sin_cos: theta.sin_cos(),
                 state: NewmarkState::at_rest(n),
                 du_free: vec![0.0; n],
             })

@@ -20,15 +20,16 @@ use std::collections::{BTreeMap, BTreeSet};
 
 use faer::prelude::Solve;
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
-use faer::{MatMut, Side};
+use faer::MatMut;
 
 use crate::contact::{
     candidate_pairs, consistent, frozen, node_boundary, node_disk, node_wall, return_map, BodyBox, BodyNode, Contact,
     ContactId, Enforcement, FrictionState, Master, STICK_CAP,
 };
 use crate::error::{Error, Result};
+use crate::fem::sparse::{Cholesky, SolveWorkspace};
 use crate::fem::{GrainStepper, Scheme};
-use crate::geometry::{rotate, Point};
+use crate::geometry::{rotate, rotate_sc, Point};
 
 use super::params::SimulationParams;
 use super::scene::Scene;
@@ -114,6 +115,40 @@ pub struct StepSolver {
 
     /// The contacts at the end of the last step.
     pub contacts: Vec<ContactForce>,
+    /// Right-hand sides of the grains' solves, one column per grain.
+    batch: Batch,
+}
+
+/// Several right-hand sides (column-major) solved together with one
+/// factorisation, with their scratch, kept across steps.
+#[derive(Default)]
+struct Batch {
+    x: Vec<f64>,
+    ws: Option<(usize, SolveWorkspace)>,
+}
+
+impl Batch {
+    /// The first `k` columns (of the factor's size), to fill.
+    fn columns(&mut self, factor: &Cholesky, k: usize) -> &mut [f64] {
+        let n = factor.n();
+        if self.x.len() < n * k {
+            self.x.resize(n * k, 0.0);
+        }
+        if self.ws.as_ref().is_none_or(|(cap, _)| *cap < k) {
+            self.ws = Some((k, SolveWorkspace::new(factor, k)));
+        }
+        &mut self.x[..n * k]
+    }
+
+    /// Solves the first `k` columns in place.
+    fn solve(&mut self, factor: &Cholesky, k: usize) {
+        if k == 0 {
+            return;
+        }
+        let n = factor.n();
+        let (_, ws) = self.ws.as_mut().expect("columns() first");
+        factor.solve_many_in_place(&mut self.x[..n * k], k, ws);
+    }
 }
 
 struct Frame<'a> {
@@ -164,6 +199,7 @@ impl StepSolver {
             last_f: Vec::new(),
 
             contacts: Vec::new(),
+            batch: Batch::default(),
         }
     }
 
@@ -180,14 +216,19 @@ impl StepSolver {
         let n_grains = scene.grains.len();
         let model = scene.design.model.clone();
         let factor = scene.design.factor.clone();
-        // Predict: each grain's contact-free increment.
+        // Predict: each grain's contact-free increment, all grains' solves
+        // at once (one pass over the shared factor for every right-hand side).
         {
             let mut stepper = GrainStepper::new(&model, &factor);
-            let zero = vec![0.0; model.n_dofs()];
-            for g in scene.grains.iter_mut() {
-                let rhs = stepper.effective_rhs(&g.state, &zero);
-                g.du_free.copy_from_slice(rhs);
-                stepper.solve_in_place(&mut g.du_free);
+            let n = model.n_dofs();
+            let zero = vec![0.0; n];
+            let batch = self.batch.columns(&factor.cholesky, n_grains);
+            for (g, grain) in scene.grains.iter().enumerate() {
+                batch[g * n..(g + 1) * n].copy_from_slice(stepper.effective_rhs(&grain.state, &zero));
+            }
+            self.batch.solve(&factor.cholesky, n_grains);
+            for (g, grain) in scene.grains.iter_mut().enumerate() {
+                grain.du_free.copy_from_slice(&self.batch.x[g * n..(g + 1) * n]);
             }
         }
         let scene_ref: &Scene = scene;
@@ -278,6 +319,7 @@ impl StepSolver {
         // The master segment of every grain-grain contact, kept within the step.
         let mut segments: BTreeMap<ContactId, usize> = BTreeMap::new();
         let mut rounds = 0;
+        let dynamic = matches!(factor.scheme, Scheme::Newmark { .. });
         // What the Newton tolerance resolves of a trial tangential force.
         let precision = |c: &ContactForce| {
             10.0 * params.contact.tangential_ratio
@@ -287,22 +329,24 @@ impl StepSolver {
                 * h
         };
         loop {
-            let mut seen: Vec<(BTreeSet<(ContactId, bool)>, f64)> = Vec::new();
-            let mut last_set: Option<BTreeSet<(ContactId, bool)>> = None;
+            let mut seen: Vec<(ActiveSet, f64)> = Vec::new();
+            let mut last_set: Option<ActiveSet> = None;
             evaluation = self.evaluate(&frame, &z, &states, &normal, &segments);
             let mut toggles: BTreeMap<ContactId, usize> = BTreeMap::new();
             let mut closed: BTreeSet<ContactId> = evaluation.forces.iter().map(|c| c.contact.id).collect();
             let mut r = residual(&frame, s_platen, &z, &b, &evaluation.f);
             let mut rnorm = inf_norm(&r);
-            let mut converged_once = false;
             for it in 0.. {
                 history.push(rnorm);
-                let set: BTreeSet<(ContactId, bool)> =
-                    evaluation.forces.iter().map(|c| (c.contact.id, c.stick)).collect();
+                let set = ActiveSet::of(&evaluation.forces);
                 if last_set.as_ref().is_some_and(|l| *l != set) {
                     report.active_set_changes += 1;
                 }
-                if rnorm <= tol && converged_once {
+                // The residual is a displacement and Newton's matrix
+                // `I + S U W V^T` has no eigenvalue below 1, so a residual
+                // within the tolerance bounds the error as well: no extra
+                // iteration for the increment criterion.
+                if rnorm <= tol {
                     break;
                 }
                 if it >= params.newton.max_iterations {
@@ -327,7 +371,7 @@ impl StepSolver {
                         &evaluation,
                     ));
                 }
-                seen.push((set.clone(), rnorm));
+                seen.push((set, rnorm));
                 last_set = Some(set);
                 // Keep the master segment of every grain-grain contact met so far.
                 for c in &evaluation.forces {
@@ -335,8 +379,12 @@ impl StepSolver {
                         segments.entry(c.contact.id).or_insert(pos as usize);
                     }
                 }
-                // Freeze the stick/slip state of every contact met so far.
-                for c in &evaluation.forces {
+                // Freeze the stick/slip state of every contact met so far,
+                // once the iterate is near the solution (or after a few
+                // iterations): frozen where first met, far from it, states
+                // would need a round of correction each.
+                let freeze = rnorm <= FREEZE_RESIDUAL * tol || it >= FREEZE_ITERATIONS;
+                for c in evaluation.forces.iter().filter(|_| freeze) {
                     states.entry(c.contact.id).or_insert(if c.stick {
                         FrictionState::Stick
                     } else {
@@ -391,7 +439,20 @@ impl StepSolver {
                             evaluation.forces.len(), ev.forces.len(),
                             new.difference(&cur).collect::<Vec<_>>(), cur.difference(&new).collect::<Vec<_>>());
                     }
-                    if rtn <= (1.0 - 1e-4 * alpha) * rnorm || alpha < 1.0 / 16.0 || rtn <= tol {
+                    // A full step that changes the active set is taken
+                    // even when the residual grows (the new contacts'
+                    // penetrations enter it): the next iteration linearises
+                    // about the new set, as a primal-dual active-set method
+                    // does. Only in the first FREE_STEPS iterations of a
+                    // solve, and in dynamic mode only (inertia keeps every
+                    // body's compliance small; quasi-static rigid modes are
+                    // nearly free); backtracking keeps the rest monotone.
+                    let free = alpha == 1.0
+                        && dynamic
+                        && it < FREE_STEPS
+                        && rtn.is_finite()
+                        && ev.forces.len() != evaluation.forces.len();
+                    if free || rtn <= (1.0 - 1e-4 * alpha) * rnorm || alpha < 1.0 / 16.0 || rtn <= tol {
                         z = trial;
                         evaluation = ev;
                         r = rt;
@@ -404,7 +465,6 @@ impl StepSolver {
                 if stalled {
                     break;
                 }
-                converged_once = alpha * dnorm <= tol;
                 // Contacts that keep opening and closing are frozen closed.
                 let now: BTreeSet<ContactId> = evaluation.forces.iter().map(|c| c.contact.id).collect();
                 for id in now.symmetric_difference(&closed) {
@@ -611,13 +671,14 @@ impl StepSolver {
                 ];
                 match c.nodes[k] {
                     BodyNode::Grain { grain, pos } => {
-                        let th = fr.scene.grains[grain as usize].theta;
+                        let (sn, cs) = fr.scene.grains[grain as usize].sin_cos;
+                        let back = (-sn, cs);
                         let o = 2 * (grain as usize * fr.n_outer + pos as usize);
-                        let rl = rotate(rk, -th);
+                        let rl = rotate_sc(rk, back);
                         f[o] += rl[0];
                         f[o + 1] += rl[1];
-                        let nl = rotate([w * c.normal[0], w * c.normal[1]], -th);
-                        let tl = rotate([w * c.tangent[0], w * c.tangent[1]], -th);
+                        let nl = rotate_sc([w * c.normal[0], w * c.normal[1]], back);
+                        let tl = rotate_sc([w * c.tangent[0], w * c.tangent[1]], back);
                         push(&mut ncol, o, nl[0]);
                         push(&mut ncol, o + 1, nl[1]);
                         push(&mut tcol, o, tl[0]);
@@ -677,23 +738,32 @@ impl StepSolver {
         let n_grains = scene.grains.len();
         let model = scene.design.model.clone();
         let dofs = scene.design.compliance.dofs.clone();
-        let mut stepper = GrainStepper::new(&model, factor);
+        let stepper = GrainStepper::new(&model, factor);
         let n = model.n_dofs();
-        let mut rhs = vec![0.0; n];
         let (mut max_force, mut max_moment) = (0.0f64, 0.0f64);
         let mut mdu = vec![0.0; n];
-        for (g, grain) in scene.grains.iter_mut().enumerate() {
+        // The contact forces' response of every loaded grain, solved at once.
+        let loaded: Vec<usize> = (0..n_grains)
+            .filter(|&g| f[2 * n_outer * g..2 * n_outer * (g + 1)].iter().any(|v| *v != 0.0))
+            .collect();
+        let batch = self.batch.columns(&factor.cholesky, loaded.len());
+        batch.fill(0.0);
+        for (col, &g) in loaded.iter().enumerate() {
             let block = &f[2 * n_outer * g..2 * n_outer * (g + 1)];
-            let mut du = grain.du_free.clone();
-            if block.iter().any(|v| *v != 0.0) {
-                rhs.fill(0.0);
-                for (j, &d) in dofs.iter().enumerate() {
-                    rhs[d] = block[j];
-                }
-                stepper.solve_in_place(&mut rhs);
-                for (a, r) in du.iter_mut().zip(&rhs) {
+            for (j, &d) in dofs.iter().enumerate() {
+                batch[col * n + d] = block[j];
+            }
+        }
+        self.batch.solve(&factor.cholesky, loaded.len());
+        let mut du = vec![0.0; n];
+        let mut next = 0;
+        for (g, grain) in scene.grains.iter_mut().enumerate() {
+            du.copy_from_slice(&grain.du_free);
+            if loaded.get(next) == Some(&g) {
+                for (a, r) in du.iter_mut().zip(&self.batch.x[next * n..(next + 1) * n]) {
                     *a -= r;
                 }
+                next += 1;
             }
             if let Scheme::QuasiStatic {
                 regularisation_per_s2: c,
@@ -742,6 +812,37 @@ impl StepSolver {
     }
 }
 
+/// The active set of an evaluation (which contacts carry a force, which of
+/// them stick), as a size and a 64-bit FNV-1a hash: contacts come in a
+/// canonical order (pair, then slave node), so equal sets give equal
+/// signatures, and comparing them costs nothing.
+#[derive(Clone, Copy, PartialEq, Eq)]
+struct ActiveSet(usize, u64);
+
+impl ActiveSet {
+    fn of(forces: &[ContactForce]) -> Self {
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        let mut eat = |x: u64| {
+            for b in x.to_le_bytes() {
+                h = (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+            }
+        };
+        for c in forces {
+            let id = c.contact.id;
+            let master = match id.master {
+                Master::Grain(g) => u64::from(g),
+                Master::BottomDisk(k) => (1 << 32) | u64::from(k),
+                Master::TopDisk(k) => (2 << 32) | u64::from(k),
+                Master::LeftWall => 3 << 32,
+                Master::RightWall => 4 << 32,
+            };
+            eat((u64::from(id.grain) << 32) | u64::from(id.pos));
+            eat(master << 1 | u64::from(c.stick));
+        }
+        ActiveSet(forces.len(), h)
+    }
+}
+
 struct Evaluation {
     f: Vec<f64>,
     forces: Vec<ContactForce>,
@@ -765,6 +866,16 @@ const QS_STEP_LIMIT_REL: f64 = 0.1;
 /// mu = 0.5 stalled at 5.6e-10 m and failed at 10x). G does not move with
 /// the tolerance there: 0.653491 MPa at 1e-6 h, 0.653476 at 1e-7 h.
 const STALL_FACTOR: f64 = 100.0;
+
+/// Stick/slip states are frozen once the residual is within this factor of
+/// the tolerance ...
+const FREEZE_RESIDUAL: f64 = 1e3;
+/// ... or after this many Newton iterations of a solve.
+const FREEZE_ITERATIONS: usize = 3;
+
+/// Newton iterations of a solve in which a full step that changes the
+/// active set is accepted whatever the residual does.
+const FREE_STEPS: usize = 2;
 
 /// Solves with corrected stick/slip and open/closed states before a step fails.
 const MAX_ROUNDS: usize = 30;
@@ -930,12 +1041,17 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
         .map(|c| (0..c.len).map(|e| c.vval[e] * r[c.idx[e]]).sum::<f64>())
         .collect();
     {
-        let rhs = MatMut::from_column_major_slice_mut(&mut w, m, 1);
         if symmetric {
-            cmat.sp_cholesky(Side::Lower)
-                .map_err(|e| Error::Numerical(format!("contact matrix C is not positive definite ({e:?})")))?
-                .solve_in_place(rhs);
+            // Supernodal: the columns of one grain's constraints couple
+            // densely (through its dense compliance), so C is made of dense
+            // blocks that the supernodal variant factors with dense kernels.
+            let chol = crate::fem::sparse::analyse(&cmat)
+                .and_then(|sym| Cholesky::factorize(sym, &cmat))
+                .map_err(|e| Error::Numerical(format!("contact matrix C is not positive definite ({e})")))?;
+            let mut ws = crate::fem::sparse::SolveWorkspace::new(&chol, 1);
+            chol.solve_in_place(&mut w, &mut ws);
         } else {
+            let rhs = MatMut::from_column_major_slice_mut(&mut w, m, 1);
             cmat.sp_lu()
                 .map_err(|e| Error::Numerical(format!("contact matrix C is singular ({e:?})")))?
                 .solve_in_place(rhs);
@@ -1036,25 +1152,34 @@ fn detect(fr: &Frame, z: &[f64], segments: &BTreeMap<ContactId, usize>) -> Vec<C
         .collect();
     let dy = if fr.platen_free { z[fr.zp()] } else { 0.0 };
     let max_gap = DETECT_GAP_REL * fr.params.mesh.size_m;
+    // Each grain's current centre (the mean of its boundary nodes) and
+    // reach (its farthest boundary node plus the detection band): only
+    // slave nodes within it can touch the grain, however it deforms.
+    // Computed once per grain, for every pair it masters.
+    let mut centre_reach: Vec<Option<(Point, f64)>> = vec![None; fr.n_grains];
+    for &(a, b) in &fr.pairs {
+        for g in [a, b] {
+            if centre_reach[g].is_none() {
+                let mpts = &pos[g * n..(g + 1) * n];
+                let (mut cx, mut cy) = (0.0, 0.0);
+                for p in mpts {
+                    cx += p[0];
+                    cy += p[1];
+                }
+                let c = [cx / n as f64, cy / n as f64];
+                let r2 = mpts
+                    .iter()
+                    .map(|p| (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2))
+                    .fold(0.0, f64::max);
+                centre_reach[g] = Some((c, r2.sqrt() + max_gap));
+            }
+        }
+    }
     for &(a, bgr) in &fr.pairs {
         for (slave, master) in [(a, bgr), (bgr, a)] {
             let gm = &scene.grains[master];
             let mpts = &pos[master * n..(master + 1) * n];
-            // The master's current centre: its reference centre moved by
-            // the mean of its boundary nodes' motion.
-            let (mut cx, mut cy) = (0.0, 0.0);
-            for p in mpts {
-                cx += p[0];
-                cy += p[1];
-            }
-            let c = [cx / n as f64, cy / n as f64];
-            // Only slave nodes within the master's farthest boundary node
-            // (plus the detection band) can touch it, however it deforms.
-            let reach = mpts
-                .iter()
-                .map(|p| (p[0] - c[0]).hypot(p[1] - c[1]))
-                .fold(0.0, f64::max)
-                + max_gap;
+            let (c, reach) = centre_reach[master].expect("computed above");
             for k in 0..n {
                 let xs = pos[slave * n + k];
                 let dx = [xs[0] - c[0], xs[1] - c[1]];

@@ -22,6 +22,11 @@ pub type Point = [f64; 2];
 /// Rotates `p` by `angle` radians counter-clockwise about the origin.
 #[inline]
 pub fn rotate(p: Point, angle: f64) -> Point {
-    let (s, c) = angle.sin_cos();
+    rotate_sc(p, angle.sin_cos())
+}
+
+/// Rotates `p` by the angle whose `(sin, cos)` is `sc` (precomputed once for a body).
+#[inline]
+pub fn rotate_sc(p: Point, (s, c): (f64, f64)) -> Point {
     [c * p[0] - s * p[1], s * p[0] + c * p[1]]
 }
