@@ -240,13 +240,20 @@ fn print_summary(p: &SimulationParams, o: &Outcome) {
         p.protocol.pressure_pa,
         p.contact.friction
     );
-    println!(
-        "G              {:.6} MPa (fit R^2 = {:.5}, {} points over gamma >= {})",
-        o.g_pa * 1e-6,
-        o.fit_r2,
-        o.fit_points,
-        p.protocol.fit_gamma_min
-    );
+    if o.g_pa.is_finite() {
+        println!(
+            "G              {:.6} MPa (fit R^2 = {:.5}, {} points over gamma >= {})",
+            o.g_pa * 1e-6,
+            o.fit_r2,
+            o.fit_points,
+            p.protocol.fit_gamma_min
+        );
+    } else {
+        println!(
+            "G              none: no fit ({} points over gamma >= {}; see valid)",
+            o.fit_points, p.protocol.fit_gamma_min
+        );
+    }
     println!(
         "anisotropy     {:.4} ({} contacts)",
         o.anisotropy, o.anisotropy_contacts

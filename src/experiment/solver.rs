@@ -449,6 +449,7 @@ impl StepSolver {
                     // nearly free); backtracking keeps the rest monotone.
                     let free = alpha == 1.0
                         && dynamic
+                        && rounds == 0
                         && it < FREE_STEPS
                         && rtn.is_finite()
                         && ev.forces.len() != evaluation.forces.len();
@@ -871,7 +872,7 @@ const STALL_FACTOR: f64 = 100.0;
 /// the tolerance ...
 const FREEZE_RESIDUAL: f64 = 1e3;
 /// ... or after this many Newton iterations of a solve.
-const FREEZE_ITERATIONS: usize = 3;
+const FREEZE_ITERATIONS: usize = 8;
 
 /// Newton iterations of a solve in which a full step that changes the
 /// active set is accepted whatever the residual does.
