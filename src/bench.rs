@@ -106,6 +106,10 @@ pub struct SimulateRow {
     pub grains: usize,
     /// Design label.
     pub design: String,
+    /// `dynamic` or `quasi_static`.
+    pub mode: String,
+    /// `condensed` or `direct`.
+    pub solver: String,
     /// DOFs per grain.
     pub dofs_per_grain: usize,
     /// Steps of the run.
@@ -118,33 +122,102 @@ pub struct SimulateRow {
     pub step_ms: f64,
     /// G of the run (Pa).
     pub g_pa: f64,
+    /// Direct wall time over condensed wall time, same size and mode, measured in the same run.
+    pub speedup: Option<f64>,
+    /// Why there is no run (e.g. quasi-static packings are refused).
+    pub skipped: Option<String>,
 }
 
 /// `metagrain simulate` at the protocol defaults for each named size in
-/// `grains` (peanuts, uniform theta = 0), `repeats` runs each.
-pub fn simulate(grains: &[usize], repeats: usize) -> Result<Vec<SimulateRow>> {
-    use crate::experiment::{simulate, SimulationParams};
+/// `grains` (peanuts, uniform theta = 0), in each mode (`quasi_static`
+/// adds the quasi-static mode) and with each linear solver, `repeats` runs
+/// each, the solvers' runs interleaved so that both see the same machine.
+pub fn simulate(
+    grains: &[usize],
+    quasi_static: bool,
+    solvers: &[crate::experiment::LinearSolver],
+    repeats: usize,
+) -> Result<Vec<SimulateRow>> {
+    use crate::experiment::{simulate, LinearSolver, Mode, SimulationParams};
     use crate::geometry::CellLayout;
     let mut rows = Vec::new();
+    let modes: Vec<Mode> = if quasi_static {
+        vec![SimulationParams::new(Design::peanut(), 1, 1).mode, Mode::QUASI_STATIC]
+    } else {
+        vec![SimulationParams::new(Design::peanut(), 1, 1).mode]
+    };
     for &n in grains {
         let layout = CellLayout::named(n, crate::geometry::DEFAULT_RADIUS_M)?;
-        let p = SimulationParams::new(Design::peanut(), layout.columns, layout.rows);
-        let mut runs = Vec::new();
-        for _ in 0..repeats.max(1) {
-            runs.push(simulate(&p, &mut |_| {})?);
+        for &mode in &modes {
+            let mut p = SimulationParams::new(Design::peanut(), layout.columns, layout.rows);
+            p.mode = mode;
+            let mode_name = match mode {
+                Mode::Dynamic { .. } => "dynamic",
+                Mode::QuasiStatic { .. } => "quasi_static",
+            };
+            let label = p.design.label();
+            let mut runs: Vec<Vec<crate::experiment::Outcome>> = vec![Vec::new(); solvers.len()];
+            let mut skipped = None;
+            'repeat: for _ in 0..repeats.max(1) {
+                for (k, &solver) in solvers.iter().enumerate() {
+                    p.newton.linear_solver = solver;
+                    match simulate(&p, &mut |_| {}) {
+                        Ok(o) => runs[k].push(o),
+                        Err(e @ crate::error::Error::InvalidParameter { .. }) => {
+                            skipped = Some(e.to_string());
+                            break 'repeat;
+                        }
+                        Err(e) => return Err(e),
+                    }
+                }
+            }
+            let mut condensed_wall = None;
+            for (k, &solver) in solvers.iter().enumerate() {
+                let solver_name = match solver {
+                    LinearSolver::Condensed => "condensed",
+                    LinearSolver::Direct => "direct",
+                };
+                let mut rs = std::mem::take(&mut runs[k]);
+                rs.sort_by(|a, b| a.wall_s.total_cmp(&b.wall_s));
+                let Some(o) = rs.get(rs.len() / 2) else {
+                    rows.push(SimulateRow {
+                        grains: n,
+                        design: label.clone(),
+                        mode: mode_name.into(),
+                        solver: solver_name.into(),
+                        dofs_per_grain: 0,
+                        steps: 0,
+                        newton_per_step: 0.0,
+                        wall_s: 0.0,
+                        step_ms: 0.0,
+                        g_pa: f64::NAN,
+                        speedup: None,
+                        skipped: skipped.clone(),
+                    });
+                    continue;
+                };
+                if solver == LinearSolver::Condensed {
+                    condensed_wall = Some(o.wall_s);
+                }
+                rows.push(SimulateRow {
+                    grains: n,
+                    design: label.clone(),
+                    mode: mode_name.into(),
+                    solver: solver_name.into(),
+                    dofs_per_grain: o.dofs_per_grain,
+                    steps: o.steps,
+                    newton_per_step: o.newton_iterations as f64 / o.steps.max(1) as f64,
+                    wall_s: o.wall_s,
+                    step_ms: 1e3 * o.steps_s / o.steps.max(1) as f64,
+                    g_pa: o.g_pa,
+                    speedup: match (solver, condensed_wall) {
+                        (LinearSolver::Direct, Some(c)) => Some(o.wall_s / c),
+                        _ => None,
+                    },
+                    skipped: None,
+                });
+            }
         }
-        runs.sort_by(|a, b| a.wall_s.total_cmp(&b.wall_s));
-        let o = &runs[runs.len() / 2];
-        rows.push(SimulateRow {
-            grains: n,
-            design: p.design.label(),
-            dofs_per_grain: o.dofs_per_grain,
-            steps: o.steps,
-            newton_per_step: o.newton_iterations as f64 / o.steps.max(1) as f64,
-            wall_s: o.wall_s,
-            step_ms: 1e3 * o.steps_s / o.steps.max(1) as f64,
-            g_pa: o.g_pa,
-        });
     }
     Ok(rows)
 }

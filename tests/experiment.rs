@@ -333,3 +333,56 @@ fn a_high_friction_packing_that_used_to_stall_completes() {
     );
     assert!(o.fit_r2 > 0.99, "R^2 {}", o.fit_r2);
 }
+
+/// `G` from the condensed (fast) path and from the direct reference path
+/// (the global sparse system factored every Newton iteration, every
+/// compliance product a solve) with otherwise equal parameters.
+fn both_paths(mut p: SimulationParams) -> (f64, f64) {
+    use metagrain::experiment::LinearSolver;
+    p.newton.linear_solver = LinearSolver::Condensed;
+    let fast = simulate(&p, &mut |_| {}).expect("condensed run");
+    p.newton.linear_solver = LinearSolver::Direct;
+    let direct = simulate(&p, &mut |_| {}).expect("direct run");
+    assert!(fast.g_pa.is_finite() && fast.g_pa > 0.0, "G = {}", fast.g_pa);
+    (fast.g_pa, direct.g_pa)
+}
+
+fn peanuts(columns: usize, rows: usize, coarse: bool) -> SimulationParams {
+    let mut p = SimulationParams::new(Design::new(2, 0.16).unwrap(), columns, rows);
+    if coarse {
+        p.mesh.size_m = 1e-3;
+        p.protocol.gamma_max = 0.012;
+    }
+    p
+}
+
+#[test]
+fn the_condensed_and_the_direct_solver_give_the_same_g_on_one_and_five_grains() {
+    // Measured: 8e-13 (one peanut), 2e-11 (five, coarse), 4e-11 (one at
+    // mu = 0.5, the non-symmetric system through LU).
+    for (name, p) in [
+        ("one peanut", peanuts(1, 1, false)),
+        ("five peanuts, coarse", peanuts(2, 3, true)),
+        ("one peanut at mu = 0.5", {
+            let mut p = peanuts(1, 1, true);
+            p.contact.friction = 0.5;
+            p
+        }),
+    ] {
+        let (fast, direct) = both_paths(p);
+        let rel = (fast - direct).abs() / direct.abs();
+        assert!(
+            rel < 1e-6,
+            "{name}: condensed G {fast} against direct {direct}: {rel:.2e}"
+        );
+    }
+}
+
+#[test]
+#[ignore = "heavy: the direct path on 39 grains takes about 140 s"]
+fn the_condensed_and_the_direct_solver_give_the_same_g_on_39_grains() {
+    // Measured: 2.6e-8 (coarse mesh, 1.2 % shear; 6.4 s against 138 s).
+    let (fast, direct) = both_paths(peanuts(6, 7, true));
+    let rel = (fast - direct).abs() / direct.abs();
+    assert!(rel < 1e-6, "condensed G {fast} against direct {direct}: {rel:.2e}");
+}

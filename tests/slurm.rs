@@ -121,6 +121,17 @@ fn expected_tasks(db: &Path, campaign: &str, n: i64) -> String {
     metagrain::campaign::slurm::task_ranges(&v)
 }
 
+/// How many indices `0-2,4` names.
+fn count_tasks(ranges: &str) -> usize {
+    ranges
+        .split(',')
+        .map(|r| match r.split_once('-') {
+            Some((a, b)) => b.parse::<usize>().unwrap() - a.parse::<usize>().unwrap() + 1,
+            None => 1,
+        })
+        .sum()
+}
+
 fn inbox(db: &Path) -> PathBuf {
     PathBuf::from(format!("{}.slurm/inbox", db.display()))
 }
@@ -684,19 +695,20 @@ fn a_campaign_submitted_as_three_shards_runs_once_on_a_real_slurm_and_a_lost_sha
     let status = stdout(&run(cluster.cmd(BIN).args(["status", "--db", db.to_str().unwrap()])));
     assert!(status.contains(&format!("array {array}:")), "{status}");
     let a_states = cluster.wait_job(&array, 180.0);
-    assert_eq!(a_states, vec!["COMPLETED"; 3], "{}", cluster.logs());
+    assert_eq!(a_states, vec!["COMPLETED"; count_tasks(&tasks)], "{}", cluster.logs());
     assert_eq!(cluster.wait_job(&merge, 120.0), vec!["COMPLETED"]);
     let (rows, n) = once_each(&db, "slurm-a");
     assert_eq!(n, 6);
     for (id, results, done) in &rows {
         assert_eq!((*results, *done), (1, 1), "job {id} in {:?}", inbox_files(&db));
     }
-    assert_eq!(inbox_files(&db).len(), 3);
+    assert_eq!(inbox_files(&db).len(), count_tasks(&tasks));
     let status = stdout(&run(cluster.cmd(BIN).args(["status", "--db", db.to_str().unwrap()])));
-    assert!(
-        status.contains(&format!("array {array}: COMPLETED 3; merge {merge}: COMPLETED 1")),
-        "{status}"
+    let expected = format!(
+        "array {array}: COMPLETED {}; merge {merge}: COMPLETED 1",
+        count_tasks(&tasks)
     );
+    assert!(status.contains(&expected), "{status}");
     let dump_a = results_dump(&db, "slurm-a");
     // All done: nothing to submit.
     let again = submit(
@@ -730,13 +742,7 @@ fn a_campaign_submitted_as_three_shards_runs_once_on_a_real_slurm_and_a_lost_sha
         .filter(|f| f.starts_with("sub-0002-"))
         .collect();
     assert_eq!(tasks_b, expected_tasks(&db, "slurm-b", 3));
-    let n_tasks: usize = tasks_b
-        .split(',')
-        .map(|r| match r.split_once('-') {
-            Some((a, b)) => b.parse::<usize>().unwrap() - a.parse::<usize>().unwrap() + 1,
-            None => 1,
-        })
-        .sum();
+    let n_tasks = count_tasks(&tasks_b);
     assert_eq!(sub2.len(), n_tasks, "one delivered shard per task: {sub2:?}");
     let lost = &sub2[0];
     let lost_jobs: i64 = Store::open_existing(&inbox(&db).join(lost))

@@ -16,13 +16,17 @@ pub struct LineFit {
     pub points: usize,
 }
 
-/// Fits `y` against `x` over the points with `x >= x_min`. `None` with
-/// fewer than two such points or no spread in `x`.
+/// Fits `y` against `x` over the points with `x >= x_min`, a point on the
+/// threshold up to round-off (relative 1e-9) included: quasi-static
+/// increments put one exactly there (`gamma = 10/60 gamma_max = 0.005`),
+/// and round-off must not decide whether it counts. `None` with fewer than
+/// two such points or no spread in `x`.
 pub fn fit_line(x: &[f64], y: &[f64], x_min: f64) -> Option<LineFit> {
+    let threshold = x_min - 1e-9 * x_min.abs();
     let pts: Vec<(f64, f64)> = x
         .iter()
         .zip(y)
-        .filter(|(a, _)| **a >= x_min)
+        .filter(|(a, _)| **a >= threshold)
         .map(|(a, b)| (*a, *b))
         .collect();
     let n = pts.len();
@@ -89,6 +93,15 @@ mod tests {
             .collect();
         assert!(fit_line(&x, &noisy, 0.005).unwrap().r2 < 0.95);
         assert!(fit_line(&x, &y, 1.0).is_none());
+    }
+
+    #[test]
+    fn a_point_on_the_fit_threshold_counts_whatever_its_round_off() {
+        let below = 0.005 * (1.0 - 1e-15);
+        let x = [0.004, below, 0.01, 0.02];
+        let y = [0.0, 1.0, 2.0, 4.0];
+        assert_eq!(fit_line(&x, &y, 0.005).unwrap().points, 3);
+        assert_eq!(fit_line(&x, &y, 0.0051).unwrap().points, 2);
     }
 
     #[test]

@@ -20,6 +20,13 @@ pub struct BenchArgs {
     /// sizes, comma separated (e.g. 1,5,39; 39 grains take minutes).
     #[arg(long, value_delimiter = ',', value_name = "SIZES")]
     simulate: Vec<usize>,
+    /// With --simulate: the linear solvers to time, comma separated
+    /// (condensed, direct); with both, the table gives direct / condensed.
+    #[arg(long, value_delimiter = ',', value_name = "SOLVERS", default_value = "condensed")]
+    solvers: Vec<super::simulate_cmd::SolverArg>,
+    /// With --simulate: the quasi-static mode too (one grain only; packings are refused).
+    #[arg(long)]
+    quasi_static: bool,
 }
 
 /// `metagrain bench`.
@@ -59,27 +66,35 @@ pub fn bench(a: BenchArgs) -> Result<()> {
             r.solve_s * 1e3
         );
     }
-    let sim = crate::bench::simulate(&a.simulate, a.repeat.min(3))?;
+    let solvers: Vec<crate::experiment::LinearSolver> = a.solvers.iter().map(|s| s.solver()).collect();
+    let sim = crate::bench::simulate(&a.simulate, a.quasi_static, &solvers, a.repeat.min(3))?;
     if !sim.is_empty() {
         println!();
         println!(
-            "simulate, peanuts (N=2, A=0.16), protocol defaults, dynamic; median of {} runs",
+            "simulate, peanuts (N=2, A=0.16), protocol defaults; median of {} runs, solvers interleaved",
             a.repeat.min(3)
         );
         println!(
-            "{:>6} {:>8} {:>7} {:>12} {:>9} {:>10} {:>10}",
-            "grains", "DOFs/gr", "steps", "Newton/step", "wall s", "ms/step", "G MPa"
+            "{:>6} {:<12} {:<9} {:>8} {:>7} {:>12} {:>9} {:>10} {:>10} {:>13}",
+            "grains", "mode", "solver", "DOFs/gr", "steps", "Newton/step", "wall s", "ms/step", "G MPa", "direct/cond."
         );
         for r in &sim {
+            if let Some(why) = &r.skipped {
+                println!("{:>6} {:<12} {:<9} skipped: {why}", r.grains, r.mode, r.solver);
+                continue;
+            }
             println!(
-                "{:>6} {:>8} {:>7} {:>12.2} {:>9.2} {:>10.2} {:>10.5}",
+                "{:>6} {:<12} {:<9} {:>8} {:>7} {:>12.2} {:>9.2} {:>10.2} {:>10.5} {:>13}",
                 r.grains,
+                r.mode,
+                r.solver,
                 r.dofs_per_grain,
                 r.steps,
                 r.newton_per_step,
                 r.wall_s,
                 r.step_ms,
-                r.g_pa * 1e-6
+                r.g_pa * 1e-6,
+                r.speedup.map_or("-".into(), |x| format!("{x:.1}"))
             );
         }
     }

@@ -16,6 +16,25 @@ use crate::mesh::MeshParams;
 use super::geometry_cmds::{DesignArgs, SizeArgs};
 
 /// Arguments of `metagrain simulate`.
+/// `--solver`.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum SolverArg {
+    /// Outer-boundary condensation and the Woodbury identity (default).
+    Condensed,
+    /// The global sparse system, factored every Newton iteration (reference).
+    Direct,
+}
+
+impl SolverArg {
+    /// The library's value.
+    pub fn solver(self) -> crate::experiment::LinearSolver {
+        match self {
+            SolverArg::Condensed => crate::experiment::LinearSolver::Condensed,
+            SolverArg::Direct => crate::experiment::LinearSolver::Direct,
+        }
+    }
+}
+
 #[derive(Debug, Args)]
 #[command(allow_negative_numbers = true)]
 pub struct SimulateArgs {
@@ -56,9 +75,13 @@ pub struct SimulateArgs {
     /// Dashpot on the force-driven top platen during a dynamic compression, as a fraction of critical (0: none).
     #[arg(long, value_name = "RATIO", default_value_t = 0.5)]
     platen_damping: f64,
-    /// Newton tolerance on the boundary residual and increment, as a fraction of the element size.
+    /// Newton tolerance on the boundary residual, as a fraction of the element size.
     #[arg(long, value_name = "REL", default_value_t = 1e-7)]
     newton_tolerance: f64,
+    /// How Newton's linear systems are solved: condensed (the fast path) or
+    /// direct (the global sparse system factored every iteration: the reference).
+    #[arg(long, value_enum, default_value = "condensed")]
+    solver: SolverArg,
     /// Rayleigh damping: stiffness-proportional coefficient beta in s (dynamic mode).
     #[arg(long, value_name = "S", default_value_t = 1e-3)]
     beta: f64,
@@ -128,6 +151,7 @@ impl SimulateArgs {
         p.protocol.shear_speed_m_s = self.shear_speed;
         p.protocol.platen_damping_ratio = self.platen_damping;
         p.newton.tolerance_rel = self.newton_tolerance;
+        p.newton.linear_solver = self.solver.solver();
         p.damping = crate::fem::Damping {
             alpha_per_s: self.alpha,
             beta_s: self.beta,

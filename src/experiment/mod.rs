@@ -9,7 +9,7 @@ mod scene;
 mod solver;
 
 pub use outcome::{pair_forces, Body, Flag, Outcome, StepRecord};
-pub use params::{Mode, NewtonParams, Protocol, SimulationParams};
+pub use params::{LinearSolver, Mode, NewtonParams, Protocol, SimulationParams};
 pub use scene::{scheme, DesignData, Scene};
 pub use solver::{ContactForce, PlatenDrive, StepReport, StepSolver};
 
@@ -23,7 +23,9 @@ use std::time::Instant;
 /// at lower friction are unchanged from 2).
 /// 4: Newton stops on the residual alone, takes full steps through
 /// active-set changes (dynamic mode), freezes stick/slip states near the
-/// solution; G moves within the Newton tolerance (1e-5 relative).
+/// solution; G moves within the Newton tolerance (1e-5 relative). The fit
+/// counts a point on its threshold up to round-off (quasi-static G of the
+/// donut 0.3024 -> 0.3064 MPa: the point at gamma = 0.005 now always in).
 pub const MODEL_VERSION: u32 = 4;
 
 use crate::error::Result;

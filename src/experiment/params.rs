@@ -133,13 +133,32 @@ impl Default for Protocol {
 /// Newton-Raphson settings.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct NewtonParams {
-    /// Convergence when both the boundary residual (a displacement mismatch)
-    /// and the last increment are below `tolerance_rel * h` (m), `h` the
-    /// element size. Default 1e-7 (5e-11 m at the default mesh: G changes by
-    /// less than 1e-5 between 1e-9 and 1e-7, by 4e-5 at 1e-6; README).
+    /// Convergence when the boundary residual (a displacement mismatch,
+    /// which bounds the error) is below `tolerance_rel * h` (m), `h` the
+    /// element size. Default 1e-7 (5e-11 m at the default mesh: G of five
+    /// peanuts is 7e-5 from its converged value, 3e-6 at 1e-8; README).
     pub tolerance_rel: f64,
     /// Iterations before a step fails. Default 50.
     pub max_iterations: usize,
+    /// How each Newton system is solved. Default `condensed`.
+    #[serde(default)]
+    pub linear_solver: LinearSolver,
+}
+
+/// How the Newton system of the contact problem is solved (both solve the
+/// same discrete model; `tests/experiment.rs` checks that they agree).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LinearSolver {
+    /// In the outer-boundary space: each grain condensed once per design
+    /// onto its outer boundary (a dense compliance `S`), the Newton matrix
+    /// inverted with the Woodbury identity through the small contact matrix.
+    #[default]
+    Condensed,
+    /// The reference: the global sparse system of every grain's effective
+    /// stiffness plus the contact stiffness, factored in every Newton
+    /// iteration, and every compliance product a solve; no condensation.
+    Direct,
 }
 
 impl Default for NewtonParams {
@@ -147,6 +166,7 @@ impl Default for NewtonParams {
         NewtonParams {
             tolerance_rel: 1e-7,
             max_iterations: 50,
+            linear_solver: LinearSolver::Condensed,
         }
     }
 }

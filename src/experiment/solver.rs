@@ -31,7 +31,7 @@ use crate::fem::sparse::{Cholesky, SolveWorkspace};
 use crate::fem::{GrainStepper, Scheme};
 use crate::geometry::{rotate, rotate_sc, Point};
 
-use super::params::SimulationParams;
+use super::params::{LinearSolver, SimulationParams};
 use super::scene::Scene;
 
 /// How the top platen moves during a step.
@@ -159,6 +159,8 @@ struct Frame<'a> {
     platen_free: bool,
     dx_platen: f64,
     eps_n: f64,
+    /// The reference linear algebra (`LinearSolver::Direct`).
+    direct: bool,
     pairs: Vec<(usize, usize)>,
     disks: Vec<(usize, Master)>,
     walls: Vec<(usize, Master)>,
@@ -245,6 +247,7 @@ impl StepSolver {
             platen_free,
             dx_platen,
             eps_n: frame_eps(params),
+            direct: params.newton.linear_solver == LinearSolver::Direct,
 
             pairs: Vec::new(),
             disks: Vec::new(),
@@ -914,6 +917,9 @@ fn inf_norm(v: &[f64]) -> f64 {
 
 /// `S x` over z (block diagonal: each grain's compliance, and the platen's).
 fn apply_s(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
+    if fr.direct {
+        return apply_s_by_solves(fr, s_platen, x);
+    }
     let cmp = &fr.scene.design.compliance;
     let nb = 2 * fr.n_outer;
     let mut y = vec![0.0; x.len()];
@@ -924,6 +930,124 @@ fn apply_s(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
         y[fr.zp()] = s_platen * x[fr.zp()];
     }
     y
+}
+
+/// `S x` without the condensed compliance: `B K_eff^-1 B^T x`, one solve
+/// per loaded grain (the direct path).
+fn apply_s_by_solves(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
+    let design = &fr.scene.design;
+    let chol = &design.factor.cholesky;
+    let dofs = &design.compliance.dofs;
+    let n = chol.n();
+    let nb = 2 * fr.n_outer;
+    let loaded: Vec<usize> = (0..fr.n_grains)
+        .filter(|&g| x[nb * g..nb * (g + 1)].iter().any(|v| *v != 0.0))
+        .collect();
+    let mut y = vec![0.0; x.len()];
+    if !loaded.is_empty() {
+        let mut rhs = vec![0.0; n * loaded.len()];
+        for (col, &g) in loaded.iter().enumerate() {
+            for (j, &d) in dofs.iter().enumerate() {
+                rhs[col * n + d] = x[nb * g + j];
+            }
+        }
+        let mut ws = SolveWorkspace::new(chol, loaded.len());
+        chol.solve_many_in_place(&mut rhs, loaded.len(), &mut ws);
+        for (col, &g) in loaded.iter().enumerate() {
+            for (j, &d) in dofs.iter().enumerate() {
+                y[nb * g + j] = rhs[col * n + d];
+            }
+        }
+    }
+    if fr.platen_free {
+        y[fr.zp()] = s_platen * x[fr.zp()];
+    }
+    y
+}
+
+/// The Newton increment of the direct path, `delta = -(I + S A) ^-1 r` with
+/// `A = U W V^T`, through the global system: `(K + B A B^T) w = -B A r`,
+/// `delta = -r - B^T w` (`K`: every grain's `K_eff` and the platen's
+/// stiffness; `B`: the embedding of the boundary increments), factored
+/// afresh.
+fn newton_increment_direct(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Result<Vec<f64>> {
+    let mut delta: Vec<f64> = r.iter().map(|v| -v).collect();
+    if cols.is_empty() {
+        return Ok(delta);
+    }
+    let design = &fr.scene.design;
+    let dofs = &design.compliance.dofs;
+    let n = design.model.n_dofs();
+    let nb = 2 * fr.n_outer;
+    let zp = fr.zp();
+    let total = fr.n_grains * n + usize::from(fr.platen_free);
+    let map = |i: usize| {
+        if i >= zp {
+            fr.n_grains * n
+        } else {
+            (i / nb) * n + dofs[i % nb]
+        }
+    };
+    let symmetric = cols.iter().all(|c| c.val[..c.len] == c.vval[..c.len]);
+    // A r, in the boundary space.
+    let mut ar = vec![0.0; r.len()];
+    for c in cols {
+        let vr: f64 = (0..c.len).map(|e| c.vval[e] * r[c.idx[e]]).sum();
+        for e in 0..c.len {
+            ar[c.idx[e]] += c.weight * c.val[e] * vr;
+        }
+    }
+    // K + B A B^T as triplets (the lower triangle when symmetric).
+    let k_lower = design.model.combination_lower(design.factor.c_k, design.factor.c_m);
+    let mut t: Vec<faer::sparse::Triplet<usize, usize, f64>> = Vec::new();
+    for g in 0..fr.n_grains {
+        let o = g * n;
+        for col in 0..n {
+            let range = k_lower.col_ptr()[col]..k_lower.col_ptr()[col + 1];
+            for (row, v) in k_lower.row_idx()[range.clone()].iter().zip(&k_lower.val()[range]) {
+                t.push(faer::sparse::Triplet::new(o + row, o + col, *v));
+                if !symmetric && *row != col {
+                    t.push(faer::sparse::Triplet::new(o + col, o + row, *v));
+                }
+            }
+        }
+    }
+    if fr.platen_free {
+        t.push(faer::sparse::Triplet::new(total - 1, total - 1, 1.0 / s_platen));
+    }
+    for c in cols {
+        for e in 0..c.len {
+            for f in 0..c.len {
+                let (row, col) = (map(c.idx[e]), map(c.idx[f]));
+                if !symmetric || row >= col {
+                    t.push(faer::sparse::Triplet::new(row, col, c.weight * c.val[e] * c.vval[f]));
+                }
+            }
+        }
+    }
+    let a = crate::fem::sparse::from_triplets(total, &t)?;
+    let mut w = vec![0.0; total];
+    for (i, v) in ar.iter().enumerate() {
+        if *v != 0.0 {
+            w[map(i)] -= v;
+        }
+    }
+    if symmetric {
+        let chol = crate::fem::sparse::analyse(&a)
+            .and_then(|sym| Cholesky::factorize(sym, &a))
+            .map_err(|e| Error::Numerical(format!("global contact system is not positive definite ({e})")))?;
+        let mut ws = SolveWorkspace::new(&chol, 1);
+        chol.solve_in_place(&mut w, &mut ws);
+    } else {
+        let rhs = MatMut::from_column_major_slice_mut(&mut w, total, 1);
+        a.sp_lu()
+            .map_err(|e| Error::Numerical(format!("global contact system is singular ({e:?})")))?
+            .solve_in_place(rhs);
+    }
+    for (i, d) in delta.iter_mut().enumerate() {
+        *d -= w[map(i)];
+    }
+    Ok(delta)
 }
 
 fn residual(fr: &Frame, s_platen: f64, z: &[f64], b: &[f64], f: &[f64]) -> Vec<f64> {
@@ -944,6 +1068,9 @@ struct Part {
 }
 
 fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Result<Vec<f64>> {
+    if fr.direct {
+        return newton_increment_direct(fr, s_platen, cols, r);
+    }
     let m = cols.len();
     let mut delta: Vec<f64> = r.iter().map(|v| -v).collect();
     if m == 0 {
