@@ -3,6 +3,7 @@
 //! shards and merges, bad specs, migrations, and the aggregation against a
 //! hand computation.
 
+mod common;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -20,22 +21,7 @@ fn dir(name: &str) -> PathBuf {
     d
 }
 
-/// A small campaign of quick one-grain jobs (coarse mesh, 1 % shear):
-/// the reference and `lobes` at A = 0.16, uniform angles `thetas`.
-fn spec(name: &str, lobes: &[u32], thetas: &[f64]) -> String {
-    serde_json::json!({
-        "name": name,
-        "description": "test campaign",
-        "base": { "mesh": { "size_m": 1e-3 }, "protocol": { "gamma_max": 0.012 } },
-        "sweep": {
-            "amplitude": [0.16],
-            "lobes": lobes,
-            "sizes": [1],
-            "orientation": [{ "protocol": "uniform", "theta_deg": thetas }]
-        }
-    })
-    .to_string()
-}
+use common::spec;
 
 fn write(d: &Path, file: &str, text: &str) -> PathBuf {
     let p = d.join(file);

@@ -7,6 +7,7 @@
 //! `METAGRAIN_REQUIRE_SLURM=1` after installing it, which turns a skip into
 //! a failure.
 
+mod common;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -16,21 +17,7 @@ use metagrain::campaign::Store;
 
 const BIN: &str = env!("CARGO_BIN_EXE_metagrain");
 
-/// A campaign of quick one-grain jobs: the reference and `lobes` at A = 0.16, angles `thetas`.
-fn spec(name: &str, lobes: &[u32], thetas: &[f64]) -> String {
-    serde_json::json!({
-        "name": name,
-        "description": "slurm test campaign",
-        "base": { "mesh": { "size_m": 1e-3 }, "protocol": { "gamma_max": 0.012 } },
-        "sweep": {
-            "amplitude": [0.16],
-            "lobes": lobes,
-            "sizes": [1],
-            "orientation": [{ "protocol": "uniform", "theta_deg": thetas }]
-        }
-    })
-    .to_string()
-}
+use common::spec;
 
 fn run(cmd: &mut Command) -> Output {
     let o = cmd.output().expect("command starts");
@@ -534,19 +521,10 @@ impl Cluster {
     }
 
     fn wait_job(&self, id: &str, secs: f64) -> Vec<String> {
-        let fin = [
-            "COMPLETED",
-            "FAILED",
-            "CANCELLED",
-            "TIMEOUT",
-            "NODE_FAIL",
-            "OUT_OF_MEMORY",
-            "PREEMPTED",
-        ];
         let t0 = Instant::now();
         loop {
             let s = self.states(id);
-            if !s.is_empty() && s.iter().all(|x| fin.contains(&x.as_str())) {
+            if !s.is_empty() && !metagrain::campaign::slurm::any_active(&s) {
                 return s;
             }
             if t0.elapsed().as_secs_f64() > secs {

@@ -318,6 +318,7 @@ impl StepSolver {
         let mut evaluation;
         let mut states: BTreeMap<ContactId, FrictionState> = BTreeMap::new();
         let mut flips: BTreeMap<ContactId, usize> = BTreeMap::new();
+        let mut normal_flips: BTreeMap<ContactId, usize> = BTreeMap::new();
         let mut normal: BTreeMap<ContactId, bool> = BTreeMap::new();
         // The master segment of every grain-grain contact, kept within the step.
         let mut segments: BTreeMap<ContactId, usize> = BTreeMap::new();
@@ -482,17 +483,28 @@ impl StepSolver {
             }
             // Frozen normal states: release a frozen-closed contact in
             // tension, close a frozen-open one that penetrates.
+            // A contact whose frozen state has flipped NORMAL_STATE_FLIPS
+            // times in this step sits at the kink (zero gap, zero force):
+            // it stays closed, its tension bounded by the force of a
+            // penetration of 10 tolerances (5e-3 N/m at the defaults),
+            // instead of cycling between the two until the step fails
+            // (one 39-grain run at mu = 0.9 did, on its last step).
             let mut normal_changed = false;
             let slack = 10.0 * frame_eps(params) * params.newton.tolerance_rel * h * h;
             for c in &evaluation.forces {
-                if normal.get(&c.contact.id) == Some(&true) && c.lambda < -slack * c.contact.tributary_m / h {
+                if normal.get(&c.contact.id) == Some(&true)
+                    && c.lambda < -slack * c.contact.tributary_m / h
+                    && normal_flips.get(&c.contact.id).copied().unwrap_or(0) < NORMAL_STATE_FLIPS
+                {
                     normal.insert(c.contact.id, false);
+                    *normal_flips.entry(c.contact.id).or_insert(0) += 1;
                     normal_changed = true;
                 }
             }
             for &(id, gap) in &evaluation.inactive {
                 if gap < -params.newton.tolerance_rel * h * 10.0 {
                     normal.insert(id, true);
+                    *normal_flips.entry(id).or_insert(0) += 1;
                     normal_changed = true;
                 }
             }
@@ -881,6 +893,10 @@ const FREEZE_ITERATIONS: usize = 8;
 /// active set is accepted whatever the residual does.
 const FREE_STEPS: usize = 2;
 
+/// Changes of a contact's frozen open/closed state within one step after
+/// which it is kept closed.
+const NORMAL_STATE_FLIPS: usize = 4;
+
 /// Solves with corrected stick/slip and open/closed states before a step fails.
 const MAX_ROUNDS: usize = 30;
 
@@ -1032,18 +1048,7 @@ fn newton_increment_direct(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -
             w[map(i)] -= v;
         }
     }
-    if symmetric {
-        let chol = crate::fem::sparse::analyse(&a)
-            .and_then(|sym| Cholesky::factorize(sym, &a))
-            .map_err(|e| Error::Numerical(format!("global contact system is not positive definite ({e})")))?;
-        let mut ws = SolveWorkspace::new(&chol, 1);
-        chol.solve_in_place(&mut w, &mut ws);
-    } else {
-        let rhs = MatMut::from_column_major_slice_mut(&mut w, total, 1);
-        a.sp_lu()
-            .map_err(|e| Error::Numerical(format!("global contact system is singular ({e:?})")))?
-            .solve_in_place(rhs);
-    }
+    solve_sparse(&a, symmetric, &mut w, "global contact system")?;
     for (i, d) in delta.iter_mut().enumerate() {
         *d -= w[map(i)];
     }
@@ -1169,21 +1174,7 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
         .map(|c| (0..c.len).map(|e| c.vval[e] * r[c.idx[e]]).sum::<f64>())
         .collect();
     {
-        if symmetric {
-            // Supernodal: the columns of one grain's constraints couple
-            // densely (through its dense compliance), so C is made of dense
-            // blocks that the supernodal variant factors with dense kernels.
-            let chol = crate::fem::sparse::analyse(&cmat)
-                .and_then(|sym| Cholesky::factorize(sym, &cmat))
-                .map_err(|e| Error::Numerical(format!("contact matrix C is not positive definite ({e})")))?;
-            let mut ws = crate::fem::sparse::SolveWorkspace::new(&chol, 1);
-            chol.solve_in_place(&mut w, &mut ws);
-        } else {
-            let rhs = MatMut::from_column_major_slice_mut(&mut w, m, 1);
-            cmat.sp_lu()
-                .map_err(|e| Error::Numerical(format!("contact matrix C is singular ({e:?})")))?
-                .solve_in_place(rhs);
-        }
+        solve_sparse(&cmat, symmetric, &mut w, "contact matrix C")?;
     }
     let mut g = vec![0.0; r.len()];
     for (q, c) in cols.iter().enumerate() {
@@ -1196,6 +1187,25 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
         *d += s;
     }
     Ok(delta)
+}
+
+/// Solves `a x = b` in place (`x` holds `b`): supernodal Cholesky of the
+/// lower triangle `a` when `symmetric` (the columns of one grain's
+/// constraints couple densely, so supernodes pay), else LU of the full `a`.
+fn solve_sparse(a: &SparseColMat<usize, f64>, symmetric: bool, x: &mut [f64], what: &str) -> Result<()> {
+    if symmetric {
+        let chol = crate::fem::sparse::analyse(a)
+            .and_then(|sym| Cholesky::factorize(sym, a))
+            .map_err(|e| Error::Numerical(format!("{what} is not positive definite ({e})")))?;
+        let mut ws = SolveWorkspace::new(&chol, 1);
+        chol.solve_in_place(x, &mut ws);
+    } else {
+        let n = x.len();
+        a.sp_lu()
+            .map_err(|e| Error::Numerical(format!("{what} is singular ({e:?})")))?
+            .solve_in_place(MatMut::from_column_major_slice_mut(x, n, 1));
+    }
+    Ok(())
 }
 
 /// Candidate body pairs for this step: grain pairs (none for one grain),
