@@ -18,7 +18,14 @@ pub fn node_disk(
     tributary_m: f64,
 ) -> Option<Contact> {
     let d = [xs[0] - c[0], xs[1] - c[1]];
-    let dist = d[0].hypot(d[1]);
+    // Most nodes of a grain near a disk are far from it: out on the squared
+    // distance, before any root.
+    let d2 = d[0] * d[0] + d[1] * d[1];
+    let far = r + max_gap;
+    if far > 0.0 && d2 >= far * far {
+        return None;
+    }
+    let dist = d2.sqrt();
     let gap = dist - r;
     if gap >= max_gap || dist <= 0.0 {
         return None;
