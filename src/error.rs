@@ -25,6 +25,9 @@ pub enum Error {
     /// The campaign store (SQLite) refused an operation.
     #[error("campaign store: {0}")]
     Store(String),
+    /// Slurm refused or could not be reached (`metagrain submit`, `status`).
+    #[error("Slurm: {0}")]
+    Slurm(String),
     /// A job was stopped on request (Ctrl-C) before it finished.
     #[error("stopped on request")]
     Cancelled,

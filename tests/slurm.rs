@@ -321,6 +321,32 @@ fn bad_submit_options_are_refused_before_anything_is_written() {
         assert!(!o.status.success() && err.contains(needle), "{args:?}: {err}");
         assert!(!db.exists(), "{args:?} created the store");
     }
+    // No reachable Slurm (no client, or a controller that does not answer):
+    // refused before the spec is planned.
+    let o = Command::new(BIN)
+        .args([
+            "submit",
+            spec_path.to_str().unwrap(),
+            "--db",
+            db.to_str().unwrap(),
+            "--shards",
+            "2",
+        ])
+        .env("SLURM_CONF", {
+            // An empty configuration: scontrol fails at once (a missing
+            // file makes it try DNS for a minute).
+            let conf = d.join("empty slurm.conf");
+            std::fs::write(&conf, "").unwrap();
+            conf
+        })
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && (err.contains("Slurm:") || err.contains("sbatch not found")),
+        "{err}"
+    );
+    assert!(!db.exists(), "an unreachable Slurm created the store");
     let o = Command::new(BIN)
         .args(["submit", d.join("missing.json").to_str().unwrap(), "--shards", "2"])
         .output()

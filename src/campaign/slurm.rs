@@ -415,14 +415,67 @@ pub fn have(cmd: &str) -> bool {
     std::env::var_os("PATH").is_some_and(|path| std::env::split_paths(&path).any(|d| d.join(cmd).is_file()))
 }
 
+/// How long `submit` waits for `scontrol ping`.
+const PING_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(15);
+
+/// Whether the Slurm controller answers (`scontrol ping`, where scontrol is
+/// present): the error says what it printed.
+pub fn controller_answers() -> Result<()> {
+    if !have("scontrol") {
+        return Ok(());
+    }
+    // At most PING_TIMEOUT: without a configuration file scontrol may look
+    // for one in DNS for a minute.
+    let mut child = Command::new("scontrol")
+        .arg("ping")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .map_err(|e| Error::Slurm(format!("scontrol ping: {e}")))?;
+    let t0 = std::time::Instant::now();
+    while child
+        .try_wait()
+        .map_err(|e| Error::Slurm(format!("scontrol ping: {e}")))?
+        .is_none()
+    {
+        if t0.elapsed() > PING_TIMEOUT {
+            let _ = child.kill();
+            let _ = child.wait();
+            return Err(Error::Slurm(format!(
+                "the controller does not answer (no reply to scontrol ping in {} s); run submit where sbatch \
+                 reaches the cluster (a login node, SLURM_CONF set), or with --dry-run to write the scripts only",
+                PING_TIMEOUT.as_secs()
+            )));
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let out = child
+        .wait_with_output()
+        .map_err(|e| Error::Slurm(format!("scontrol ping: {e}")))?;
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    if out.status.success() && text.contains("UP") {
+        Ok(())
+    } else {
+        Err(Error::Slurm(format!(
+            "the controller does not answer (scontrol ping: {}); run submit where sbatch reaches the cluster \
+             (a login node, SLURM_CONF set), or with --dry-run to write the scripts only",
+            text.trim().lines().last().unwrap_or("no output")
+        )))
+    }
+}
+
 /// Runs `sbatch ARGS`; returns the job id it printed (`--parsable`).
 pub fn sbatch(args: &[String]) -> Result<String> {
     let out = Command::new("sbatch")
         .args(args)
         .output()
-        .map_err(|e| Error::Store(format!("sbatch: {e}")))?;
+        .map_err(|e| Error::Slurm(format!("sbatch: {e}")))?;
     if !out.status.success() {
-        return Err(Error::Store(format!(
+        return Err(Error::Slurm(format!(
             "sbatch {} failed: {}",
             shell_line(args),
             String::from_utf8_lossy(&out.stderr).trim()
@@ -431,7 +484,7 @@ pub fn sbatch(args: &[String]) -> Result<String> {
     let text = String::from_utf8_lossy(&out.stdout);
     let id = text.trim().split(';').next().unwrap_or("").trim().to_string();
     if id.is_empty() || !id.bytes().all(|b| b.is_ascii_digit()) {
-        return Err(Error::Store(format!("sbatch printed no job id: {text:?}")));
+        return Err(Error::Slurm(format!("sbatch printed no job id: {text:?}")));
     }
     Ok(id)
 }

@@ -81,6 +81,9 @@ pub fn submit(a: SubmitArgs) -> Result<()> {
             "a Slurm login node (or --dry-run to write the scripts only)",
         ));
     }
+    if !a.dry_run {
+        slurm::controller_answers()?;
+    }
     // The store and the campaign, planning a spec first.
     let (db, campaign) = if is_store(&a.spec_or_db) {
         if let Some(db) = &a.db {
@@ -268,7 +271,7 @@ pub fn submit(a: SubmitArgs) -> Result<()> {
         command_line,
     })?;
     if let Err(e) = merge {
-        return Err(Error::Store(format!(
+        return Err(Error::Slurm(format!(
             "the array job {array_job} is submitted but its merge job is not ({e}); when it ends, merge by hand: \
              metagrain merge {}/*.sqlite --into {}",
             slurm::shell_quote(&layout.inbox.to_string_lossy()),
