@@ -179,42 +179,28 @@ pub fn simulate(
                 };
                 let mut rs = std::mem::take(&mut runs[k]);
                 rs.sort_by(|a, b| a.wall_s.total_cmp(&b.wall_s));
-                let Some(o) = rs.get(rs.len() / 2) else {
-                    rows.push(SimulateRow {
-                        grains: n,
-                        design: label.clone(),
-                        mode: mode_name.into(),
-                        solver: solver_name.into(),
-                        dofs_per_grain: 0,
-                        steps: 0,
-                        newton_per_step: 0.0,
-                        wall_s: 0.0,
-                        step_ms: 0.0,
-                        g_pa: f64::NAN,
-                        speedup: None,
-                        skipped: skipped.clone(),
-                    });
-                    continue;
-                };
-                if solver == LinearSolver::Condensed {
+                // The median run; none when the mode refused the size.
+                let o = rs.get(rs.len() / 2);
+                if let (LinearSolver::Condensed, Some(o)) = (solver, o) {
                     condensed_wall = Some(o.wall_s);
                 }
+                let per_step = |x: f64| o.map_or(0.0, |o| x / o.steps.max(1) as f64);
                 rows.push(SimulateRow {
                     grains: n,
                     design: label.clone(),
                     mode: mode_name.into(),
                     solver: solver_name.into(),
-                    dofs_per_grain: o.dofs_per_grain,
-                    steps: o.steps,
-                    newton_per_step: o.newton_iterations as f64 / o.steps.max(1) as f64,
-                    wall_s: o.wall_s,
-                    step_ms: 1e3 * o.steps_s / o.steps.max(1) as f64,
-                    g_pa: o.g_pa,
-                    speedup: match (solver, condensed_wall) {
-                        (LinearSolver::Direct, Some(c)) => Some(o.wall_s / c),
+                    dofs_per_grain: o.map_or(0, |o| o.dofs_per_grain),
+                    steps: o.map_or(0, |o| o.steps),
+                    newton_per_step: per_step(o.map_or(0.0, |o| o.newton_iterations as f64)),
+                    wall_s: o.map_or(0.0, |o| o.wall_s),
+                    step_ms: per_step(o.map_or(0.0, |o| 1e3 * o.steps_s)),
+                    g_pa: o.map_or(f64::NAN, |o| o.g_pa),
+                    speedup: match (solver, condensed_wall, o) {
+                        (LinearSolver::Direct, Some(c), Some(o)) => Some(o.wall_s / c),
                         _ => None,
                     },
-                    skipped: None,
+                    skipped: if o.is_none() { skipped.clone() } else { None },
                 });
             }
         }

@@ -348,6 +348,20 @@ impl Store {
         Ok(c)
     }
 
+    /// The shards `i` of `n` (by `shard_key % n`) that hold pending jobs
+    /// selected by `filter`, ascending, with their pending counts; one query.
+    pub fn pending_by_shard(&self, filter: &Filter, n: u32) -> Result<Vec<(u32, usize)>> {
+        let (cond, mut args) = filter.sql();
+        args.insert(0, i64::from(n).into());
+        let mut stmt = self.conn.prepare(&format!(
+            "SELECT j.shard_key % ?, COUNT(*) FROM jobs j WHERE j.state = 'pending' AND {cond} GROUP BY 1 ORDER BY 1"
+        ))?;
+        let rows = stmt.query_map(rusqlite::params_from_iter(args), |r| {
+            Ok((r.get::<_, i64>(0)? as u32, r.get::<_, i64>(1)? as usize))
+        })?;
+        Ok(rows.collect::<std::result::Result<_, _>>()?)
+    }
+
     /// Releases claims whose owner is gone: an expired lease anywhere, or a
     /// process of this host that no longer exists. Returns how many.
     pub fn recover(&mut self, me: &ProcessId) -> Result<usize> {

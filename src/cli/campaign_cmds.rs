@@ -377,7 +377,8 @@ pub fn run_cmd(a: RunArgs) -> Result<()> {
     Ok(())
 }
 
-fn check_campaign(store: &Store, name: &str) -> Result<()> {
+/// An error naming the store's campaigns unless `name` is one of them.
+pub(super) fn check_campaign(store: &Store, name: &str) -> Result<()> {
     let n: i64 = store
         .conn()
         .query_row("SELECT COUNT(*) FROM campaigns WHERE name = ?1", [name], |r| r.get(0))?;

@@ -118,16 +118,7 @@ pub fn submit(a: SubmitArgs) -> Result<()> {
     let db = absolute(&db)?;
     let mut store = Store::open_existing(&db)?;
     if let Some(c) = &campaign {
-        let n: i64 = store
-            .conn()
-            .query_row("SELECT COUNT(*) FROM campaigns WHERE name = ?1", [c], |r| r.get(0))?;
-        if n == 0 {
-            return Err(Error::invalid(
-                "--campaign",
-                c,
-                "a campaign planned in the store (see `metagrain status`)",
-            ));
-        }
+        super::campaign_cmds::check_campaign(&store, c)?;
     }
 
     // No second submission beside a live one: its merge would race ours.
@@ -166,20 +157,9 @@ pub fn submit(a: SubmitArgs) -> Result<()> {
     store.recover(&ProcessId::current())?;
 
     // The shards that still have pending jobs.
-    let mut tasks = Vec::new();
-    let mut jobs = 0;
-    for i in 0..settings.shards {
-        let n = store
-            .counts(&Filter {
-                campaign: campaign.clone(),
-                shard: Some((i, settings.shards)),
-            })?
-            .pending;
-        if n > 0 {
-            tasks.push(i);
-            jobs += n;
-        }
-    }
+    let pending = store.pending_by_shard(&Filter::campaign(campaign.clone()), settings.shards)?;
+    let tasks: Vec<u32> = pending.iter().map(|&(i, _)| i).collect();
+    let jobs: usize = pending.iter().map(|&(_, n)| n).sum();
     let all = store.counts(&Filter::campaign(campaign.clone()))?;
     let what = campaign
         .as_deref()

@@ -140,6 +140,25 @@ impl Batch {
         &mut self.x[..n * k]
     }
 
+    /// `K_eff^-1 B^T x` for every grain whose block of the boundary vector
+    /// `x` (`dofs.len()` values per grain) is not zero, one column each,
+    /// solved at once; returns those grains, in column order.
+    fn solve_boundary_loads(&mut self, factor: &Cholesky, dofs: &[usize], x: &[f64], n_grains: usize) -> Vec<usize> {
+        let (n, nb) = (factor.n(), dofs.len());
+        let loaded: Vec<usize> = (0..n_grains)
+            .filter(|&g| x[nb * g..nb * (g + 1)].iter().any(|v| *v != 0.0))
+            .collect();
+        let cols = self.columns(factor, loaded.len());
+        cols.fill(0.0);
+        for (col, &g) in loaded.iter().enumerate() {
+            for (j, &d) in dofs.iter().enumerate() {
+                cols[col * n + d] = x[nb * g + j];
+            }
+        }
+        self.solve(factor, loaded.len());
+        loaded
+    }
+
     /// Solves the first `k` columns in place.
     fn solve(&mut self, factor: &Cholesky, k: usize) {
         if k == 0 {
@@ -324,6 +343,9 @@ impl StepSolver {
         let mut segments: BTreeMap<ContactId, usize> = BTreeMap::new();
         let mut rounds = 0;
         let dynamic = matches!(factor.scheme, Scheme::Newmark { .. });
+        // A developer's trace of the line search: MG_DEBUG=TEXT prints every
+        // trial of the steps whose label contains TEXT (read once a step).
+        let trace = std::env::var("MG_DEBUG").is_ok_and(|t| label.contains(t.as_str()));
         // What the Newton tolerance resolves of a trial tangential force.
         let precision = |c: &ContactForce| {
             10.0 * params.contact.tangential_ratio
@@ -387,13 +409,14 @@ impl StepSolver {
                 // once the iterate is near the solution (or after a few
                 // iterations): frozen where first met, far from it, states
                 // would need a round of correction each.
-                let freeze = rnorm <= FREEZE_RESIDUAL * tol || it >= FREEZE_ITERATIONS;
-                for c in evaluation.forces.iter().filter(|_| freeze) {
-                    states.entry(c.contact.id).or_insert(if c.stick {
-                        FrictionState::Stick
-                    } else {
-                        FrictionState::Slip(c.tau.signum())
-                    });
+                if rnorm <= FREEZE_RESIDUAL * tol || it >= FREEZE_ITERATIONS {
+                    for c in &evaluation.forces {
+                        states.entry(c.contact.id).or_insert(if c.stick {
+                            FrictionState::Stick
+                        } else {
+                            FrictionState::Slip(c.tau.signum())
+                        });
+                    }
                 }
                 // Newton increment by Woodbury.
                 let mut delta = newton_increment(&frame, s_platen, &evaluation.cols, &r)?;
@@ -424,7 +447,7 @@ impl StepSolver {
                         stalled = true;
                         break;
                     }
-                    if std::env::var_os("MG_DEBUG").is_some() && label.contains(&std::env::var("MG_DEBUG").unwrap()) {
+                    if trace {
                         let cur: BTreeSet<(ContactId, bool)> =
                             evaluation.forces.iter().map(|c| (c.contact.id, c.stick)).collect();
                         let new: BTreeSet<(ContactId, bool)> =
@@ -759,18 +782,7 @@ impl StepSolver {
         let (mut max_force, mut max_moment) = (0.0f64, 0.0f64);
         let mut mdu = vec![0.0; n];
         // The contact forces' response of every loaded grain, solved at once.
-        let loaded: Vec<usize> = (0..n_grains)
-            .filter(|&g| f[2 * n_outer * g..2 * n_outer * (g + 1)].iter().any(|v| *v != 0.0))
-            .collect();
-        let batch = self.batch.columns(&factor.cholesky, loaded.len());
-        batch.fill(0.0);
-        for (col, &g) in loaded.iter().enumerate() {
-            let block = &f[2 * n_outer * g..2 * n_outer * (g + 1)];
-            for (j, &d) in dofs.iter().enumerate() {
-                batch[col * n + d] = block[j];
-            }
-        }
-        self.batch.solve(&factor.cholesky, loaded.len());
+        let loaded = self.batch.solve_boundary_loads(&factor.cholesky, &dofs, f, n_grains);
         let mut du = vec![0.0; n];
         let mut next = 0;
         for (g, grain) in scene.grains.iter_mut().enumerate() {
@@ -954,25 +966,13 @@ fn apply_s_by_solves(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
     let design = &fr.scene.design;
     let chol = &design.factor.cholesky;
     let dofs = &design.compliance.dofs;
-    let n = chol.n();
-    let nb = 2 * fr.n_outer;
-    let loaded: Vec<usize> = (0..fr.n_grains)
-        .filter(|&g| x[nb * g..nb * (g + 1)].iter().any(|v| *v != 0.0))
-        .collect();
+    let (n, nb) = (chol.n(), dofs.len());
+    let mut batch = Batch::default();
+    let loaded = batch.solve_boundary_loads(chol, dofs, x, fr.n_grains);
     let mut y = vec![0.0; x.len()];
-    if !loaded.is_empty() {
-        let mut rhs = vec![0.0; n * loaded.len()];
-        for (col, &g) in loaded.iter().enumerate() {
-            for (j, &d) in dofs.iter().enumerate() {
-                rhs[col * n + d] = x[nb * g + j];
-            }
-        }
-        let mut ws = SolveWorkspace::new(chol, loaded.len());
-        chol.solve_many_in_place(&mut rhs, loaded.len(), &mut ws);
-        for (col, &g) in loaded.iter().enumerate() {
-            for (j, &d) in dofs.iter().enumerate() {
-                y[nb * g + j] = rhs[col * n + d];
-            }
+    for (col, &g) in loaded.iter().enumerate() {
+        for (j, &d) in dofs.iter().enumerate() {
+            y[nb * g + j] = batch.x[col * n + d];
         }
     }
     if fr.platen_free {

@@ -101,11 +101,6 @@ impl<'a> GrainStepper<'a> {
         &self.rhs
     }
 
-    /// Solves `K_eff x = b` in place with the grain's factorisation.
-    pub fn solve_in_place(&mut self, b: &mut [f64]) {
-        self.factor.cholesky.solve_in_place(b, &mut self.ws);
-    }
-
     /// Completes a step with the displacement increment `du`.
     pub fn advance(&self, state: &mut NewmarkState, du: &[f64]) {
         let NewmarkState { u, v, a } = state;
