@@ -26,7 +26,9 @@ use std::time::Instant;
 /// solution; G moves within the Newton tolerance (1e-5 relative). The fit
 /// counts a point on its threshold up to round-off (quasi-static G of the
 /// donut 0.3024 -> 0.3064 MPa: the point at gamma = 0.005 now always in).
-pub const MODEL_VERSION: u32 = 4;
+/// 5: a step's first linearisation keeps the last step's contacts closed
+/// (39 peanuts: 4.8 -> 3.2 Newton iterations per step, G within 5e-5).
+pub const MODEL_VERSION: u32 = 5;
 
 use crate::error::Result;
 

@@ -354,10 +354,20 @@ impl StepSolver {
                 * params.newton.tolerance_rel
                 * h
         };
+        // The first linearisation of a step keeps the last step's contacts
+        // closed (their penalty law taken linear, in tension where the
+        // predictor has opened them): from the forces-held predictor the
+        // contacts at the edge of a contact zone, nearly unloaded, open by
+        // round-off of their gap and are found again one iteration later
+        // (about 60 of 700 on every shear step of 39 grains). The iterate
+        // it leads to is evaluated with the unconstrained law, and a step
+        // never converges on this linearisation.
+        let warm_set: BTreeSet<ContactId> = self.contacts.iter().map(|c| c.contact.id).collect();
+        let mut warm = !warm_set.is_empty();
         loop {
             let mut seen: Vec<(ActiveSet, f64)> = Vec::new();
             let mut last_set: Option<ActiveSet> = None;
-            evaluation = self.evaluate(&frame, &z, &states, &normal, &segments);
+            evaluation = self.evaluate(&frame, &z, &states, &normal, &segments, warm.then_some(&warm_set));
             let mut toggles: BTreeMap<ContactId, usize> = BTreeMap::new();
             let mut closed: BTreeSet<ContactId> = evaluation.forces.iter().map(|c| c.contact.id).collect();
             let mut r = residual(&frame, s_platen, &z, &b, &evaluation.f);
@@ -372,7 +382,7 @@ impl StepSolver {
                 // `I + S U W V^T` has no eigenvalue below 1, so a residual
                 // within the tolerance bounds the error as well: no extra
                 // iteration for the increment criterion.
-                if rnorm <= tol {
+                if rnorm <= tol && !warm {
                     break;
                 }
                 if it >= params.newton.max_iterations {
@@ -436,7 +446,7 @@ impl StepSolver {
                 let mut stalled = false;
                 loop {
                     let trial: Vec<f64> = z.iter().zip(&delta).map(|(a, d)| a + alpha * d).collect();
-                    let ev = self.evaluate(&frame, &trial, &states, &normal, &segments);
+                    let ev = self.evaluate(&frame, &trial, &states, &normal, &segments, None);
                     let rt = residual(&frame, s_platen, &trial, &b, &ev.f);
                     let rtn = inf_norm(&rt);
                     // Stalled within STALL_FACTOR of the tolerance (the
@@ -474,7 +484,8 @@ impl StepSolver {
                     // solve, and in dynamic mode only (inertia keeps every
                     // body's compliance small; quasi-static rigid modes are
                     // nearly free); backtracking keeps the rest monotone.
-                    let free = alpha == 1.0
+                    let free = warm
+                        || alpha == 1.0
                         && dynamic
                         && rounds == 0
                         && it < FREE_STEPS
@@ -490,6 +501,7 @@ impl StepSolver {
                     alpha *= 0.5;
                 }
                 report.newton_iterations += 1;
+                warm = false;
                 if stalled {
                     break;
                 }
@@ -624,6 +636,7 @@ impl StepSolver {
         states: &BTreeMap<ContactId, FrictionState>,
         normal: &BTreeMap<ContactId, bool>,
         segments: &BTreeMap<ContactId, usize>,
+        warm: Option<&BTreeSet<ContactId>>,
     ) -> Evaluation {
         let contacts = detect(fr, z, segments);
         let mu = fr.params.contact.friction;
@@ -649,7 +662,7 @@ impl StepSolver {
                     inactive.push((c.id, c.gap));
                     continue;
                 }
-                None if linear >= band => (linear, eps),
+                None if linear >= band || warm.is_some_and(|w| w.contains(&c.id)) => (linear, eps),
                 None if linear <= -band => (0.0, 0.0),
                 None => (
                     (linear + band).powi(2) / (4.0 * band),
