@@ -360,7 +360,9 @@ fn collapsed(scene: &Scene) -> bool {
 /// Kinetic energy of all grains (J/m).
 fn kinetic(scene: &Scene) -> f64 {
     let m = &scene.design.model;
-    scene.grains.iter().map(|g| m.kinetic_energy(&g.state.v)).sum::<f64>()
+    (scene.grains.iter())
+        .map(|g| g.prepared.as_ref().map_or_else(|| m.kinetic_energy(&g.state.v), |p| p.1))
+        .sum::<f64>()
         + 0.5 * scene.platen.mass_kg_m * scene.platen.vy * scene.platen.vy
 }
 

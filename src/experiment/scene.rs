@@ -122,6 +122,11 @@ pub struct Grain {
     pub state: NewmarkState,
     /// This step's contact-free displacement increment (own frame).
     pub du_free: Vec<f64>,
+    /// The next step's effective right-hand side under no contact force
+    /// and the kinetic energy (J/m) of `state`, computed together when the
+    /// step solver advances the grain; `None` until then. Whoever changes
+    /// `state` otherwise must reset it.
+    pub prepared: Option<(Vec<f64>, f64)>,
 }
 
 impl Grain {
@@ -189,6 +194,7 @@ impl Scene {
                 sin_cos: theta.sin_cos(),
                 state: NewmarkState::at_rest(n),
                 du_free: vec![0.0; n],
+                prepared: None,
             })
             .collect();
         let r = params.radius_m;

@@ -245,7 +245,11 @@ impl StepSolver {
             let zero = vec![0.0; n];
             let batch = self.batch.columns(&factor.cholesky, n_grains);
             for (g, grain) in scene.grains.iter().enumerate() {
-                batch[g * n..(g + 1) * n].copy_from_slice(stepper.effective_rhs(&grain.state, &zero));
+                let rhs = match &grain.prepared {
+                    Some((rhs, _)) => rhs.as_slice(),
+                    None => stepper.effective_rhs(&grain.state, &zero),
+                };
+                batch[g * n..(g + 1) * n].copy_from_slice(rhs);
             }
             self.batch.solve(&factor.cholesky, n_grains);
             for (g, grain) in scene.grains.iter_mut().enumerate() {
@@ -790,8 +794,9 @@ impl StepSolver {
         let n_grains = scene.grains.len();
         let model = scene.design.model.clone();
         let dofs = scene.design.compliance.dofs.clone();
-        let stepper = GrainStepper::new(&model, factor);
+        let mut stepper = GrainStepper::new(&model, factor);
         let n = model.n_dofs();
+        let zero = vec![0.0; n];
         let (mut max_force, mut max_moment) = (0.0f64, 0.0f64);
         let mut mdu = vec![0.0; n];
         // The contact forces' response of every loaded grain, solved at once.
@@ -819,6 +824,16 @@ impl StepSolver {
                 max_force = max_force.max(c * inf_norm(&mdu));
             }
             stepper.advance(&mut grain.state, &du);
+            // The next predictor's right-hand side and this state's kinetic
+            // energy, from one pass over the grain's matrices.
+            let (rhs, kinetic) = stepper.effective_rhs_and_kinetic(&grain.state, &zero);
+            match &mut grain.prepared {
+                Some((r, k)) => {
+                    r.copy_from_slice(rhs);
+                    *k = kinetic;
+                }
+                None => grain.prepared = Some((rhs.to_vec(), kinetic)),
+            }
         }
         let p = &mut scene.platen;
         match drive {

@@ -294,6 +294,32 @@ pub struct GrainModel {
     mass_lower: Csc,
     symbolic: Symbolic,
     area_m2: f64,
+    fused: FusedKm,
+}
+
+/// `K` and `M` on their common pattern (both triangles), 32-bit indices and
+/// the two values side by side: the step's products `K x`, `M y` and
+/// `v^T M v` in one pass over the pattern instead of three.
+#[derive(Debug, Clone)]
+struct FusedKm {
+    col_ptr: Vec<u32>,
+    row_idx: Vec<u32>,
+    km: Vec<[f64; 2]>,
+}
+
+impl FusedKm {
+    fn new(k: &Csc, m: &Csc) -> Result<Self> {
+        let (sk, sm) = (k.symbolic(), m.symbolic());
+        if sk.col_ptr() != sm.col_ptr() || sk.row_idx() != sm.row_idx() {
+            return Err(Error::Numerical("stiffness and mass patterns differ".into()));
+        }
+        let small = |v: usize| u32::try_from(v).map_err(|_| Error::Numerical(format!("grain matrix too large ({v} entries)")));
+        Ok(FusedKm {
+            col_ptr: sk.col_ptr().iter().map(|&v| small(v)).collect::<Result<_>>()?,
+            row_idx: sk.row_idx().iter().map(|&v| small(v)).collect::<Result<_>>()?,
+            km: k.val().iter().zip(m.val()).map(|(&a, &b)| [a, b]).collect(),
+        })
+    }
 }
 
 impl GrainModel {
@@ -353,6 +379,7 @@ impl GrainModel {
         let mass_lower = sparse::lower_triangle(&mass)?;
         debug_assert_eq!(stiffness_lower.symbolic().row_idx(), mass_lower.symbolic().row_idx());
         let symbolic = sparse::analyse(&stiffness_lower)?;
+        let fused = FusedKm::new(&stiffness, &mass)?;
         Ok(GrainModel {
             key: ModelKey::new(mesh, order, material, treatment),
             space,
@@ -363,6 +390,7 @@ impl GrainModel {
             mass_lower,
             symbolic,
             area_m2: area,
+            fused,
         })
     }
 
@@ -441,6 +469,30 @@ impl GrainModel {
     /// Strain energy `u^T K u / 2` (J per metre of depth).
     pub fn strain_energy(&self, u: &[f64]) -> f64 {
         0.5 * sparse::bilinear(&self.stiffness, u, u)
+    }
+
+    /// `y += M y_m - K x_k` and `v^T M v / 2` (the kinetic energy of `v`,
+    /// J per metre of depth), in one pass over the common pattern of `K`
+    /// and `M`. The products are those of [`sparse::matvec_add`] and the
+    /// energy that of [`GrainModel::kinetic_energy`], summed in another
+    /// order (equal to round-off).
+    pub fn newmark_products(&self, x_k: &[f64], y_m: &[f64], v: &[f64], y: &mut [f64]) -> f64 {
+        let FusedKm { col_ptr, row_idx, km } = &self.fused;
+        let n = self.n_dofs();
+        assert!(x_k.len() == n && y_m.len() == n && v.len() == n && y.len() == n, "vector lengths");
+        let mut ke = 0.0;
+        for j in 0..n {
+            let (a, b) = (-x_k[j], y_m[j]);
+            let range = col_ptr[j] as usize..col_ptr[j + 1] as usize;
+            let mut mv = 0.0;
+            for (&r, &[kv, mvv]) in row_idx[range.clone()].iter().zip(&km[range]) {
+                let r = r as usize;
+                y[r] += kv * a + mvv * b;
+                mv += mvv * v[r];
+            }
+            ke += mv * v[j];
+        }
+        0.5 * ke
     }
 
     /// Kinetic energy `v^T M v / 2` (J per metre of depth).

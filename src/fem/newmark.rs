@@ -61,6 +61,7 @@ pub struct GrainStepper<'a> {
     factor: &'a StepFactor,
     rhs: Vec<f64>,
     tmp: Vec<f64>,
+    tmp2: Vec<f64>,
     ws: SolveWorkspace,
 }
 
@@ -76,6 +77,7 @@ impl<'a> GrainStepper<'a> {
             factor,
             rhs: vec![0.0; n],
             tmp: vec![0.0; n],
+            tmp2: vec![0.0; n],
             ws: SolveWorkspace::new(&factor.cholesky, 1),
         }
     }
@@ -83,22 +85,31 @@ impl<'a> GrainStepper<'a> {
     /// The effective right-hand side of the increment equation for the
     /// external force `f_next` at the end of the step (see the module docs).
     pub fn effective_rhs(&mut self, state: &NewmarkState, f_next: &[f64]) -> &[f64] {
+        self.effective_rhs_and_kinetic(state, f_next).0
+    }
+
+    /// The effective right-hand side (as [`GrainStepper::effective_rhs`])
+    /// and the kinetic energy `v^T M v / 2` of `state` (J/m; 0 for the
+    /// quasi-static scheme), from one pass over the grain's matrices.
+    pub fn effective_rhs_and_kinetic(&mut self, state: &NewmarkState, f_next: &[f64]) -> (&[f64], f64) {
         self.rhs.copy_from_slice(f_next);
-        match self.factor.scheme {
+        let kinetic = match self.factor.scheme {
             Scheme::Newmark { dt_s: dt, damping: d } => {
-                for ((t, u), v) in self.tmp.iter_mut().zip(&state.u).zip(&state.v) {
-                    *t = u - d.beta_s * v;
-                }
-                sparse::matvec_add(self.model.stiffness(), -1.0, &self.tmp, &mut self.rhs);
                 let cv = 4.0 / dt + d.alpha_per_s;
-                for ((t, v), a) in self.tmp.iter_mut().zip(&state.v).zip(&state.a) {
-                    *t = cv * v + a;
+                for ((((t, t2), u), v), a) in
+                    self.tmp.iter_mut().zip(self.tmp2.iter_mut()).zip(&state.u).zip(&state.v).zip(&state.a)
+                {
+                    *t = u - d.beta_s * v;
+                    *t2 = cv * v + a;
                 }
-                sparse::matvec_add(self.model.mass(), 1.0, &self.tmp, &mut self.rhs);
+                self.model.newmark_products(&self.tmp, &self.tmp2, &state.v, &mut self.rhs)
             }
-            Scheme::QuasiStatic { .. } => sparse::matvec_add(self.model.stiffness(), -1.0, &state.u, &mut self.rhs),
-        }
-        &self.rhs
+            Scheme::QuasiStatic { .. } => {
+                sparse::matvec_add(self.model.stiffness(), -1.0, &state.u, &mut self.rhs);
+                0.0
+            }
+        };
+        (&self.rhs, kinetic)
     }
 
     /// Completes a step with the displacement increment `du`.
