@@ -361,7 +361,11 @@ fn collapsed(scene: &Scene) -> bool {
 fn kinetic(scene: &Scene) -> f64 {
     let m = &scene.design.model;
     (scene.grains.iter())
-        .map(|g| g.prepared.as_ref().map_or_else(|| m.kinetic_energy(&g.state.v), |p| p.1))
+        .map(|g| {
+            g.prepared
+                .as_ref()
+                .map_or_else(|| m.kinetic_energy(&g.state.v), |p| p.1)
+        })
         .sum::<f64>()
         + 0.5 * scene.platen.mass_kg_m * scene.platen.vy * scene.platen.vy
 }

@@ -313,7 +313,8 @@ impl FusedKm {
         if sk.col_ptr() != sm.col_ptr() || sk.row_idx() != sm.row_idx() {
             return Err(Error::Numerical("stiffness and mass patterns differ".into()));
         }
-        let small = |v: usize| u32::try_from(v).map_err(|_| Error::Numerical(format!("grain matrix too large ({v} entries)")));
+        let small =
+            |v: usize| u32::try_from(v).map_err(|_| Error::Numerical(format!("grain matrix too large ({v} entries)")));
         Ok(FusedKm {
             col_ptr: sk.col_ptr().iter().map(|&v| small(v)).collect::<Result<_>>()?,
             row_idx: sk.row_idx().iter().map(|&v| small(v)).collect::<Result<_>>()?,
@@ -479,7 +480,10 @@ impl GrainModel {
     pub fn newmark_products(&self, x_k: &[f64], y_m: &[f64], v: &[f64], y: &mut [f64]) -> f64 {
         let FusedKm { col_ptr, row_idx, km } = &self.fused;
         let n = self.n_dofs();
-        assert!(x_k.len() == n && y_m.len() == n && v.len() == n && y.len() == n, "vector lengths");
+        assert!(
+            x_k.len() == n && y_m.len() == n && v.len() == n && y.len() == n,
+            "vector lengths"
+        );
         let mut ke = 0.0;
         for j in 0..n {
             let (a, b) = (-x_k[j], y_m[j]);

@@ -96,13 +96,19 @@ impl<'a> GrainStepper<'a> {
         let kinetic = match self.factor.scheme {
             Scheme::Newmark { dt_s: dt, damping: d } => {
                 let cv = 4.0 / dt + d.alpha_per_s;
-                for ((((t, t2), u), v), a) in
-                    self.tmp.iter_mut().zip(self.tmp2.iter_mut()).zip(&state.u).zip(&state.v).zip(&state.a)
+                for ((((t, t2), u), v), a) in self
+                    .tmp
+                    .iter_mut()
+                    .zip(self.tmp2.iter_mut())
+                    .zip(&state.u)
+                    .zip(&state.v)
+                    .zip(&state.a)
                 {
                     *t = u - d.beta_s * v;
                     *t2 = cv * v + a;
                 }
-                self.model.newmark_products(&self.tmp, &self.tmp2, &state.v, &mut self.rhs)
+                self.model
+                    .newmark_products(&self.tmp, &self.tmp2, &state.v, &mut self.rhs)
             }
             Scheme::QuasiStatic { .. } => {
                 sparse::matvec_add(self.model.stiffness(), -1.0, &state.u, &mut self.rhs);
