@@ -1,4 +1,7 @@
-//! `metagrain study accuracy`: what each numerical knob costs and buys.
+//! `metagrain study accuracy`: what each numerical knob costs and buys;
+//! `metagrain study presets`: `G~` at each named preset (and the other
+//! candidate settings) against `accurate`, which defines the presets;
+//! `metagrain study pressure`: `G` and `G~` over three decades of pressure.
 //! One knob at a time is varied around the protocol's defaults (mesh size,
 //! element order, time step, mode and quasi-static increments, penalty) for
 //! a few designs and system sizes; each run's `G`, its difference from the
@@ -7,7 +10,7 @@
 //! discretisation error.
 
 use crate::error::Result;
-use crate::experiment::{simulate, Mode, SimulationParams};
+use crate::experiment::{simulate, Mode, NumericalSettings, Preset, SimulationParams};
 use crate::fem::ElementOrder;
 use crate::geometry::{CellLayout, Design, DEFAULT_RADIUS_M};
 
@@ -192,6 +195,211 @@ pub fn accuracy(
         }
     }
     Ok((runs, rich))
+}
+
+/// One run of a normalised study (`presets`, `pressure`): `G` and `G~`,
+/// the design's `G` over the donut's in the same cell with the same
+/// settings.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct NormalisedRun {
+    /// What the row varies: a preset's name (or `candidate`), or the pressure.
+    pub setting: String,
+    /// The numerical settings (the preset studies) or `None`.
+    pub settings: Option<NumericalSettings>,
+    /// Pressure (Pa).
+    pub pressure_pa: f64,
+    /// Design label.
+    pub design: String,
+    /// Grains.
+    pub n_grains: usize,
+    /// `G` (Pa), when the run gave one.
+    pub g_pa: Option<f64>,
+    /// `G / G_donut` (same cell, settings and pressure), when both exist.
+    pub g_tilde: Option<f64>,
+    /// `(G~ - G~_accurate) / G~_accurate` (the preset study).
+    pub rel_to_accurate: Option<f64>,
+    /// Compression strain of the cell.
+    pub compression_strain: Option<f64>,
+    /// Largest strain in the cell.
+    pub max_strain: Option<f64>,
+    /// Valid (no flag).
+    pub valid: bool,
+    /// Flags, or the error.
+    pub note: String,
+    /// Wall time (s).
+    pub wall_s: f64,
+}
+
+/// Runs every parameter set of `jobs` (one per core at a time, each on
+/// one thread, in a fixed order of results), each labelled `(setting, settings, design label)`, and
+/// fills in `G~` against the donut of the same setting and cell.
+fn normalised(
+    jobs: Vec<(String, Option<NumericalSettings>, SimulationParams)>,
+    progress: &(dyn Fn(&NormalisedRun) + Sync),
+) -> Vec<NormalisedRun> {
+    let run_one = |(setting, settings, p): (String, Option<NumericalSettings>, SimulationParams)| {
+        let t0 = std::time::Instant::now();
+        let r = simulate(&p, &mut |_| {});
+        let wall_s = t0.elapsed().as_secs_f64();
+        let n_grains = p.layout().map_or(0, |l| l.n_grains());
+        let mut run = NormalisedRun {
+            setting,
+            settings,
+            pressure_pa: p.protocol.pressure_pa,
+            design: p.design.label(),
+            n_grains,
+            g_pa: None,
+            g_tilde: None,
+            rel_to_accurate: None,
+            compression_strain: None,
+            max_strain: None,
+            valid: false,
+            note: String::new(),
+            wall_s,
+        };
+        match r {
+            Ok(o) => {
+                run.g_pa = o.g_pa.is_finite().then_some(o.g_pa);
+                run.compression_strain = Some(o.compression_strain);
+                run.max_strain = Some(o.max_strain);
+                run.valid = o.valid;
+                run.note = o.flags.iter().map(|f| format!("{f:?}")).collect::<Vec<_>>().join(", ");
+            }
+            Err(e) => run.note = format!("failed: {e}"),
+        }
+        progress(&run);
+        run
+    };
+    let n_jobs = jobs.len();
+    let slots: Vec<std::sync::Mutex<Option<NormalisedRun>>> = (0..n_jobs).map(|_| Default::default()).collect();
+    let queue = std::sync::Mutex::new(jobs.into_iter().enumerate());
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(n_jobs.max(1));
+    std::thread::scope(|sc| {
+        for _ in 0..threads {
+            sc.spawn(|| loop {
+                let next = queue.lock().expect("queue").next();
+                let Some((i, job)) = next else { break };
+                *slots[i].lock().expect("slot") = Some(run_one(job));
+            });
+        }
+    });
+    let mut runs: Vec<NormalisedRun> = slots
+        .into_iter()
+        .map(|m| m.into_inner().expect("slot").expect("every job ran"))
+        .collect();
+    let donut = Design::DONUT.label();
+    type Key = (String, Option<NumericalSettings>, usize, f64);
+    let key = |r: &NormalisedRun| -> Key { (r.setting.clone(), r.settings, r.n_grains, r.pressure_pa) };
+    let reference: Vec<(Key, Option<f64>)> = runs
+        .iter()
+        .filter(|r| r.design == donut)
+        .map(|r| (key(r), r.g_pa))
+        .collect();
+    for r in &mut runs {
+        let k = key(r);
+        let g0 = reference.iter().find(|(rk, _)| *rk == k).and_then(|x| x.1);
+        r.g_tilde = match (r.g_pa, g0) {
+            (Some(g), Some(g0)) if g0 > 0.0 => Some(g / g0),
+            _ => None,
+        };
+    }
+    runs
+}
+
+/// The settings `study presets` compares: the three presets, then other
+/// candidates for `fast` (cheaper or P2 on coarse meshes).
+pub fn preset_candidates() -> Vec<(String, NumericalSettings)> {
+    let mut c: Vec<(String, NumericalSettings)> = Preset::ALL
+        .iter()
+        .map(|p| (p.name().to_string(), p.settings()))
+        .collect();
+    let fast = Preset::Fast.settings();
+    for (h, order) in [
+        (1.0e-3, ElementOrder::Linear),
+        (0.7e-3, ElementOrder::Linear),
+        (0.35e-3, ElementOrder::Linear),
+        (0.25e-3, ElementOrder::Linear),
+        (2.0e-3, ElementOrder::Quadratic),
+        (1.5e-3, ElementOrder::Quadratic),
+        (1.0e-3, ElementOrder::Quadratic),
+        (0.7e-3, ElementOrder::Quadratic),
+    ] {
+        let s = NumericalSettings {
+            mesh_size_m: h,
+            order,
+            ..fast
+        };
+        if !c.iter().any(|(_, x)| *x == s) {
+            c.push(("candidate".to_string(), s));
+        }
+    }
+    c
+}
+
+/// `G~` of `designs` (the donut added) on the cells of `sizes` at every
+/// setting of [`preset_candidates`], and its difference from `accurate`'s.
+pub fn presets(
+    designs: &[Design],
+    sizes: &[usize],
+    progress: &(dyn Fn(&NormalisedRun) + Sync),
+) -> Result<Vec<NormalisedRun>> {
+    let mut all = vec![Design::DONUT];
+    all.extend(designs.iter().copied().filter(|d| *d != Design::DONUT));
+    let mut jobs = Vec::new();
+    for &n in sizes {
+        let layout = CellLayout::named(n, DEFAULT_RADIUS_M)?;
+        for (name, settings) in preset_candidates() {
+            for &d in &all {
+                let mut p = SimulationParams::new(d, layout.columns, layout.rows);
+                settings.apply(&mut p);
+                jobs.push((name.clone(), Some(settings), p));
+            }
+        }
+    }
+    let mut runs = normalised(jobs, progress);
+    let accurate: Vec<(usize, String, Option<f64>)> = runs
+        .iter()
+        .filter(|r| r.setting == Preset::Accurate.name())
+        .map(|r| (r.n_grains, r.design.clone(), r.g_tilde))
+        .collect();
+    for r in &mut runs {
+        let a = accurate
+            .iter()
+            .find(|(n, d, _)| *n == r.n_grains && *d == r.design)
+            .and_then(|x| x.2);
+        r.rel_to_accurate = match (r.g_tilde, a) {
+            (Some(g), Some(a)) => Some((g - a) / a),
+            _ => None,
+        };
+    }
+    Ok(runs)
+}
+
+/// `G` and `G~` of `designs` (the donut added) on the cells of `sizes` at
+/// each of `pressures` (Pa), the other parameters at their defaults.
+pub fn pressure(
+    designs: &[Design],
+    sizes: &[usize],
+    pressures: &[f64],
+    progress: &(dyn Fn(&NormalisedRun) + Sync),
+) -> Result<Vec<NormalisedRun>> {
+    let mut all = vec![Design::DONUT];
+    all.extend(designs.iter().copied().filter(|d| *d != Design::DONUT));
+    let mut jobs = Vec::new();
+    for &n in sizes {
+        let layout = CellLayout::named(n, DEFAULT_RADIUS_M)?;
+        for &pa in pressures {
+            for &d in &all {
+                let mut p = SimulationParams::new(d, layout.columns, layout.rows);
+                p.protocol.pressure_pa = pa;
+                p.validate()?;
+                jobs.push((format!("{pa:e} Pa"), None, p));
+            }
+        }
+    }
+    Ok(normalised(jobs, progress))
 }
 
 /// Richardson extrapolation from three levels `h` (decreasing) and their

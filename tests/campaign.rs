@@ -182,6 +182,11 @@ fn bad_specs_name_the_field_and_write_nothing() {
             "$.sweep.solver[0].order",
             "1 or 2",
         ),
+        (
+            serde_json::json!({"name": "t", "preset": "quick", "sweep": {"amplitude": [0.16], "lobes": [2]}}),
+            "$.preset",
+            "\"fast\", \"paper\" or \"accurate\"",
+        ),
     ];
     for (i, (bad, path, accepted)) in cases.iter().enumerate() {
         let f = write(&d, &format!("bad{i}.json"), &bad.to_string());
@@ -760,4 +765,31 @@ fn the_demo_runs_end_to_end_and_a_second_run_resumes_at_once() {
     );
     assert!(t.elapsed() < Duration::from_secs(5));
     assert_each_done_once(&db);
+}
+
+#[test]
+fn a_preset_sets_the_numerical_settings_and_base_overrides_it() {
+    let base = serde_json::json!({"name": "p", "preset": "fast", "sweep": {"amplitude": [0.16], "lobes": [2]}});
+    let s = CampaignSpec::from_json(&base.to_string()).unwrap();
+    let fast = metagrain::experiment::Preset::Fast.settings();
+    assert_eq!(s.base.mesh.size_m, fast.mesh_size_m);
+    assert_eq!(s.base.order, fast.order);
+    assert_eq!(s.base.newton.tolerance_rel, fast.newton_tolerance_rel);
+    assert_eq!(s.base.mode, metagrain::experiment::Mode::Dynamic { dt_s: fast.dt_s });
+    let over = serde_json::json!({"name": "p", "preset": "fast", "base": {"mesh": {"size_m": 0.0005}},
+        "sweep": {"amplitude": [0.16], "lobes": [2]}});
+    let s = CampaignSpec::from_json(&over.to_string()).unwrap();
+    assert_eq!(s.base.mesh.size_m, 0.0005);
+    assert_eq!(s.base.order, fast.order);
+    // The schema lists exactly the presets the reader knows.
+    let schema: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/schema/campaign.schema.json")).unwrap(),
+    )
+    .unwrap();
+    let names: Vec<&str> = metagrain::experiment::Preset::ALL.iter().map(|p| p.name()).collect();
+    assert_eq!(schema["properties"]["preset"]["enum"], serde_json::json!(names));
+    // simulate: a preset and an explicit setting it makes are refused together.
+    let o = metagrain(&["simulate", "--grains", "1", "--preset", "fast", "--dt", "1e-5"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--preset"));
 }

@@ -184,7 +184,7 @@ impl CampaignSpec {
         let raw: Value =
             serde_json::from_str(text).map_err(|e| err("$", format!("(not JSON: {e})"), "a JSON object"))?;
         let top = object(&raw, "$")?;
-        known(top, "$", &["$schema", "name", "description", "base", "sweep"])?;
+        known(top, "$", &["$schema", "name", "description", "preset", "base", "sweep"])?;
         let name = match top.get("name") {
             Some(Value::String(s))
                 if !s.is_empty()
@@ -207,8 +207,18 @@ impl CampaignSpec {
             None => String::new(),
             Some(v) => return Err(err("$.description", show(v), "a string")),
         };
-        // Base parameters over the protocol's defaults.
-        let mut base_value = serde_json::to_value(SimulationParams::new(Design::DONUT, 1, 1)).expect("serialises");
+        // Base parameters over the protocol's defaults, with the preset's
+        // numerical settings, if any (what `base` sets wins).
+        let mut defaults = SimulationParams::new(Design::DONUT, 1, 1);
+        match top.get("preset") {
+            None => {}
+            Some(Value::String(name)) => crate::experiment::Preset::parse(name)
+                .map_err(|_| err("$.preset", show(&top["preset"]), "\"fast\", \"paper\" or \"accurate\""))?
+                .settings()
+                .apply(&mut defaults),
+            Some(v) => return Err(err("$.preset", show(v), "\"fast\", \"paper\" or \"accurate\"")),
+        }
+        let mut base_value = serde_json::to_value(defaults).expect("serialises");
         if let Some(b) = top.get("base") {
             let bm = object(b, "$.base")?;
             for k in BASE_FORBIDDEN {

@@ -57,6 +57,12 @@ pub struct SimulateArgs {
     /// dynamic (Newmark, the protocol) or quasi-static (load and strain increments).
     #[arg(long, default_value = "dynamic", value_parser = ["dynamic", "quasi-static"])]
     mode: String,
+    /// Numerical preset: fast, paper (the protocol's defaults) or accurate;
+    /// sets the mesh size, element order, time step and Newton tolerance
+    /// (README, "Presets"), so it excludes --size, --order, --dt and
+    /// --newton-tolerance.
+    #[arg(long, value_parser = ["fast", "paper", "accurate"], conflicts_with_all = ["size", "order", "dt", "newton_tolerance"])]
+    preset: Option<String>,
     /// Time step in s (dynamic mode).
     #[arg(long, default_value_t = 4e-5, value_name = "S")]
     dt: f64,
@@ -166,6 +172,9 @@ impl SimulateArgs {
             ..ContactParams::default()
         };
         p.anisotropy_with_boundaries = self.anisotropy_boundaries;
+        if let Some(name) = &self.preset {
+            crate::experiment::Preset::parse(name)?.settings().apply(&mut p);
+        }
         p.validate()?;
         Ok(p)
     }

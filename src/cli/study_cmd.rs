@@ -1,4 +1,4 @@
-//! `metagrain study accuracy`.
+//! `metagrain study accuracy | presets | pressure`.
 
 use std::path::PathBuf;
 
@@ -22,6 +22,30 @@ enum Study {
     /// from the knob's finest setting and the wall time, and a Richardson
     /// estimate of the default mesh's error.
     Accuracy(AccuracyArgs),
+    /// G~ (G over the donut's in the same cell with the same settings) at
+    /// the presets fast, paper and accurate and at other candidate
+    /// settings, and each one's difference from accurate: the table that
+    /// defines the presets.
+    Presets(AccuracyArgs),
+    /// G and G~ over pressures (default three decades, 1 kPa to 1 MPa),
+    /// every other parameter at its default; each run valid or flagged.
+    Pressure(PressureArgs),
+}
+
+#[derive(Debug, Args)]
+struct PressureArgs {
+    /// System sizes (named grain counts), comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "1,5")]
+    grains: Vec<usize>,
+    /// Designs as N_LOBE:A, comma-separated (the donut is always added).
+    #[arg(long, value_delimiter = ',', default_value = "2:0.16")]
+    designs: Vec<String>,
+    /// Pressures in Pa, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "1e3,1e4,1e5,1e6")]
+    pressures: Vec<f64>,
+    /// Write every run as JSON to FILE.
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -47,7 +71,11 @@ fn design(s: &str) -> Result<Design> {
 }
 
 pub fn study(a: StudyArgs) -> Result<()> {
-    let Study::Accuracy(a) = a.what;
+    let a = match a.what {
+        Study::Accuracy(a) => a,
+        Study::Presets(a) => return presets(a),
+        Study::Pressure(a) => return pressure(a),
+    };
     let designs: Vec<Design> = a.designs.iter().map(|s| design(s)).collect::<Result<_>>()?;
     for &n in &a.grains {
         crate::geometry::CellLayout::named(n, crate::geometry::DEFAULT_RADIUS_M)?;
@@ -101,6 +129,93 @@ pub fn study(a: StudyArgs) -> Result<()> {
     }
     if let Some(p) = &a.json {
         let v = serde_json::json!({ "runs": runs, "richardson": rich });
+        write_atomic(p, serde_json::to_string_pretty(&v).expect("serialises").as_bytes())?;
+    }
+    Ok(())
+}
+
+fn check_sizes(grains: &[usize]) -> Result<()> {
+    for &n in grains {
+        crate::geometry::CellLayout::named(n, crate::geometry::DEFAULT_RADIUS_M)?;
+    }
+    Ok(())
+}
+
+fn opt(v: Option<f64>, scale: f64, digits: usize) -> String {
+    v.map_or("-".into(), |x| format!("{:.*}", digits, x * scale))
+}
+
+fn print_normalised(title: &str, runs: &[crate::study::NormalisedRun], with_accurate: bool) {
+    println!("\n{title}");
+    println!(
+        "{:<10} {:<38} {:<14} {:>6} {:>10} {:>8} {:>10} {:>9} {:>8}  notes",
+        "setting", "", "design", "grains", "G MPa", "G~", "vs accur.", "compr.", "wall s"
+    );
+    for r in runs {
+        println!(
+            "{:<10} {:<38} {:<14} {:>6} {:>10} {:>8} {:>10} {:>9} {:>8.1}  {}",
+            r.setting,
+            r.settings.map_or(String::new(), |s| s.label()),
+            r.design,
+            r.n_grains,
+            opt(r.g_pa, 1e-6, 5),
+            opt(r.g_tilde, 1.0, 4),
+            if with_accurate {
+                r.rel_to_accurate.map_or("-".into(), |d| format!("{:+.2} %", 100.0 * d))
+            } else {
+                String::new()
+            },
+            opt(r.compression_strain, 1.0, 4),
+            r.wall_s,
+            r.note
+        );
+    }
+}
+
+fn presets(a: AccuracyArgs) -> Result<()> {
+    let designs: Vec<Design> = a.designs.iter().map(|s| design(s)).collect::<Result<_>>()?;
+    check_sizes(&a.grains)?;
+    let runs = crate::study::presets(&designs, &a.grains, &|r| {
+        eprintln!(
+            "  {} {} {} grains: G {} MPa ({:.1} s) {}",
+            r.setting,
+            r.settings.map_or(String::new(), |s| s.label()),
+            r.n_grains,
+            opt(r.g_pa, 1e-6, 5),
+            r.wall_s,
+            r.note
+        )
+    })?;
+    print_normalised("G~ at each setting, and its difference from accurate's:", &runs, true);
+    if let Some(p) = &a.json {
+        let v = serde_json::json!({ "runs": runs });
+        write_atomic(p, serde_json::to_string_pretty(&v).expect("serialises").as_bytes())?;
+    }
+    Ok(())
+}
+
+fn pressure(a: PressureArgs) -> Result<()> {
+    let designs: Vec<Design> = a.designs.iter().map(|s| design(s)).collect::<Result<_>>()?;
+    check_sizes(&a.grains)?;
+    for &p in &a.pressures {
+        if !(p.is_finite() && p > 0.0) {
+            return Err(Error::invalid("--pressures", p, "pressures > 0 in Pa"));
+        }
+    }
+    let runs = crate::study::pressure(&designs, &a.grains, &a.pressures, &|r| {
+        eprintln!(
+            "  {} {} {} grains: G {} MPa ({:.1} s) {}",
+            r.setting,
+            r.design,
+            r.n_grains,
+            opt(r.g_pa, 1e-6, 5),
+            r.wall_s,
+            r.note
+        )
+    })?;
+    print_normalised("G and G~ against pressure:", &runs, false);
+    if let Some(p) = &a.json {
+        let v = serde_json::json!({ "runs": runs });
         write_atomic(p, serde_json::to_string_pretty(&v).expect("serialises").as_bytes())?;
     }
     Ok(())

@@ -9,7 +9,7 @@ mod scene;
 mod solver;
 
 pub use outcome::{pair_forces, Body, Flag, Outcome, StepRecord};
-pub use params::{LinearSolver, Mode, NewtonParams, Protocol, SimulationParams};
+pub use params::{LinearSolver, Mode, NewtonParams, NumericalSettings, Preset, Protocol, SimulationParams};
 pub use scene::{scheme, DesignData, Scene};
 pub use solver::{ContactForce, PlatenDrive, StepReport, StepSolver};
 

@@ -357,3 +357,132 @@ impl SimulationParams {
         Ok(())
     }
 }
+
+/// The numerical settings that trade speed for accuracy, as a preset
+/// sets them: bulk mesh size, element order, time step (dynamic mode) and
+/// Newton tolerance. Everything else keeps its value.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct NumericalSettings {
+    /// Target element size in the bulk (m).
+    pub mesh_size_m: f64,
+    /// Element order.
+    pub order: ElementOrder,
+    /// Time step (s), applied in dynamic mode only.
+    pub dt_s: f64,
+    /// Newton tolerance, as a fraction of the element size.
+    pub newton_tolerance_rel: f64,
+}
+
+impl NumericalSettings {
+    /// Sets these settings in `p` (the time step only in dynamic mode).
+    pub fn apply(&self, p: &mut SimulationParams) {
+        p.mesh.size_m = self.mesh_size_m;
+        p.order = self.order;
+        if let Mode::Dynamic { dt_s } = &mut p.mode {
+            *dt_s = self.dt_s;
+        }
+        p.newton.tolerance_rel = self.newton_tolerance_rel;
+    }
+
+    /// A short label: `P1, 0.5 mm, dt 4e-5 s, Newton 1e-7 h`.
+    pub fn label(&self) -> String {
+        format!(
+            "P{}, {} mm, dt {:e} s, Newton {:e} h",
+            if self.order == ElementOrder::Linear { 1 } else { 2 },
+            self.mesh_size_m * 1e3,
+            self.dt_s,
+            self.newton_tolerance_rel
+        )
+    }
+}
+
+/// Named numerical presets (`--preset`, a spec's `"preset"`), each defined
+/// by the `metagrain study presets` table (README, "Presets"):
+/// `accurate` is the finest setting studied, `paper` the protocol's
+/// defaults, `fast` the cheapest studied setting whose `G~` is within 2 %
+/// of `accurate`'s for the peanut and the extreme design on 1 and 5 grains
+/// (P2 on a 1 mm mesh: 0.9 % at most; `paper` is 9.9 % off on the extreme
+/// design, whose thin ligaments P1 resolves poorly, and no P1 mesh down to
+/// 0.25 mm comes within 5 %).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Preset {
+    /// The cheapest setting studied within 2 % of `accurate` in `G~`.
+    Fast,
+    /// The protocol's defaults.
+    Paper,
+    /// The finest setting studied.
+    Accurate,
+}
+
+impl Preset {
+    /// Every preset, cheapest first.
+    pub const ALL: [Preset; 3] = [Preset::Fast, Preset::Paper, Preset::Accurate];
+
+    /// Its name.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Preset::Fast => "fast",
+            Preset::Paper => "paper",
+            Preset::Accurate => "accurate",
+        }
+    }
+
+    /// The preset called `name`, or an error that lists the names.
+    pub fn parse(name: &str) -> Result<Preset> {
+        Preset::ALL
+            .into_iter()
+            .find(|p| p.name() == name)
+            .ok_or_else(|| Error::invalid("preset", name, "fast, paper or accurate"))
+    }
+
+    /// What it sets.
+    pub fn settings(&self) -> NumericalSettings {
+        match self {
+            Preset::Fast => NumericalSettings {
+                mesh_size_m: 1.0e-3,
+                order: ElementOrder::Quadratic,
+                dt_s: 8e-5,
+                newton_tolerance_rel: 1e-6,
+            },
+            Preset::Paper => NumericalSettings {
+                mesh_size_m: 0.5e-3,
+                order: ElementOrder::Linear,
+                dt_s: 4e-5,
+                newton_tolerance_rel: 1e-7,
+            },
+            Preset::Accurate => NumericalSettings {
+                mesh_size_m: 0.35e-3,
+                order: ElementOrder::Quadratic,
+                dt_s: 2e-5,
+                newton_tolerance_rel: 1e-8,
+            },
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_paper_preset_is_the_protocols_defaults_and_names_round_trip() {
+        let defaults = SimulationParams::new(Design::new(2, 0.16).unwrap(), 6, 7);
+        let mut p = defaults.clone();
+        Preset::Paper.settings().apply(&mut p);
+        assert_eq!(p, defaults);
+        for preset in Preset::ALL {
+            assert_eq!(Preset::parse(preset.name()).unwrap(), preset);
+            let mut p = defaults.clone();
+            preset.settings().apply(&mut p);
+            p.validate().unwrap();
+        }
+        let e = Preset::parse("quick").unwrap_err().to_string();
+        assert!(e.contains("quick") && e.contains("fast, paper or accurate"), "{e}");
+        // The time step is left alone in quasi-static mode.
+        let mut q = defaults.clone();
+        q.mode = Mode::QUASI_STATIC;
+        Preset::Accurate.settings().apply(&mut q);
+        assert_eq!(q.mode, Mode::QUASI_STATIC);
+        assert_eq!(q.order, ElementOrder::Quadratic);
+    }
+}

@@ -1,0 +1,105 @@
+//! Stability at the extremes (issue: the speed-accuracy trade): nearly
+//! circular voids, pressures over three decades, the extreme design on 39
+//! grains, 137 grains. Every run ends with a result that is valid or
+//! flagged with its reason, never a NaN or a Newton failure without a
+//! diagnostic. The heavy ones are ignored by default and run with
+//! `cargo test --release --test stability -- --ignored` (README, "Stability").
+
+use metagrain::experiment::{simulate, Outcome, SimulationParams};
+use metagrain::geometry::{CellLayout, Design, DEFAULT_RADIUS_M};
+
+fn run(design: Design, n_grains: usize, pressure_pa: f64) -> Result<Outcome, metagrain::Error> {
+    let l = CellLayout::named(n_grains, DEFAULT_RADIUS_M).unwrap();
+    let mut p = SimulationParams::new(design, l.columns, l.rows);
+    p.protocol.pressure_pa = pressure_pa;
+    simulate(&p, &mut |_| {})
+}
+
+/// A run that ended: every number finite, and valid or flagged with reasons.
+fn sound_or_flagged(o: &Outcome, what: &str) {
+    assert!(
+        o.compression_strain.is_finite() && o.max_strain.is_finite() && o.anisotropy.is_finite(),
+        "{what}: non-finite measurement"
+    );
+    if o.valid {
+        assert!(o.g_pa.is_finite() && o.g_pa > 0.0, "{what}: valid with G = {}", o.g_pa);
+        assert!(o.flags.is_empty(), "{what}");
+    } else {
+        assert!(!o.flags.is_empty(), "{what}: invalid without a reason");
+        assert!(o.g_pa.is_finite() || o.g_pa.is_nan(), "{what}");
+    }
+}
+
+/// A failed run must say where and why (step label and residual history).
+fn diagnosed(e: &metagrain::Error, what: &str) {
+    let m = e.to_string();
+    assert!(
+        m.contains("residual history") || m.contains("did not settle") || m.contains("collapse"),
+        "{what}: failure without a diagnostic: {m}"
+    );
+}
+
+#[test]
+fn a_nearly_circular_void_gives_g_tilde_near_one_and_tends_to_it_linearly() {
+    let g0 = run(Design::DONUT, 1, 1e4).unwrap().g_pa;
+    let g_tilde = |n: u32, a: f64| {
+        let o = run(Design::new(n, a).unwrap(), 1, 1e4).unwrap();
+        assert!(o.valid || o.g_pa.is_finite(), "N = {n}, A = {a}: {:?}", o.flags);
+        o.g_pa / g0
+    };
+    // A = 0.02 R: within a few percent of the donut for every lobe number
+    // (measured 0.985, 0.973, 0.962, 0.938 for 2, 6, 12, 42 lobes: the
+    // corrugation thins the load-bearing wall, more so the more lobes).
+    let mut last = 1.0;
+    for n in [2, 6, 12, 42] {
+        let g = g_tilde(n, 0.02);
+        assert!((g - 1.0).abs() < 0.07, "N = {n}: G~ = {g}");
+        assert!(g < last + 0.01, "N = {n}: G~ = {g} after {last}");
+        last = g;
+    }
+    // Continuously: at 42 lobes the departure from 1 (well above the mesh's
+    // 1 to 2 % noise) halves as A halves (measured 0.062, 0.029, 0.012).
+    let d: Vec<f64> = [0.02, 0.01, 0.005].iter().map(|&a| 1.0 - g_tilde(42, a)).collect();
+    for w in d.windows(2) {
+        let ratio = w[1] / w[0];
+        assert!((0.3..0.7).contains(&ratio), "departures {d:?}");
+    }
+}
+
+fn pressure_sweep(n_grains: usize) {
+    for design in [Design::DONUT, Design::new(2, 0.16).unwrap()] {
+        for pa in [1e3, 1e4, 1e5, 1e6] {
+            let what = format!("{} grains, {}, {pa:e} Pa", n_grains, design.label());
+            match run(design, n_grains, pa) {
+                Ok(o) => sound_or_flagged(&o, &what),
+                Err(e) => diagnosed(&e, &what),
+            }
+        }
+    }
+}
+
+#[test]
+fn every_run_of_a_pressure_sweep_on_one_grain_is_valid_or_flagged() {
+    pressure_sweep(1);
+}
+
+#[test]
+#[ignore = "heavy: 8 five-grain runs, about 20 s"]
+fn every_run_of_a_pressure_sweep_on_five_grains_is_valid_or_flagged() {
+    pressure_sweep(5);
+}
+
+#[test]
+#[ignore = "heavy: 39 grains of the extreme design (23620 DOFs each)"]
+fn the_extreme_design_on_39_grains_ends_valid_or_flagged() {
+    let o = run(Design::new(42, 0.30).unwrap(), 39, 1e4).unwrap();
+    sound_or_flagged(&o, "39 grains, N = 42, A = 0.30");
+}
+
+#[test]
+#[ignore = "heavy: 137 peanuts, about 3 minutes"]
+fn one_hundred_thirty_seven_grains_end_valid_or_flagged() {
+    let o = run(Design::new(2, 0.16).unwrap(), 137, 1e4).unwrap();
+    sound_or_flagged(&o, "137 peanuts");
+    assert!(o.g_pa.is_finite() && o.g_pa > 0.0, "G = {}", o.g_pa);
+}
