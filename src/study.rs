@@ -338,6 +338,34 @@ pub fn preset_candidates() -> Vec<(String, NumericalSettings)> {
     c
 }
 
+/// One variant of a normalised study: its label, its numerical settings
+/// (preset studies) and how it sets the parameters.
+type Variant = (String, Option<NumericalSettings>, Box<dyn Fn(&mut SimulationParams)>);
+
+/// The jobs of a normalised study: every variant for the donut and
+/// `designs` on the cells of `sizes`, each checked before any runs.
+fn study_jobs(
+    designs: &[Design],
+    sizes: &[usize],
+    variants: &[Variant],
+) -> Result<Vec<(String, Option<NumericalSettings>, SimulationParams)>> {
+    let mut all = vec![Design::DONUT];
+    all.extend(designs.iter().copied().filter(|d| *d != Design::DONUT));
+    let mut jobs = Vec::new();
+    for &n in sizes {
+        let layout = CellLayout::named(n, DEFAULT_RADIUS_M)?;
+        for (label, settings, apply) in variants {
+            for &d in &all {
+                let mut p = SimulationParams::new(d, layout.columns, layout.rows);
+                apply(&mut p);
+                p.validate()?;
+                jobs.push((label.clone(), *settings, p));
+            }
+        }
+    }
+    Ok(jobs)
+}
+
 /// `G~` of `designs` (the donut added) on the cells of `sizes` at every
 /// setting of [`preset_candidates`], and its difference from `accurate`'s.
 pub fn presets(
@@ -345,20 +373,11 @@ pub fn presets(
     sizes: &[usize],
     progress: &(dyn Fn(&NormalisedRun) + Sync),
 ) -> Result<Vec<NormalisedRun>> {
-    let mut all = vec![Design::DONUT];
-    all.extend(designs.iter().copied().filter(|d| *d != Design::DONUT));
-    let mut jobs = Vec::new();
-    for &n in sizes {
-        let layout = CellLayout::named(n, DEFAULT_RADIUS_M)?;
-        for (name, settings) in preset_candidates() {
-            for &d in &all {
-                let mut p = SimulationParams::new(d, layout.columns, layout.rows);
-                settings.apply(&mut p);
-                jobs.push((name.clone(), Some(settings), p));
-            }
-        }
-    }
-    let mut runs = normalised(jobs, progress);
+    let variants: Vec<Variant> = preset_candidates()
+        .into_iter()
+        .map(|(name, settings)| -> Variant { (name, Some(settings), Box::new(move |p| settings.apply(p))) })
+        .collect();
+    let mut runs = normalised(study_jobs(designs, sizes, &variants)?, progress);
     let accurate: Vec<(usize, String, Option<f64>)> = runs
         .iter()
         .filter(|r| r.setting == Preset::Accurate.name())
@@ -385,21 +404,17 @@ pub fn pressure(
     pressures: &[f64],
     progress: &(dyn Fn(&NormalisedRun) + Sync),
 ) -> Result<Vec<NormalisedRun>> {
-    let mut all = vec![Design::DONUT];
-    all.extend(designs.iter().copied().filter(|d| *d != Design::DONUT));
-    let mut jobs = Vec::new();
-    for &n in sizes {
-        let layout = CellLayout::named(n, DEFAULT_RADIUS_M)?;
-        for &pa in pressures {
-            for &d in &all {
-                let mut p = SimulationParams::new(d, layout.columns, layout.rows);
-                p.protocol.pressure_pa = pa;
-                p.validate()?;
-                jobs.push((format!("{pa:e} Pa"), None, p));
-            }
-        }
-    }
-    Ok(normalised(jobs, progress))
+    let variants: Vec<Variant> = pressures
+        .iter()
+        .map(|&pa| -> Variant {
+            (
+                format!("{pa:e} Pa"),
+                None,
+                Box::new(move |p| p.protocol.pressure_pa = pa),
+            )
+        })
+        .collect();
+    Ok(normalised(study_jobs(designs, sizes, &variants)?, progress))
 }
 
 /// Richardson extrapolation from three levels `h` (decreasing) and their

@@ -172,26 +172,45 @@ fn print_normalised(title: &str, runs: &[crate::study::NormalisedRun], with_accu
     }
 }
 
-fn presets(a: AccuracyArgs) -> Result<()> {
-    let designs: Vec<Design> = a.designs.iter().map(|s| design(s)).collect::<Result<_>>()?;
-    check_sizes(&a.grains)?;
-    let runs = crate::study::presets(&designs, &a.grains, &|r| {
-        eprintln!(
-            "  {} {} {} grains: G {} MPa ({:.1} s) {}",
-            r.setting,
-            r.settings.map_or(String::new(), |s| s.label()),
-            r.n_grains,
-            opt(r.g_pa, 1e-6, 5),
-            r.wall_s,
-            r.note
-        )
-    })?;
-    print_normalised("G~ at each setting, and its difference from accurate's:", &runs, true);
-    if let Some(p) = &a.json {
+/// What a normalised study prints as each run ends.
+fn progress_line(r: &crate::study::NormalisedRun) {
+    eprintln!(
+        "  {} {} {} {} grains: G {} MPa ({:.1} s) {}",
+        r.setting,
+        r.settings.map_or(String::new(), |s| s.label()),
+        r.design,
+        r.n_grains,
+        opt(r.g_pa, 1e-6, 5),
+        r.wall_s,
+        r.note
+    )
+}
+
+/// Prints a normalised study's table and writes its JSON.
+fn finish(
+    runs: &[crate::study::NormalisedRun],
+    title: &str,
+    with_accurate: bool,
+    json: &Option<PathBuf>,
+) -> Result<()> {
+    print_normalised(title, runs, with_accurate);
+    if let Some(p) = json {
         let v = serde_json::json!({ "runs": runs });
         write_atomic(p, serde_json::to_string_pretty(&v).expect("serialises").as_bytes())?;
     }
     Ok(())
+}
+
+fn presets(a: AccuracyArgs) -> Result<()> {
+    let designs: Vec<Design> = a.designs.iter().map(|s| design(s)).collect::<Result<_>>()?;
+    check_sizes(&a.grains)?;
+    let runs = crate::study::presets(&designs, &a.grains, &progress_line)?;
+    finish(
+        &runs,
+        "G~ at each setting, and its difference from accurate's:",
+        true,
+        &a.json,
+    )
 }
 
 fn pressure(a: PressureArgs) -> Result<()> {
@@ -202,21 +221,6 @@ fn pressure(a: PressureArgs) -> Result<()> {
             return Err(Error::invalid("--pressures", p, "pressures > 0 in Pa"));
         }
     }
-    let runs = crate::study::pressure(&designs, &a.grains, &a.pressures, &|r| {
-        eprintln!(
-            "  {} {} {} grains: G {} MPa ({:.1} s) {}",
-            r.setting,
-            r.design,
-            r.n_grains,
-            opt(r.g_pa, 1e-6, 5),
-            r.wall_s,
-            r.note
-        )
-    })?;
-    print_normalised("G and G~ against pressure:", &runs, false);
-    if let Some(p) = &a.json {
-        let v = serde_json::json!({ "runs": runs });
-        write_atomic(p, serde_json::to_string_pretty(&v).expect("serialises").as_bytes())?;
-    }
-    Ok(())
+    let runs = crate::study::pressure(&designs, &a.grains, &a.pressures, &progress_line)?;
+    finish(&runs, "G and G~ against pressure:", false, &a.json)
 }
