@@ -491,7 +491,9 @@ impl StepSolver {
                     // solve, and in dynamic mode only (inertia keeps every
                     // body's compliance small; quasi-static rigid modes are
                     // nearly free); backtracking keeps the rest monotone.
-                    let free = warm
+                    // The warm-started linearisation's step is always taken
+                    // (its residual held tensions the iterate no longer has).
+                    let free = (warm && rtn.is_finite())
                         || alpha == 1.0
                             && dynamic
                             && rounds == 0
