@@ -195,15 +195,16 @@ impl Job {
 }
 
 /// Rough single-core cost of one job (s) at the default mesh, from the
-/// benchmark (`metagrain bench --simulate`, model version 4): 0.24 s for
-/// 1 grain, 1.28 s for 5, 27 s for 39, interpolated as a power law in the
-/// grain count (designs with a finer mesh, e.g. many lobes at a large
-/// amplitude, cost more than this says),
+/// benchmark (`metagrain bench --simulate`, model version 5): 0.20 s for
+/// 1 grain, 0.89 s for 5, 17.9 s for 39, 153 s for 137, as the power law
+/// through 5 and 137 grains (22 % high at 39, 0.07 s at 1; designs with a
+/// finer mesh, e.g. many lobes at a large amplitude, cost more than this
+/// says),
 /// scaled by the steps (time step, or increments), the element count and
 /// the friction.
 pub fn estimated_cost_s(p: &SimulationParams) -> f64 {
     let n = p.layout().map(|l| l.n_grains()).unwrap_or(1) as f64;
-    let base = 0.12 * n.powf(1.49);
+    let base = 0.073 * n.powf(1.555);
     let steps = match p.mode {
         Mode::Dynamic { dt_s } => 4e-5 / dt_s,
         Mode::QuasiStatic { .. } => 4.0,
