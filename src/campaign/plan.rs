@@ -194,29 +194,39 @@ impl Job {
     }
 }
 
-/// Rough single-core cost of one job (s) at the default mesh, from the
-/// benchmark (`metagrain bench --simulate`, model version 5): 0.20 s for
-/// 1 grain, 0.89 s for 5, 17.9 s for 39, 153 s for 137, as the power law
-/// through 5 and 137 grains (22 % high at 39, 0.07 s at 1; designs with a
-/// finer mesh, e.g. many lobes at a large amplitude, cost more than this
-/// says),
-/// scaled by the steps (time step, or increments), the element count and
-/// the friction.
-pub fn estimated_cost_s(p: &SimulationParams) -> f64 {
+/// Rough single-core cost of one job (s), from the benchmark (`metagrain
+/// bench --simulate`, model version 5, peanuts at the default mesh: 0.20 s
+/// for 1 grain, 0.89 s for 5, 17.9 s for 39, 153 s for 137), as the power
+/// law through 5 and 137 grains (22 % high at 39, 0.07 s at 1), scaled by
+/// the steps (time step, or increments), the friction, and the grain's
+/// size: a 39-grain step costs about `13 b + 0.0027 D` ms with `D` the DOFs
+/// of one grain (`dofs_per_grain`) and `b` the outer-boundary node count
+/// relative to the default (element order over mesh size), fitted to the
+/// 39-grain jobs of a campaign slice (2978 to 16500 DOFs, 21 to 58 ms a
+/// step; the peanut: 2562 DOFs, 19.9 ms).
+pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     let n = p.layout().map(|l| l.n_grains()).unwrap_or(1) as f64;
     let base = 0.073 * n.powf(1.555);
     let steps = match p.mode {
         Mode::Dynamic { dt_s } => 4e-5 / dt_s,
         Mode::QuasiStatic { .. } => 4.0,
     };
-    let mesh = (crate::mesh::DEFAULT_SIZE_M / p.mesh.size_m).powi(2);
     let order = match p.order {
         ElementOrder::Linear => 1.0,
-        ElementOrder::Quadratic => 4.0,
+        ElementOrder::Quadratic => 2.0,
     };
+    let boundary = order * crate::mesh::DEFAULT_SIZE_M / p.mesh.size_m;
+    let size = (13.0 * boundary + 0.0027 * dofs_per_grain as f64) / (13.0 + 0.0027 * 2562.0);
     // Friction from 0.05 on (slip coupling, more Newton iterations and
-    // rounds): five grains at mu = 0.5 take 6.4 s against 2.2 s, 39 grains
-    // 153 s against 55 s.
+    // rounds): 39 grains at mu = 0.5 take 2.5 to 3.2 times as long.
     let friction = if p.contact.friction >= 0.05 { 2.8 } else { 1.0 };
-    base * steps * mesh.max(0.25) * order * friction
+    base * steps * size * friction
+}
+
+/// The DOFs of one grain of `p`'s design, mesh and element order (it is
+/// meshed: milliseconds, 26 ms for the extreme design).
+pub fn grain_dofs(p: &SimulationParams) -> Result<usize> {
+    let shape = crate::geometry::GrainShape::new(p.design, p.radius_m)?;
+    let mesh = crate::mesh::GrainMesh::reference(&shape, &p.mesh)?;
+    Ok(crate::fem::FeSpace::new(&mesh, p.order).n_dofs())
 }

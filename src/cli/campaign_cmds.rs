@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use clap::{Args, ValueEnum};
 
 use crate::campaign::{
-    ensemble, estimated_cost_s, expand, export_curves, export_results, install_ctrlc, now_s, run, CampaignSpec, Filter,
+    ensemble, estimated_cost_s, expand, export_curves, grain_dofs, export_results, install_ctrlc, now_s, run, CampaignSpec, Filter,
     RunOptions, Store,
 };
 use crate::error::{Error, Result};
@@ -282,15 +282,22 @@ pub fn parse_shard(s: &str) -> Result<(u32, u32)> {
 pub fn plan(a: PlanArgs) -> Result<()> {
     let spec = CampaignSpec::from_file(&a.spec)?;
     let jobs = expand(&spec)?;
-    let mut by_size: std::collections::BTreeMap<usize, (usize, f64)> = Default::default();
-    for j in &jobs {
-        let n = j.params.layout()?.n_grains();
-        let e = by_size.entry(n).or_default();
-        e.0 += 1;
-        e.1 += estimated_cost_s(&j.params);
-    }
-    let cost: f64 = by_size.values().map(|v| v.1).sum();
     if a.dry_run {
+        // Each distinct grain (design, radius, mesh, order) meshed once for its DOFs.
+        let mut dofs: std::collections::HashMap<String, usize> = Default::default();
+        let mut by_size: std::collections::BTreeMap<usize, (usize, f64)> = Default::default();
+        for j in &jobs {
+            let p = &j.params;
+            let key = serde_json::to_string(&(p.design, p.radius_m, p.mesh, p.order)).expect("serialises");
+            let d = match dofs.get(&key) {
+                Some(&d) => d,
+                None => *dofs.entry(key).or_insert(grain_dofs(p)?),
+            };
+            let e = by_size.entry(p.layout()?.n_grains()).or_default();
+            e.0 += 1;
+            e.1 += estimated_cost_s(p, d);
+        }
+        let cost: f64 = by_size.values().map(|v| v.1).sum();
         println!("{} jobs", jobs.len());
         println!(
             "campaign {} ({} designs with the reference)",
