@@ -360,15 +360,14 @@ impl StepSolver {
         };
         // The first linearisation of a step keeps the last step's contacts
         // closed (their penalty law taken linear, in tension where the
-        // predictor has opened them; dynamic mode only: a quasi-static
-        // predictor can be far off, and the tension would throw a body
-        // that only its regularisation holds): from the forces-held
-        // predictor the
+        // predictor has opened them): from the forces-held predictor the
         // contacts at the edge of a contact zone, nearly unloaded, open by
         // round-off of their gap and are found again one iteration later
         // (about 60 of 700 on every shear step of 39 grains). The iterate
         // it leads to is evaluated with the unconstrained law, and a step
-        // never converges on this linearisation.
+        // never converges on this linearisation. Dynamic mode only: a
+        // quasi-static predictor can be far off, and the tension would
+        // throw a body that only its regularisation holds.
         let warm_set: BTreeSet<ContactId> = self.contacts.iter().map(|c| c.contact.id).collect();
         let mut warm = !warm_set.is_empty() && matches!(factor.scheme, Scheme::Newmark { .. });
         loop {
