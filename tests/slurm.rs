@@ -299,6 +299,13 @@ fn bad_submit_options_are_refused_before_anything_is_written() {
     let spec_path = d.join("tiny.json");
     std::fs::write(&spec_path, spec("tiny", &[2], &[0.0])).unwrap();
     let db = d.join("store.sqlite");
+    // `metagrain submit SPEC --db STORE` with `extra` options.
+    let submit = |extra: &[&str]| {
+        let mut c = Command::new(BIN);
+        c.args(["submit", spec_path.to_str().unwrap(), "--db", db.to_str().unwrap()])
+            .args(extra);
+        c
+    };
     for (args, needle) in [
         (vec!["--shards", "0"], "--shards"),
         (vec!["--shards", "2", "--time", "1:5"], "--time"),
@@ -306,32 +313,14 @@ fn bad_submit_options_are_refused_before_anything_is_written() {
         (vec!["--shards", "2", "--max-parallel", "0"], "--max-parallel"),
         (vec!["--shards", "2", "--cpus-per-task", "0"], "--cpus-per-task"),
     ] {
-        let o = Command::new(BIN)
-            .args([
-                "submit",
-                spec_path.to_str().unwrap(),
-                "--db",
-                db.to_str().unwrap(),
-                "--dry-run",
-            ])
-            .args(&args)
-            .output()
-            .unwrap();
+        let o = submit(&args).arg("--dry-run").output().unwrap();
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(!o.status.success() && err.contains(needle), "{args:?}: {err}");
         assert!(!db.exists(), "{args:?} created the store");
     }
     // No reachable Slurm (no client, or a controller that does not answer):
     // refused before the spec is planned.
-    let o = Command::new(BIN)
-        .args([
-            "submit",
-            spec_path.to_str().unwrap(),
-            "--db",
-            db.to_str().unwrap(),
-            "--shards",
-            "2",
-        ])
+    let o = submit(&["--shards", "2"])
         .env("SLURM_CONF", {
             // An empty configuration: scontrol fails at once (a missing
             // file makes it try DNS for a minute).
