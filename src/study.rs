@@ -62,7 +62,7 @@ pub struct Richardson {
 type Level = (String, bool, Box<dyn Fn(&mut SimulationParams)>);
 
 /// The study's knobs and levels (the last of each is its finest).
-fn levels(n_grains: usize) -> Vec<(&'static str, Vec<Level>)> {
+fn levels() -> Vec<(&'static str, Vec<Level>)> {
     let mut knobs: Vec<(&'static str, Vec<Level>)> = Vec::new();
     knobs.push((
         "mesh size",
@@ -94,17 +94,15 @@ fn levels(n_grains: usize) -> Vec<(&'static str, Vec<Level>)> {
             })
             .collect(),
     ));
-    if n_grains == 1 {
-        let mut modes: Vec<Level> = vec![("dynamic".to_string(), true, Box::new(|_p: &mut SimulationParams| {}))];
-        for n in [30usize, 60, 120] {
-            modes.push((
-                format!("quasi-static, {n} increments"),
-                false,
-                Box::new(move |p: &mut SimulationParams| p.mode = Mode::quasi_static(n)),
-            ));
-        }
-        knobs.push(("mode", modes));
+    let mut modes: Vec<Level> = vec![("dynamic".to_string(), true, Box::new(|_p: &mut SimulationParams| {}))];
+    for n in [30usize, 60, 120] {
+        modes.push((
+            format!("quasi-static, {n} increments"),
+            false,
+            Box::new(move |p: &mut SimulationParams| p.mode = Mode::quasi_static(n)),
+        ));
     }
+    knobs.push(("mode", modes));
     knobs.push((
         "penalty",
         [300.0, 1000.0, 3000.0, 10000.0]
@@ -130,7 +128,7 @@ pub fn accuracy(
     for &n in sizes {
         let layout = CellLayout::named(n, DEFAULT_RADIUS_M)?;
         for &design in designs {
-            for (knob, lv) in levels(n) {
+            for (knob, lv) in levels() {
                 let mut these: Vec<StudyRun> = Vec::new();
                 for (level, default, apply) in &lv {
                     let mut p = SimulationParams::new(design, layout.columns, layout.rows);

@@ -232,15 +232,31 @@ fn the_donuts_quasi_static_g_matches_its_slow_dynamic_g() {
 }
 
 #[test]
-fn quasi_static_packings_are_refused_before_any_work() {
+fn a_quasi_static_packing_reaches_the_dynamic_compression_and_a_sound_shear() {
+    // Five donuts, quasi-static: the compression reaches the same static
+    // equilibrium as the dynamic one (which ends on the equilibrium
+    // criterion; measured 1.9759e-2 against 1.9822e-2, 0.3 %), the shear
+    // gives a finite positive G with every increment converged (the
+    // regularisation's moment recorded and small against F_x R) and no
+    // penetration beyond tolerance. Coarse mesh, 1.2 % shear.
     use metagrain::experiment::Mode;
-    let mut p = SimulationParams::new(Design::DONUT, 2, 3);
-    p.mode = Mode::QUASI_STATIC;
-    let e = simulate(&p, &mut |_| {}).unwrap_err().to_string();
+    let mut qs = SimulationParams::new(Design::DONUT, 2, 3);
+    qs.mesh.size_m = 1e-3;
+    qs.protocol.gamma_max = 0.012;
+    let dynamic = simulate(&qs, &mut |_| {}).expect("dynamic run");
+    qs.mode = Mode::quasi_static(24);
+    let q = simulate(&qs, &mut |_| {}).expect("quasi-static run");
+    let dc = (q.compression_strain - dynamic.compression_strain).abs() / dynamic.compression_strain;
     assert!(
-        e.contains("mode") && e.contains("5 grains") && e.contains("single grain"),
-        "{e}"
+        dc < 1e-2,
+        "compression {} against {}",
+        q.compression_strain,
+        dynamic.compression_strain
     );
+    assert!(q.g_pa.is_finite() && q.g_pa > 0.0, "G = {}", q.g_pa);
+    assert!(!q.flags.contains(&Flag::RegularisationMoment), "{:?}", q.flags);
+    assert!(!q.flags.contains(&Flag::PenetrationExceeded), "{:?}", q.flags);
+    assert!(q.curve.iter().filter(|r| r.stage == "shear").count() == 24);
 }
 
 #[test]
@@ -366,6 +382,14 @@ fn the_condensed_and_the_direct_solver_give_the_same_g_on_one_and_five_grains() 
         ("one peanut at mu = 0.5", {
             let mut p = peanuts(1, 1, true);
             p.contact.friction = 0.5;
+            p
+        }),
+        // The rigid modes' lowered regularisation: a rank-3 update of the
+        // condensed compliance on one path, Woodbury on the global system
+        // on the other.
+        ("one peanut, quasi-static", {
+            let mut p = peanuts(1, 1, true);
+            p.mode = metagrain::experiment::Mode::quasi_static(24);
             p
         }),
     ] {

@@ -349,3 +349,76 @@ fn lame_cylinder_converges_at_the_expected_rates() {
         );
     }
 }
+
+#[test]
+fn the_rigid_mode_update_of_the_quasi_static_factor_is_exact() {
+    // A = K + c0 M (I - P) + c M P has the inverse A0^-1 + (1/c - 1/c0) Phi
+    // m^-1 Phi^T (A0 = K + c0 M): solve with the one factorisation and the
+    // rank-3 update, then apply A by matrix products; the residual is
+    // round-off, for c above and below c0, on an off-centre one-lobe grain
+    // (its rigid-mode mass matrix has couplings) and the peanut.
+    use metagrain::fem::condensed::{BoundaryCompliance, RigidModes};
+    for (n, a) in [(1, 0.2), (2, 0.16)] {
+        let model = GrainModel::new(&mesh(n, a, 1.0e-3), ElementOrder::Quadratic, &Material::default()).unwrap();
+        let c0 = 1e7;
+        let factor = model
+            .step_factor(Scheme::QuasiStatic {
+                regularisation_per_s2: c0,
+            })
+            .unwrap();
+        let dofs = model.outer_dofs();
+        let rigid = RigidModes::new(&model, &dofs).unwrap();
+        let nd = model.n_dofs();
+        // K Phi = 0, against K of a uniform strain of the same size
+        // (`(y, x)`, the rotation's symmetric partner).
+        let shear: Vec<f64> = model.space.nodes.iter().flat_map(|p| [p[1], p[0]]).collect();
+        let mut ks = vec![0.0; nd];
+        sparse::matvec(model.stiffness(), &shear, &mut ks);
+        let scale = ks.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for k in 0..3 {
+            let col: Vec<f64> = rigid.phi.iter().map(|p| p[k]).collect();
+            let mut kp = vec![0.0; nd];
+            sparse::matvec(model.stiffness(), &col, &mut kp);
+            let worst = kp.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            assert!(worst < 1e-10 * scale, "K Phi_{k}: {worst} against {scale}");
+        }
+        // A load on a few boundary DOFs with a net force and moment.
+        let mut f = vec![0.0; nd];
+        for (j, &d) in dofs.iter().enumerate().step_by(17) {
+            f[d] = 1.0 + 0.1 * j as f64;
+        }
+        let fb: Vec<f64> = dofs.iter().map(|&d| f[d]).collect();
+        for c in [1e3, 1e5, 1e9] {
+            let mut x = f.clone();
+            let mut ws = SolveWorkspace::new(&factor.cholesky, 1);
+            factor.cholesky.solve_in_place(&mut x, &mut ws);
+            let alpha = 1.0 / c - 1.0 / c0;
+            let q = rigid.boundary_coordinates(&fb);
+            rigid.add_full(q.map(|v| alpha * v), &mut x);
+            // A x = K x + c0 M x - (c0 - c) M Phi m^-1 Phi^T M x.
+            let mut kx = vec![0.0; nd];
+            sparse::matvec(model.stiffness(), &x, &mut kx);
+            let mut mx = vec![0.0; nd];
+            sparse::matvec(model.mass(), &x, &mut mx);
+            let mut reg = mx.clone();
+            rigid.regularisation_force(c0, c, &mut reg);
+            let res: f64 = (0..nd).map(|i| (kx[i] + reg[i] - f[i]).abs()).fold(0.0, f64::max);
+            // Against the terms' own size (at c = 1e3 the grain moves by
+            // about a metre under its net force, and `K x` carries the
+            // round-off of that).
+            let terms = (0..nd).map(|i| kx[i].abs() + c0 * mx[i].abs()).fold(0.0, f64::max);
+            assert!(
+                res < 1e-9 * terms,
+                "c = {c}: residual {res} N/m against terms of {terms} N/m"
+            );
+            // The condensed compliance with the same update gives the boundary of x.
+            let s = BoundaryCompliance::new(&factor, dofs.clone());
+            let mut y = vec![0.0; dofs.len()];
+            s.apply_sparse_add(&fb, &mut y);
+            rigid.add_boundary(alpha, &fb, &mut y);
+            let err = dofs.iter().zip(&y).map(|(&d, v)| (x[d] - v).abs()).fold(0.0, f64::max);
+            let size = y.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            assert!(err < 1e-9 * size, "c = {c}: boundary {err} of {size}");
+        }
+    }
+}

@@ -28,7 +28,10 @@ use std::time::Instant;
 /// donut 0.3024 -> 0.3064 MPa: the point at gamma = 0.005 now always in).
 /// 5: a step's first linearisation keeps the last step's contacts closed
 /// (39 peanuts: 4.8 -> 3.2 Newton iterations per step, G within 5e-5).
-pub const MODEL_VERSION: u32 = 5;
+/// 6: quasi-static packings: the rigid modes' regularisation lowered at
+/// each proximal repetition, quasi-static Newton from the contacts as they
+/// are; the segment guess follows a master grain's rigid rotation.
+pub const MODEL_VERSION: u32 = 6;
 
 use crate::error::Result;
 
@@ -284,12 +287,23 @@ pub fn compress(
 /// One step (dynamic) or one load or strain increment (quasi-static).
 ///
 /// Quasi-static: the increment's solve carries the regularisation force
-/// `c M du`; it is repeated from the state reached, with the platen held
-/// (same force, no further displacement), until that force, the residual
-/// of the unregularised equilibrium, is below the proximal tolerance: the
-/// state is then the unregularised equilibrium to that tolerance, and the
-/// moment the force still applies at the last solve is kept in the report. The
-/// report's Newton iterations count every solve of the increment.
+/// `c0 M du` (the factorised `c0`); it is repeated from the state reached,
+/// with the platen held (same force, no further displacement), until that
+/// force, the residual of the unregularised equilibrium, is below the
+/// proximal tolerance: the state is then the unregularised equilibrium to
+/// that tolerance, and the moment the force still applies at the last solve
+/// is kept in the report. The grains' elastic modes converge in a few
+/// repetitions (their stiffness is at least of the order of `c0 M`); their
+/// rigid modes, held by contact stiffness alone, converge at the rate
+/// `c / (c + k_contact / m)`, slowly where `k_contact` is small (a grain
+/// rolling, or held by slipping contacts: five donuts crept at 0.998 per
+/// solve and failed after 400). So the rigid modes' regularisation `c` is
+/// set apart from `c0` by the exact rank-3 update of the factorisation
+/// ([`crate::fem::condensed::RigidModes`]): `RIGID_START c0` for the
+/// increment's first solve, tenfold lower at each repetition down to
+/// `RIGID_FLOOR c0`; a solve that fails is retried at a hundredfold `c`
+/// (a failed solve changes nothing). The report's Newton iterations count every solve of the
+/// increment.
 fn advance(
     solver: &mut StepSolver,
     scene: &mut Scene,
@@ -297,22 +311,39 @@ fn advance(
     drive: PlatenDrive,
     label: &str,
 ) -> Result<StepReport> {
-    let mut rep = solver.step(scene, params, drive, label)?;
     let Mode::QuasiStatic {
+        regularisation_per_s2: c0,
         proximal_tolerance_rel,
         max_proximal_iterations,
         ..
     } = params.mode
     else {
-        return Ok(rep);
-    };
-    let hold = match drive {
-        PlatenDrive::Force { .. } => drive,
-        PlatenDrive::Prescribed { .. } => PlatenDrive::Prescribed { dx: 0.0 },
+        return solver.step(scene, params, drive, label);
     };
     let p = params.protocol.pressure_pa;
     let tol = proximal_tolerance_rel * p * params.mesh.size_m;
     let tol_moment = proximal_tolerance_rel * p * scene.layout.width_m() * params.radius_m;
+    let hold = match drive {
+        PlatenDrive::Force { .. } => drive,
+        PlatenDrive::Prescribed { .. } => PlatenDrive::Prescribed { dx: 0.0 },
+    };
+    // One solve at the rigid regularisation `c`, retried at a hundredfold
+    // `c` while it fails, up to `RIGID_CEILING c0` (a failed solve changes
+    // nothing); returns the report and the `c` it took.
+    let solve = |solver: &mut StepSolver, scene: &mut Scene, mut c: f64, drive: PlatenDrive, label: &str| loop {
+        solver.rigid_regularisation = Some(c);
+        match solver.step(scene, params, drive, label) {
+            Ok(r) => return Ok((r, c)),
+            Err(e) if c >= RIGID_CEILING * c0 => {
+                solver.rigid_regularisation = None;
+                return Err(e);
+            }
+            Err(_) => {
+                c = (c * RIGID_RETRY).min(RIGID_CEILING * c0);
+            }
+        }
+    };
+    let (mut rep, mut c) = solve(solver, scene, RIGID_START * c0, drive, label)?;
     let mut newton = rep.newton_iterations;
     let mut history = vec![rep.regularisation_force];
     for it in 1.. {
@@ -321,21 +352,39 @@ fn advance(
         }
         if it > max_proximal_iterations {
             let tail: Vec<String> = history.iter().rev().take(8).rev().map(|d| format!("{d:.3e}")).collect();
+            solver.rigid_regularisation = None;
             return Err(crate::error::Error::Numerical(format!(
-                "quasi-static increment did not settle at {label}: after {max_proximal_iterations} proximal solves the regularisation force is {:.3e} N/m at its largest node (tolerance {tol:.3e} N/m; last values [{}]) and its moment {:.3e} N m/m (tolerance {tol_moment:.3e}); raise the iteration limit or lower the regularisation `c`",
+                "quasi-static increment did not settle at {label}: after {max_proximal_iterations} proximal solves the regularisation force is {:.3e} N/m at its largest node (tolerance {tol:.3e} N/m; last values [{}]) and its moment {:.3e} N m/m (tolerance {tol_moment:.3e}); the rigid modes' regularisation is at {c:.3e} 1/s^2; raise the iteration limit or lower the regularisation `c`",
                 rep.regularisation_force,
                 tail.join(", "),
                 rep.regularisation_moment
             )));
         }
-        rep = solver.step(scene, params, hold, &format!("{label}, proximal solve {it}"))?;
+        let c_next = (c * RIGID_REDUCTION).max(RIGID_FLOOR * c0);
+        (rep, c) = solve(solver, scene, c_next, hold, &format!("{label}, proximal solve {it}"))?;
         newton += rep.newton_iterations;
         history.push(rep.regularisation_force);
         rep.proximal_iterations = it;
     }
+    solver.rigid_regularisation = None;
     rep.newton_iterations = newton;
     Ok(rep)
 }
+
+/// The first solve of a quasi-static increment regularises the rigid modes
+/// with this multiple of the factorised `c0` ([`advance`]): it moves the
+/// platen (or the load) from the last equilibrium, and at `c0` a grain
+/// pushed by the platen's new penetration moved millimetres in Newton's
+/// first linearisation (five donuts failed on their eighth shear increment).
+const RIGID_START: f64 = 10.0;
+/// Each repetition lowers the rigid modes' regularisation by this factor...
+const RIGID_REDUCTION: f64 = 0.1;
+/// ... down to this fraction of `c0`.
+const RIGID_FLOOR: f64 = 1e-6;
+/// A solve that fails is retried at this multiple of its regularisation...
+const RIGID_RETRY: f64 = 100.0;
+/// ... up to this multiple of `c0`, where its failure is the run's.
+const RIGID_CEILING: f64 = 1e3;
 
 /// A cell compressed to `P` and not sheared, with its solver (contacts and
 /// their forces): for looking at the packing, and for tests.

@@ -327,18 +327,6 @@ impl SimulationParams {
                 if max_proximal_iterations == 0 {
                     return Err(Error::invalid("proximal iterations", 0, "at least 1"));
                 }
-                // Packings are refused until their proximal iteration
-                // converges: a grain whose contacts all slip creeps under
-                // its regularisation (slow convergence at large `c`), and
-                // below `c` = 1e6 the Newton solves of such grains cycle.
-                let grains = self.layout()?.n_grains();
-                if grains > 1 {
-                    return Err(Error::invalid(
-                        "mode",
-                        format!("quasi-static with {grains} grains"),
-                        "quasi-static mode for a single grain (packings of several grains run in dynamic mode: their quasi-static iteration does not converge yet)",
-                    ));
-                }
             }
         }
         if !(self.newton.tolerance_rel.is_finite()

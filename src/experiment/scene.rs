@@ -5,7 +5,7 @@
 use std::sync::Arc;
 
 use crate::error::Result;
-use crate::fem::condensed::BoundaryCompliance;
+use crate::fem::condensed::{BoundaryCompliance, RigidModes};
 use crate::fem::{GrainModel, NewmarkState, Scheme, StepFactor};
 use crate::geometry::{rotate_sc, CellLayout, Disk, GrainShape, Orientations, Point};
 use crate::mesh::GrainMesh;
@@ -21,6 +21,8 @@ pub struct DesignData {
     pub factor: Arc<StepFactor>,
     /// `S = B K_eff^-1 B^T` over the outer-boundary DOFs.
     pub compliance: Arc<BoundaryCompliance>,
+    /// The grain's rigid-body modes (for the quasi-static regularisation).
+    pub rigid: Arc<RigidModes>,
     /// Reference (local) positions of the outer loop's nodes (m).
     pub outer_ref: Vec<Point>,
     /// Polar angle of each outer-loop node in the reference frame, increasing.
@@ -54,11 +56,11 @@ impl DesignData {
         let mesh = GrainMesh::reference(&shape, &params.mesh)?;
         let model = GrainModel::with_mass(&mesh, params.order, &params.material, params.mass)?;
         let factor = model.step_factor(scheme(params))?;
-        Ok(Self::from_parts(Arc::new(model), Arc::new(factor)))
+        Self::from_parts(Arc::new(model), Arc::new(factor))
     }
 
     /// From an existing model and factorisation (e.g. from a cache).
-    pub fn from_parts(model: Arc<GrainModel>, factor: Arc<StepFactor>) -> Self {
+    pub fn from_parts(model: Arc<GrainModel>, factor: Arc<StepFactor>) -> Result<Self> {
         let s = &model.space;
         let outer_ref: Vec<Point> = s.outer_loop.iter().map(|&i| s.nodes[i]).collect();
         let mut outer_angle = Vec::with_capacity(outer_ref.len());
@@ -80,15 +82,17 @@ impl DesignData {
             .collect();
         let compliance = Arc::new(BoundaryCompliance::new(&factor, model.outer_dofs()));
         let mass_kg_m = model.mass_total_kg_m();
-        DesignData {
+        let rigid = Arc::new(RigidModes::new(&model, &compliance.dofs)?);
+        Ok(DesignData {
             model,
             factor,
             compliance,
+            rigid,
             outer_ref,
             outer_angle,
             tributary_m,
             mass_kg_m,
-        }
+        })
     }
 
     /// Number of outer-loop nodes.

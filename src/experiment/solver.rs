@@ -115,6 +115,11 @@ pub struct StepSolver {
 
     /// The contacts at the end of the last step.
     pub contacts: Vec<ContactForce>,
+    /// Quasi-static mode: the regularisation `c` (1/s^2) of the grains' and
+    /// the platen's rigid-body modes in the next solve, where it differs
+    /// from the factorised `c0` (see [`crate::fem::condensed::RigidModes`]);
+    /// `None` takes `c0`. Ignored in dynamic mode.
+    pub rigid_regularisation: Option<f64>,
     /// Right-hand sides of the grains' solves, one column per grain.
     batch: Batch,
 }
@@ -180,6 +185,13 @@ struct Frame<'a> {
     eps_n: f64,
     /// The reference linear algebra (`LinearSolver::Direct`).
     direct: bool,
+    /// `1/c - 1/c0`: the extra compliance of every grain's rigid modes
+    /// (quasi-static mode, rigid regularisation `c` below the factorised
+    /// `c0`); 0 in dynamic mode.
+    alpha_rigid: f64,
+    /// `(c0, c)`: the factorised and the rigid modes' regularisation
+    /// (quasi-static mode; `(0, 0)` in dynamic mode).
+    c_rigid: (f64, f64),
     pairs: Vec<(usize, usize)>,
     disks: Vec<(usize, Master)>,
     walls: Vec<(usize, Master)>,
@@ -220,6 +232,7 @@ impl StepSolver {
             last_f: Vec::new(),
 
             contacts: Vec::new(),
+            rigid_regularisation: None,
             batch: Batch::default(),
         }
     }
@@ -262,6 +275,15 @@ impl StepSolver {
             PlatenDrive::Prescribed { dx } => (false, dx),
         };
         let h = params.mesh.size_m;
+        // Quasi-static: the rigid modes' regularisation of this solve.
+        let (c0, c_rigid) = match factor.scheme {
+            Scheme::QuasiStatic { regularisation_per_s2 } => {
+                let c = self.rigid_regularisation.unwrap_or(regularisation_per_s2);
+                (regularisation_per_s2, c)
+            }
+            Scheme::Newmark { .. } => (0.0, 0.0),
+        };
+        let alpha_rigid = if c_rigid > 0.0 { 1.0 / c_rigid - 1.0 / c0 } else { 0.0 };
         let mut frame = Frame {
             scene: scene_ref,
             params,
@@ -271,6 +293,8 @@ impl StepSolver {
             dx_platen,
             eps_n: frame_eps(params),
             direct: params.newton.linear_solver == LinearSolver::Direct,
+            alpha_rigid,
+            c_rigid: (c0, c_rigid),
 
             pairs: Vec::new(),
             disks: Vec::new(),
@@ -302,18 +326,27 @@ impl StepSolver {
                     4.0 * p.mass_kg_m / (dt_s * dt_s) + 2.0 * p.damping_n_s_m2 / dt_s,
                     force_y + p.mass_kg_m * (4.0 / dt_s * p.vy + p.ay) + p.damping_n_s_m2 * p.vy,
                 ),
-                Scheme::QuasiStatic { regularisation_per_s2 } => (regularisation_per_s2 * p.mass_kg_m, force_y),
+                Scheme::QuasiStatic { .. } => (c_rigid * p.mass_kg_m, force_y),
             };
             s_platen = 1.0 / k_p;
             b[frame.zp()] = rhs / k_p;
         }
         broad_phase(&mut frame);
+        let dynamic = matches!(factor.scheme, Scheme::Newmark { .. });
 
-        // Newton on z, from the increment under the last step's contact
-        // forces held; on a first step, from no increment (a free-flight
-        // predictor would carry a force-driven platen through the grains).
+        // Newton on z. Dynamic mode: from the increment under the last
+        // step's contact forces held; on a first step, from no increment (a
+        // free-flight predictor would carry a force-driven platen through
+        // the grains). Quasi-static mode: always from no increment, the
+        // contacts as they are. There the forces-held predictor moves a
+        // grain by its out-of-balance force over its rigid-mode stiffness
+        // `c m` alone, micrometres into its neighbours (a repeated solve of
+        // five grains started with contact forces 100 times the last
+        // ones), and Newton needed tens of iterations and changes of the
+        // active set to undo it; with the contacts in the linearisation
+        // from the start it needs few changes.
         let mut z = vec![0.0; nz];
-        if self.last_f.len() == nz {
+        if self.last_f.len() == nz && dynamic {
             let sf = apply_s(&frame, s_platen, &self.last_f);
             for ((zi, bi), s) in z.iter_mut().zip(&b).zip(&sf) {
                 *zi = bi - s;
@@ -325,9 +358,7 @@ impl StepSolver {
         // the tolerance is never set below that floor.
         let rigid_compliance = match factor.scheme {
             Scheme::Newmark { dt_s, .. } => dt_s * dt_s / (4.0 * scene.design.mass_kg_m.max(1e-300)),
-            Scheme::QuasiStatic { regularisation_per_s2 } => {
-                1.0 / (regularisation_per_s2 * scene.design.mass_kg_m.max(1e-300))
-            }
+            Scheme::QuasiStatic { .. } => 1.0 / (c_rigid * scene.design.mass_kg_m.max(1e-300)),
         };
         let compliance = s_platen.max(rigid_compliance);
         let floor = 100.0 * f64::EPSILON * frame_eps(params) * h * params.radius_m * compliance;
@@ -346,7 +377,6 @@ impl StepSolver {
         // The master segment of every grain-grain contact, kept within the step.
         let mut segments: BTreeMap<ContactId, usize> = BTreeMap::new();
         let mut rounds = 0;
-        let dynamic = matches!(factor.scheme, Scheme::Newmark { .. });
         // A developer's trace of the line search: MG_DEBUG=TEXT prints every
         // trial of the steps whose label contains TEXT (read once a step).
         let trace = std::env::var("MG_DEBUG").is_ok_and(|t| label.contains(t.as_str()));
@@ -795,9 +825,15 @@ impl StepSolver {
         drive: PlatenDrive,
         factor: &crate::fem::StepFactor,
     ) -> (f64, f64) {
+        let c_rigid = match factor.scheme {
+            Scheme::QuasiStatic { regularisation_per_s2 } => self.rigid_regularisation.unwrap_or(regularisation_per_s2),
+            Scheme::Newmark { .. } => 0.0,
+        };
         let n_grains = scene.grains.len();
         let model = scene.design.model.clone();
         let dofs = scene.design.compliance.dofs.clone();
+        let rigid = scene.design.rigid.clone();
+        let nb = dofs.len();
         let mut stepper = GrainStepper::new(&model, factor);
         let n = model.n_dofs();
         let zero = vec![0.0; n];
@@ -816,16 +852,24 @@ impl StepSolver {
                 next += 1;
             }
             if let Scheme::QuasiStatic {
-                regularisation_per_s2: c,
+                regularisation_per_s2: c0,
             } = factor.scheme
             {
-                // The regularisation force c M du and its moment about the grain centre.
+                // The rigid modes' extra compliance under their lowered
+                // regularisation: `(1/c - 1/c0) Phi m^-1 Phi^T` times the
+                // grain's load, the contact forces (its effective
+                // right-hand side `-K u` has no rigid part: `K Phi = 0`).
+                if c_rigid != c0 {
+                    let f_g = &f[nb * g..nb * (g + 1)];
+                    let q = rigid.boundary_coordinates(f_g);
+                    let alpha = 1.0 / c_rigid - 1.0 / c0;
+                    rigid.add_full(q.map(|v| -alpha * v), &mut du);
+                }
+                // The regularisation force and its moment about the grain centre.
                 crate::fem::sparse::matvec(model.mass(), &du, &mut mdu);
-                let moment: f64 = (model.space.nodes.iter().enumerate())
-                    .map(|(i, p)| c * (p[0] * mdu[2 * i + 1] - p[1] * mdu[2 * i]))
-                    .sum();
+                let (force, moment) = rigid.regularisation_force(c0, c_rigid, &mut mdu);
                 max_moment = max_moment.max(moment.abs());
-                max_force = max_force.max(c * inf_norm(&mdu));
+                max_force = max_force.max(force);
             }
             stepper.advance(&mut grain.state, &du);
             // The next predictor's right-hand side and this state's kinetic
@@ -855,11 +899,8 @@ impl StepSolver {
                     }
                 }
                 p.y += dy;
-                if let Scheme::QuasiStatic {
-                    regularisation_per_s2: c,
-                } = factor.scheme
-                {
-                    max_force = max_force.max(c * p.mass_kg_m * dy.abs());
+                if let Scheme::QuasiStatic { .. } = factor.scheme {
+                    max_force = max_force.max(c_rigid * p.mass_kg_m * dy.abs());
                 }
             }
             PlatenDrive::Prescribed { dx } => {
@@ -986,10 +1027,29 @@ fn apply_s(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
     for g in 0..fr.n_grains {
         cmp.apply_sparse_add(&x[nb * g..nb * (g + 1)], &mut y[nb * g..nb * (g + 1)]);
     }
+    add_rigid(fr, x, &mut y);
     if fr.platen_free {
         y[fr.zp()] = s_platen * x[fr.zp()];
     }
     y
+}
+
+/// `y += alpha Phi_b m^-1 Phi_b^T x` on every loaded grain: the rigid
+/// modes' extra compliance (quasi-static mode, lowered rigid regularisation).
+fn add_rigid(fr: &Frame, x: &[f64], y: &mut [f64]) {
+    if fr.alpha_rigid == 0.0 {
+        return;
+    }
+    let nb = 2 * fr.n_outer;
+    for g in 0..fr.n_grains {
+        let xg = &x[nb * g..nb * (g + 1)];
+        if xg.iter().any(|v| *v != 0.0) {
+            fr.scene
+                .design
+                .rigid
+                .add_boundary(fr.alpha_rigid, xg, &mut y[nb * g..nb * (g + 1)]);
+        }
+    }
 }
 
 /// `S x` without the condensed compliance: `B K_eff^-1 B^T x`, one solve
@@ -1007,6 +1067,7 @@ fn apply_s_by_solves(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
             y[nb * g + j] = batch.x[col * n + d];
         }
     }
+    add_rigid(fr, x, &mut y);
     if fr.platen_free {
         y[fr.zp()] = s_platen * x[fr.zp()];
     }
@@ -1080,7 +1141,56 @@ fn newton_increment_direct(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -
             w[map(i)] -= v;
         }
     }
-    solve_sparse(&a, symmetric, &mut w, "global contact system")?;
+    if fr.alpha_rigid == 0.0 {
+        solve_sparse(&a, symmetric, &mut w, 1, "global contact system")?;
+    } else {
+        // The grains' matrices with their rigid modes regularised by `c`
+        // instead of `c0`: `A - Y D Y^T`, `Y = M Phi` on each grain,
+        // `D = (c0 - c) m^-1`; solved by Woodbury with the sparse `A`:
+        // `w = A^-1 v + A^-1 Y (D^-1 - Y^T A^-1 Y)^-1 Y^T A^-1 v`.
+        let rigid = &design.rigid;
+        let k = 3 * fr.n_grains;
+        let mut x = vec![0.0; total * (1 + k)];
+        x[..total].copy_from_slice(&w);
+        for g in 0..fr.n_grains {
+            for j in 0..3 {
+                let col = &mut x[total * (1 + 3 * g + j)..total * (2 + 3 * g + j)];
+                for (d, mp) in rigid.m_phi.iter().enumerate() {
+                    col[g * n + d] = mp[j];
+                }
+            }
+        }
+        solve_sparse(&a, symmetric, &mut x, 1 + k, "global contact system")?;
+        // D^-1 = m / (c0 - c).
+        let (c0, c) = fr.c_rigid;
+        let d_inv_scale = 1.0 / (c0 - c);
+        let mut e = nalgebra::DMatrix::<f64>::zeros(k, k);
+        let mut yv = nalgebra::DVector::<f64>::zeros(k);
+        for g in 0..fr.n_grains {
+            for i in 0..3 {
+                let ym = |col: usize| -> f64 { (0..n).map(|d| rigid.m_phi[d][i] * x[total * col + g * n + d]).sum() };
+                yv[3 * g + i] = ym(0);
+                for gg in 0..fr.n_grains {
+                    for j in 0..3 {
+                        e[(3 * g + i, 3 * gg + j)] = -ym(1 + 3 * gg + j);
+                    }
+                }
+                for j in 0..3 {
+                    e[(3 * g + i, 3 * g + j)] += d_inv_scale * rigid.m[i][j];
+                }
+            }
+        }
+        let coef = e.lu().solve(&yv).ok_or_else(|| {
+            Error::Numerical("the rigid-mode Woodbury matrix of the global system is singular".into())
+        })?;
+        w.copy_from_slice(&x[..total]);
+        for (c, v) in coef.iter().enumerate() {
+            let col = &x[total * (1 + c)..total * (2 + c)];
+            for (wi, ci) in w.iter_mut().zip(col) {
+                *wi += v * ci;
+            }
+        }
+    }
     for (i, d) in delta.iter_mut().enumerate() {
         *d -= w[map(i)];
     }
@@ -1102,6 +1212,10 @@ struct Part {
     local: [usize; 7],
     val: [f64; 7],
     vval: [f64; 7],
+    /// `Phi_b^T` of `val` and of `vval` over the grain (the rigid modes'
+    /// coordinates of the part; used when `alpha_rigid` is not 0).
+    pu: [f64; 3],
+    pv: [f64; 3],
 }
 
 fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Result<Vec<f64>> {
@@ -1139,6 +1253,8 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
                     local: [0; 7],
                     val: [0.0; 7],
                     vval: [0.0; 7],
+                    pu: [0.0; 3],
+                    pv: [0.0; 3],
                 });
             }
             let p = list.last_mut().expect("just pushed");
@@ -1148,6 +1264,22 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
             p.n += 1;
         }
     }
+    let alpha = fr.alpha_rigid;
+    if alpha != 0.0 {
+        let phi_b = &fr.scene.design.rigid.phi_b;
+        for list in &mut parts[..fr.n_grains] {
+            for p in list.iter_mut() {
+                for e in 0..p.n {
+                    let ph = phi_b[p.local[e]];
+                    for ((u, v), f) in p.pu.iter_mut().zip(p.pv.iter_mut()).zip(ph) {
+                        *u += f * p.val[e];
+                        *v += f * p.vval[e];
+                    }
+                }
+            }
+        }
+    }
+    let rigid = &fr.scene.design.rigid;
     // C is sparse: two columns couple only through a grain (or the platen)
     // they both touch. It is assembled column by column straight into
     // compressed-column form (only its lower triangle when symmetric: the
@@ -1163,6 +1295,12 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
         column.push((q, 1.0 / c.weight));
         for &(bl, k) in &part_of[q][..n_part[q]] {
             let b = &parts[bl][k];
+            // alpha m^-1 Phi_b^T u_q: the rigid modes' extra compliance.
+            let mq = if alpha != 0.0 && bl < fr.n_grains {
+                rigid.times_m_inv(b.pu).map(|v| alpha * v)
+            } else {
+                [0.0; 3]
+            };
             for a in &parts[bl] {
                 if symmetric && a.q < q {
                     continue;
@@ -1182,7 +1320,7 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
                         }
                         acc += a.vval[e] * inner;
                     }
-                    acc
+                    acc + a.pv[0] * mq[0] + a.pv[1] * mq[1] + a.pv[2] * mq[2]
                 };
                 column.push((a.q, v));
             }
@@ -1206,7 +1344,7 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
         .map(|c| (0..c.len).map(|e| c.vval[e] * r[c.idx[e]]).sum::<f64>())
         .collect();
     {
-        solve_sparse(&cmat, symmetric, &mut w, "contact matrix C")?;
+        solve_sparse(&cmat, symmetric, &mut w, 1, "contact matrix C")?;
     }
     let mut g = vec![0.0; r.len()];
     for (q, c) in cols.iter().enumerate() {
@@ -1224,18 +1362,18 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
 /// Solves `a x = b` in place (`x` holds `b`): supernodal Cholesky of the
 /// lower triangle `a` when `symmetric` (the columns of one grain's
 /// constraints couple densely, so supernodes pay), else LU of the full `a`.
-fn solve_sparse(a: &SparseColMat<usize, f64>, symmetric: bool, x: &mut [f64], what: &str) -> Result<()> {
+fn solve_sparse(a: &SparseColMat<usize, f64>, symmetric: bool, x: &mut [f64], k: usize, what: &str) -> Result<()> {
+    let n = x.len() / k;
     if symmetric {
         let chol = crate::fem::sparse::analyse(a)
             .and_then(|sym| Cholesky::factorize(sym, a))
             .map_err(|e| Error::Numerical(format!("{what} is not positive definite ({e})")))?;
-        let mut ws = SolveWorkspace::new(&chol, 1);
-        chol.solve_in_place(x, &mut ws);
+        let mut ws = SolveWorkspace::new(&chol, k);
+        chol.solve_many_in_place(x, k, &mut ws);
     } else {
-        let n = x.len();
         a.sp_lu()
             .map_err(|e| Error::Numerical(format!("{what} is singular ({e:?})")))?
-            .solve_in_place(MatMut::from_column_major_slice_mut(x, n, 1));
+            .solve_in_place(MatMut::from_column_major_slice_mut(x, n, k));
     }
     Ok(())
 }
@@ -1311,6 +1449,22 @@ fn slave_node(g: usize, k: usize, master: Master) -> (ContactId, BodyNode) {
 }
 
 /// Narrow phase at boundary increments `z`: every penetrating node contact.
+/// The rigid rotation (radians) of grain `g`'s outer boundary at boundary
+/// increments `z`: `sum X x u / sum |X|^2` over its nodes (`X` the reference
+/// position, `u` the displacement, both in the grain's frame).
+fn rotation(fr: &Frame, z: &[f64], g: usize) -> f64 {
+    let d = &fr.scene.design;
+    let u = &fr.scene.grains[g].state.u;
+    let (mut num, mut den) = (0.0, 0.0);
+    for (k, (x, &node)) in d.outer_ref.iter().zip(&d.model.space.outer_loop).enumerate() {
+        let o = 2 * (g * fr.n_outer + k);
+        let (ux, uy) = (u[2 * node] + z[o], u[2 * node + 1] + z[o + 1]);
+        num += x[0] * uy - x[1] * ux;
+        den += x[0] * x[0] + x[1] * x[1];
+    }
+    num / den
+}
+
 fn detect(fr: &Frame, z: &[f64], segments: &BTreeMap<ContactId, usize>) -> Vec<Contact> {
     let scene = fr.scene;
     let d = &scene.design;
@@ -1322,11 +1476,14 @@ fn detect(fr: &Frame, z: &[f64], segments: &BTreeMap<ContactId, usize>) -> Vec<C
         .collect();
     let dy = if fr.platen_free { z[fr.zp()] } else { 0.0 };
     let max_gap = DETECT_GAP_REL * fr.params.mesh.size_m;
-    // Each grain's current centre (the mean of its boundary nodes) and
-    // reach (its farthest boundary node plus the detection band): only
-    // slave nodes within it can touch the grain, however it deforms.
+    // Each grain's current centre (the mean of its boundary nodes), reach
+    // (its farthest boundary node plus the detection band: only slave nodes
+    // within it can touch the grain, however it deforms) and rigid rotation
+    // (the boundary's mean rotation in the grain's frame, which the
+    // segment guess must follow: a grain rolls freely where nothing resists
+    // it, and a guess off by more than two segments finds a wrong one).
     // Computed once per grain, for every pair it masters.
-    let mut centre_reach: Vec<Option<(Point, f64)>> = vec![None; fr.n_grains];
+    let mut centre_reach: Vec<Option<(Point, f64, f64)>> = vec![None; fr.n_grains];
     for &(a, b) in &fr.pairs {
         for g in [a, b] {
             if centre_reach[g].is_none() {
@@ -1341,7 +1498,7 @@ fn detect(fr: &Frame, z: &[f64], segments: &BTreeMap<ContactId, usize>) -> Vec<C
                     .iter()
                     .map(|p| (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2))
                     .fold(0.0, f64::max);
-                centre_reach[g] = Some((c, r2.sqrt() + max_gap));
+                centre_reach[g] = Some((c, r2.sqrt() + max_gap, rotation(fr, z, g)));
             }
         }
     }
@@ -1349,14 +1506,14 @@ fn detect(fr: &Frame, z: &[f64], segments: &BTreeMap<ContactId, usize>) -> Vec<C
         for (slave, master) in [(a, bgr), (bgr, a)] {
             let gm = &scene.grains[master];
             let mpts = &pos[master * n..(master + 1) * n];
-            let (c, reach) = centre_reach[master].expect("computed above");
+            let (c, reach, phi) = centre_reach[master].expect("computed above");
             for k in 0..n {
                 let xs = pos[slave * n + k];
                 let dx = [xs[0] - c[0], xs[1] - c[1]];
                 if dx[0] * dx[0] + dx[1] * dx[1] > reach * reach {
                     continue;
                 }
-                let mut ang = dx[1].atan2(dx[0]) - gm.theta;
+                let mut ang = dx[1].atan2(dx[0]) - gm.theta - phi;
                 let a0 = d.outer_angle[0];
                 ang = a0 + (ang - a0).rem_euclid(2.0 * std::f64::consts::PI);
                 let guess = d.outer_angle.partition_point(|&p| p <= ang).saturating_sub(1);

@@ -75,3 +75,126 @@ impl BoundaryCompliance {
         }
     }
 }
+
+/// The three rigid-body modes of a grain (translations `x`, `y` and the
+/// infinitesimal rotation `(-y, x)` about the grain's origin), which the
+/// stiffness `K` maps to zero exactly.
+///
+/// For the quasi-static matrix `A0 = K + c0 M`, `A0 Phi = c0 M Phi`, so the
+/// matrix that regularises the rigid modes with `c` instead of `c0`,
+/// `A = K + c0 M (I - P) + c M P` (`P = Phi m^-1 Phi^T M`, `m = Phi^T M Phi`,
+/// the M-orthogonal projector onto the rigid modes), has the exact inverse
+/// `A^-1 = A0^-1 + (1/c - 1/c0) Phi m^-1 Phi^T`: a rank-3 update of the one
+/// factorisation, and of the boundary compliance `S`. The quasi-static
+/// proximal iteration uses it to lower the rigid modes' regularisation, the
+/// slow part of its convergence, without refactorising anything.
+#[derive(Debug, Clone)]
+pub struct RigidModes {
+    /// `Phi` at every DOF (rows of the `n x 3` matrix).
+    pub phi: Vec<[f64; 3]>,
+    /// `M Phi` at every DOF.
+    pub m_phi: Vec<[f64; 3]>,
+    /// `m = Phi^T M Phi` (mass, mass, polar moment of inertia, and their
+    /// couplings when the centre of mass is off the origin).
+    pub m: [[f64; 3]; 3],
+    /// `m^-1`.
+    pub m_inv: [[f64; 3]; 3],
+    /// `Phi` at the condensed DOFs, in the order of [`BoundaryCompliance::dofs`].
+    pub phi_b: Vec<[f64; 3]>,
+}
+
+impl RigidModes {
+    /// The rigid modes of `model`, restricted to the condensed DOFs `dofs`.
+    pub fn new(model: &super::model::GrainModel, dofs: &[usize]) -> crate::error::Result<Self> {
+        let n = model.n_dofs();
+        let mut phi = vec![[0.0; 3]; n];
+        for (i, p) in model.space.nodes.iter().enumerate() {
+            phi[2 * i] = [1.0, 0.0, -p[1]];
+            phi[2 * i + 1] = [0.0, 1.0, p[0]];
+        }
+        let mut m_phi = vec![[0.0; 3]; n];
+        let mut col = vec![0.0; n];
+        let mut out = vec![0.0; n];
+        for k in 0..3 {
+            col.iter_mut().zip(&phi).for_each(|(c, p)| *c = p[k]);
+            super::sparse::matvec(model.mass(), &col, &mut out);
+            m_phi.iter_mut().zip(&out).for_each(|(m, o)| m[k] = *o);
+        }
+        let mut m = nalgebra::Matrix3::<f64>::zeros();
+        for (p, mp) in phi.iter().zip(&m_phi) {
+            for a in 0..3 {
+                for b in 0..3 {
+                    m[(a, b)] += p[a] * mp[b];
+                }
+            }
+        }
+        let m = 0.5 * (m + m.transpose());
+        let inv = m.try_inverse().ok_or_else(|| {
+            crate::error::Error::Numerical(format!("the grain's rigid-mode mass matrix is singular: {m}"))
+        })?;
+        let m_inv = [0, 1, 2].map(|a| [0, 1, 2].map(|b| inv[(a, b)]));
+        let m = [0, 1, 2].map(|a| [0, 1, 2].map(|b| m[(a, b)]));
+        let phi_b = dofs.iter().map(|&d| phi[d]).collect();
+        Ok(RigidModes {
+            phi,
+            m_phi,
+            m,
+            m_inv,
+            phi_b,
+        })
+    }
+
+    /// `m^-1 Phi_b^T x` for a vector `x` over the condensed DOFs: the rigid
+    /// coordinates of the response to the load `x`, per unit `1/c`.
+    pub fn boundary_coordinates(&self, x: &[f64]) -> [f64; 3] {
+        let mut p = [0.0; 3];
+        for (xi, ph) in x.iter().zip(&self.phi_b) {
+            if *xi != 0.0 {
+                for k in 0..3 {
+                    p[k] += ph[k] * xi;
+                }
+            }
+        }
+        self.times_m_inv(p)
+    }
+
+    /// `m^-1 p`.
+    pub fn times_m_inv(&self, p: [f64; 3]) -> [f64; 3] {
+        [0, 1, 2].map(|a| (0..3).map(|b| self.m_inv[a][b] * p[b]).sum())
+    }
+
+    /// `y += alpha Phi_b m^-1 Phi_b^T x` over the condensed DOFs.
+    pub fn add_boundary(&self, alpha: f64, x: &[f64], y: &mut [f64]) {
+        let q = self.boundary_coordinates(x);
+        for (yi, ph) in y.iter_mut().zip(&self.phi_b) {
+            *yi += alpha * (ph[0] * q[0] + ph[1] * q[1] + ph[2] * q[2]);
+        }
+    }
+
+    /// `du += Phi q` over every DOF.
+    pub fn add_full(&self, q: [f64; 3], du: &mut [f64]) {
+        for (d, ph) in du.iter_mut().zip(&self.phi) {
+            *d += ph[0] * q[0] + ph[1] * q[1] + ph[2] * q[2];
+        }
+    }
+
+    /// The regularisation force of a quasi-static solve,
+    /// `c0 M (I - P) du + c M P du`, from `mdu = M du`, in place; returns
+    /// its largest nodal value and its moment about the origin,
+    /// `c (Phi^T M du)_rotation`.
+    pub fn regularisation_force(&self, c0: f64, c: f64, mdu: &mut [f64]) -> (f64, f64) {
+        let mut p = [0.0; 3];
+        for (m, ph) in mdu.iter().zip(&self.phi) {
+            for k in 0..3 {
+                p[k] += ph[k] * m;
+            }
+        }
+        let q = self.times_m_inv(p);
+        let mut max = 0.0f64;
+        for (m, mp) in mdu.iter_mut().zip(&self.m_phi) {
+            *m = c0 * *m - (c0 - c) * (mp[0] * q[0] + mp[1] * q[1] + mp[2] * q[2]);
+            max = max.max(m.abs());
+        }
+        (max, c * p[2])
+    }
+}
