@@ -242,10 +242,10 @@ pub fn simulate_cmd(a: SimulateArgs) -> Result<()> {
         write_atomic(p, serde_json::to_string_pretty(&v).expect("serialises").as_bytes())?;
     }
     if let Some(p) = &a.csv {
-        let mut s = String::from("stage,t,gamma,fx_n_per_m,fy_n_per_m,active_contacts,newton_iterations,max_penetration_rel,kinetic_energy_j_per_m,proximal_iterations,regularisation_moment_n\n");
+        let mut s = String::from("stage,t,gamma,fx_n_per_m,fy_n_per_m,active_contacts,newton_iterations,max_penetration_rel,kinetic_energy_j_per_m,proximal_iterations,regularisation_moment_n,cuts\n");
         for r in &outcome.curve {
             s.push_str(&format!(
-                "{},{:e},{:e},{:e},{:e},{},{},{:e},{:e},{},{:e}\n",
+                "{},{:e},{:e},{:e},{:e},{},{},{:e},{:e},{},{:e},{}\n",
                 r.stage,
                 r.t,
                 r.gamma,
@@ -256,7 +256,8 @@ pub fn simulate_cmd(a: SimulateArgs) -> Result<()> {
                 r.max_penetration_rel,
                 r.kinetic_energy,
                 r.proximal_iterations,
-                r.regularisation_moment
+                r.regularisation_moment,
+                r.cuts
             ));
         }
         write_atomic(p, s.as_bytes())?;

@@ -29,8 +29,10 @@ use std::time::Instant;
 /// 5: a step's first linearisation keeps the last step's contacts closed
 /// (39 peanuts: 4.8 -> 3.2 Newton iterations per step, G within 5e-5).
 /// 6: quasi-static packings: the rigid modes' regularisation lowered at
-/// each proximal repetition, quasi-static Newton from the contacts as they
-/// are; the segment guess follows a master grain's rigid rotation.
+/// each proximal repetition, the contacts' geometric stiffness in the
+/// quasi-static tangent, a secant predictor for strain increments and
+/// increments cut back on failure; the segment guess follows a master
+/// grain's rigid rotation (dynamic `G` unchanged to the printed digits).
 pub const MODEL_VERSION: u32 = 6;
 
 use crate::error::Result;
@@ -142,12 +144,14 @@ pub fn run_with(
     for k in 1..=n_shear {
         t += dt_shear;
         let dx = x_of(k) - x_of(k - 1);
-        let rep = advance(
+        let rep = advance_cut(
             &mut solver,
             &mut scene,
             params,
             PlatenDrive::Prescribed { dx },
+            0.0,
             &format!("shear step {k}"),
+            0,
         )?;
         steps += 1;
         let gamma = scene.platen.x / h_shear;
@@ -220,6 +224,7 @@ pub fn compress(
     let mut equilibrated = dt.is_none();
     let k_ref = params.material.youngs_pa * scene.layout.width_m() / scene.layout.height_m();
     let mut last_fy: f64 = 0.0;
+    let mut last_force = 0.0;
     for k in 1..=n {
         // The platen's dashpot follows the packing's secant stiffness
         // |F_y| / |dy| after the last step (at most E Lx / H, the cell as
@@ -242,15 +247,17 @@ pub fn compress(
                 (t, t, format!("compression increment {k}"))
             }
         };
-        let rep = advance(
+        let force_y = -load * load_fraction;
+        let rep = advance_cut(
             solver,
             scene,
             params,
-            PlatenDrive::Force {
-                force_y: -load * load_fraction,
-            },
+            PlatenDrive::Force { force_y },
+            last_force,
             &label,
+            0,
         )?;
+        last_force = force_y;
         steps += 1;
         let ke = if dt.is_some() { kinetic(scene) } else { 0.0 };
         records.push(StepRecord::new("compression", t, 0.0, &rep, ke));
@@ -283,6 +290,79 @@ pub fn compress(
     }
     Ok((t, steps))
 }
+
+/// [`advance`], and in quasi-static mode an increment that fails is cut
+/// back: the scene and the solver's history restored, then the increment
+/// done as two halves (of the platen's displacement, or from the last
+/// vertical force `from_force` to the new one), each cut again where it
+/// fails, at most `MAX_CUTS` times deep; the report is the last half's,
+/// with the Newton iterations of all. Dynamic steps are never cut (the
+/// time step is the protocol's).
+#[allow(clippy::too_many_arguments)]
+fn advance_cut(
+    solver: &mut StepSolver,
+    scene: &mut Scene,
+    params: &SimulationParams,
+    drive: PlatenDrive,
+    from_force: f64,
+    label: &str,
+    depth: usize,
+) -> Result<StepReport> {
+    if matches!(params.mode, Mode::Dynamic { .. }) {
+        return advance(solver, scene, params, drive, label);
+    }
+    let states: Vec<crate::fem::NewmarkState> = scene.grains.iter().map(|g| g.state.clone()).collect();
+    let platen = scene.platen.clone();
+    let checkpoint = solver.checkpoint();
+    match advance(solver, scene, params, drive, label) {
+        Ok(rep) => Ok(rep),
+        Err(e) if depth >= MAX_CUTS => Err(e),
+        Err(_) => {
+            for (g, s) in scene.grains.iter_mut().zip(states) {
+                g.state = s;
+                g.prepared = None;
+            }
+            scene.platen = platen;
+            solver.restore(checkpoint);
+            let (first, second, mid) = match drive {
+                PlatenDrive::Prescribed { dx } => (
+                    PlatenDrive::Prescribed { dx: 0.5 * dx },
+                    PlatenDrive::Prescribed { dx: 0.5 * dx },
+                    0.0,
+                ),
+                PlatenDrive::Force { force_y } => {
+                    let mid = 0.5 * (from_force + force_y);
+                    (PlatenDrive::Force { force_y: mid }, drive, mid)
+                }
+            };
+            let a = advance_cut(
+                solver,
+                scene,
+                params,
+                first,
+                from_force,
+                &format!("{label}, first half"),
+                depth + 1,
+            )?;
+            let mut b = advance_cut(
+                solver,
+                scene,
+                params,
+                second,
+                mid,
+                &format!("{label}, second half"),
+                depth + 1,
+            )?;
+            b.newton_iterations += a.newton_iterations;
+            b.proximal_iterations += a.proximal_iterations;
+            b.cuts += a.cuts + 1;
+            Ok(b)
+        }
+    }
+}
+
+/// How many times a quasi-static increment may be halved ([`advance_cut`]).
+const MAX_CUTS: usize = 4;
 
 /// One step (dynamic) or one load or strain increment (quasi-static).
 ///
@@ -343,6 +423,15 @@ fn advance(
             }
         }
     };
+    // The increment starts from the last one's boundary increments (a
+    // secant predictor: consecutive strain increments deform the packing
+    // alike), not from the platen's new penetration alone, where a first
+    // linearisation threw 39 grains by 0.1 m.
+    let last_increment = solver.qs_increment.take();
+    if matches!(drive, PlatenDrive::Prescribed { .. }) {
+        solver.qs_predictor = last_increment;
+    }
+    solver.qs_increment = Some(Vec::new());
     let (mut rep, mut c) = solve(solver, scene, RIGID_START * c0, drive, label)?;
     let mut newton = rep.newton_iterations;
     let mut history = vec![rep.regularisation_force];

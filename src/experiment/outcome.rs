@@ -92,6 +92,8 @@ pub struct StepRecord {
     /// Quasi-static: the regularisation's largest moment about a grain
     /// centre at the increment's last solve (N m / m).
     pub regularisation_moment: f64,
+    /// Quasi-static: times the increment was halved after a failure.
+    pub cuts: usize,
 }
 
 impl StepRecord {
@@ -108,6 +110,7 @@ impl StepRecord {
             kinetic_energy: ke,
             proximal_iterations: r.proximal_iterations,
             regularisation_moment: r.regularisation_moment,
+            cuts: r.cuts,
         }
     }
 }
