@@ -6,8 +6,8 @@ use std::path::PathBuf;
 use clap::{Args, ValueEnum};
 
 use crate::campaign::{
-    ensemble, estimated_cost_s, expand, export_curves, grain_dofs, export_results, install_ctrlc, now_s, run, CampaignSpec, Filter,
-    RunOptions, Store,
+    ensemble, estimated_cost_s, expand, export_curves, export_results, grain_dofs, install_ctrlc, now_s, run,
+    CampaignSpec, Filter, RunOptions, Store,
 };
 use crate::error::{Error, Result};
 use crate::io::write_atomic;

@@ -1205,8 +1205,15 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
         .iter()
         .map(|c| (0..c.len).map(|e| c.vval[e] * r[c.idx[e]]).sum::<f64>())
         .collect();
-    {
-        solve_sparse(&cmat, symmetric, &mut w, "contact matrix C")?;
+    if symmetric {
+        let order = c_ordering(&parts, &part_of, &n_part)?;
+        let chol = crate::fem::sparse::analyse_ordered(&cmat, &order)
+            .and_then(|sym| Cholesky::factorize(sym, &cmat))
+            .map_err(|e| Error::Numerical(format!("contact matrix C is not positive definite ({e})")))?;
+        let mut ws = SolveWorkspace::new(&chol, 1);
+        chol.solve_in_place(&mut w, &mut ws);
+    } else {
+        solve_sparse(&cmat, false, &mut w, "contact matrix C")?;
     }
     let mut g = vec![0.0; r.len()];
     for (q, c) in cols.iter().enumerate() {
@@ -1219,6 +1226,61 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
         *d += s;
     }
     Ok(delta)
+}
+
+/// A fill-reducing elimination order of C. Its columns that touch the same
+/// blocks (grains, the platen) have the same pattern, so AMD runs on the
+/// quotient graph of those groups (about 150 for 39 grains, against some
+/// 800 columns and 30000 entries), and each group's columns follow each
+/// other in that order: what AMD on C itself finds, through its
+/// supervariables, at a fraction of the cost.
+fn c_ordering(parts: &[Vec<Part>], part_of: &[[(usize, usize); 7]], n_part: &[usize]) -> Result<Vec<usize>> {
+    let m = part_of.len();
+    let mut group_of = vec![0usize; m];
+    let mut keys: std::collections::HashMap<[usize; 3], usize> = std::collections::HashMap::new();
+    let mut group_blocks: Vec<[usize; 3]> = Vec::new();
+    for q in 0..m {
+        let mut key = [usize::MAX; 3];
+        for (slot, &(bl, _)) in key.iter_mut().zip(&part_of[q][..n_part[q]]) {
+            *slot = bl;
+        }
+        key.sort_unstable();
+        group_of[q] = *keys.entry(key).or_insert_with(|| {
+            group_blocks.push(key);
+            group_blocks.len() - 1
+        });
+    }
+    // Groups on each block, then groups adjacent through a block.
+    let mut on_block: Vec<Vec<usize>> = vec![Vec::new(); parts.len()];
+    for (g, key) in group_blocks.iter().enumerate() {
+        for &bl in key.iter().filter(|&&b| b != usize::MAX) {
+            on_block[bl].push(g);
+        }
+    }
+    let adjacent: Vec<Vec<usize>> = group_blocks
+        .iter()
+        .enumerate()
+        .map(|(g, key)| {
+            let mut a: Vec<usize> = key
+                .iter()
+                .filter(|&&b| b != usize::MAX)
+                .flat_map(|&bl| on_block[bl].iter().copied())
+                .filter(|&h| h != g)
+                .collect();
+            a.sort_unstable();
+            a.dedup();
+            a
+        })
+        .collect();
+    let group_order = crate::fem::sparse::amd_order(&adjacent)?;
+    let mut members: Vec<Vec<usize>> = vec![Vec::new(); group_blocks.len()];
+    for (q, &g) in group_of.iter().enumerate() {
+        members[g].push(q);
+    }
+    Ok(group_order
+        .into_iter()
+        .flat_map(|g| std::mem::take(&mut members[g]))
+        .collect())
 }
 
 /// Solves `a x = b` in place (`x` holds `b`): supernodal Cholesky of the

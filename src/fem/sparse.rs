@@ -108,6 +108,54 @@ pub fn analyse_variant(a_lower: &Csc, variant: Variant) -> Result<Symbolic> {
         .map_err(|e| Error::Numerical(format!("symbolic Cholesky analysis: {e:?}")))
 }
 
+/// Supernodal symbolic analysis of the lower triangle `a_lower` with the
+/// fill-reducing ordering `order` (`order[k]`: the column eliminated k-th),
+/// e.g. one made by [`amd_order`] on a smaller graph with the same
+/// structure.
+pub fn analyse_ordered(a_lower: &Csc, order: &[usize]) -> Result<Symbolic> {
+    let n = order.len();
+    let mut inv = vec![0usize; n];
+    for (k, &c) in order.iter().enumerate() {
+        inv[c] = k;
+    }
+    let perm = faer::perm::PermRef::new_checked(order, &inv, n);
+    let params = CholeskySymbolicParams {
+        supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+        ..Default::default()
+    };
+    factorize_symbolic_cholesky(a_lower.symbolic(), Side::Lower, SymmetricOrdering::Custom(perm), params)
+        .map(Arc::new)
+        .map_err(|e| Error::Numerical(format!("symbolic Cholesky analysis: {e:?}")))
+}
+
+/// The approximate minimum degree ordering (faer's AMD) of the symmetric
+/// pattern given by the adjacency lists `adjacent` (both directions; the
+/// diagonal may be left out), as an elimination order.
+pub fn amd_order(adjacent: &[Vec<usize>]) -> Result<Vec<usize>> {
+    let n = adjacent.len();
+    let mut col_ptr = Vec::with_capacity(n + 1);
+    let mut row_idx = Vec::new();
+    col_ptr.push(0);
+    for list in adjacent {
+        row_idx.extend_from_slice(list);
+        col_ptr.push(row_idx.len());
+    }
+    let nnz = row_idx.len();
+    let pattern = faer::sparse::SymbolicSparseColMatRef::new_checked(n, n, &col_ptr, None, &row_idx);
+    let mut fwd = vec![0usize; n];
+    let mut inv = vec![0usize; n];
+    let mut buf = MemBuffer::new(faer::sparse::linalg::amd::order_maybe_unsorted_scratch::<usize>(n, nnz));
+    faer::sparse::linalg::amd::order_maybe_unsorted(
+        &mut fwd,
+        &mut inv,
+        pattern,
+        Default::default(),
+        MemStack::new(&mut buf),
+    )
+    .map_err(|e| Error::Numerical(format!("AMD ordering: {e:?}")))?;
+    Ok(fwd)
+}
+
 /// A numeric sparse Cholesky factorisation `A = L L^T`.
 #[derive(Debug)]
 pub struct Cholesky {
