@@ -124,7 +124,7 @@ pub struct SimulateRow {
     pub g_pa: f64,
     /// Direct wall time over condensed wall time, same size and mode, measured in the same run.
     pub speedup: Option<f64>,
-    /// Why there is no run (e.g. quasi-static packings are refused).
+    /// Why there is no run (a refused size, or the failure's diagnostic).
     pub skipped: Option<String>,
 }
 
@@ -163,11 +163,13 @@ pub fn simulate(
                     p.newton.linear_solver = solver;
                     match simulate(&p, &mut |_| {}) {
                         Ok(o) => runs[k].push(o),
-                        Err(e @ crate::error::Error::InvalidParameter { .. }) => {
+                        // A refused size or a run that fails (with its
+                        // diagnostic) is a row that says why, not the end
+                        // of the benchmark.
+                        Err(e) => {
                             skipped = Some(e.to_string());
                             break 'repeat;
                         }
-                        Err(e) => return Err(e),
                     }
                 }
             }
@@ -179,7 +181,7 @@ pub fn simulate(
                 };
                 let mut rs = std::mem::take(&mut runs[k]);
                 rs.sort_by(|a, b| a.wall_s.total_cmp(&b.wall_s));
-                // The median run; none when the mode refused the size.
+                // The median run; none when the size was refused or failed.
                 let o = rs.get(rs.len() / 2);
                 if let (LinearSolver::Condensed, Some(o)) = (solver, o) {
                     condensed_wall = Some(o.wall_s);

@@ -233,15 +233,17 @@ fn the_donuts_quasi_static_g_matches_its_slow_dynamic_g() {
 
 #[test]
 fn a_failed_quasi_static_increment_is_cut_back_and_equals_two_half_increments() {
-    // Five donuts, coarse, sheared in 2 strain increments: the first one's
-    // solve fails from so far, and the increment is redone as two halves
-    // from the restored state. Those are exactly the first two increments
-    // of a run in 4 (same states, same predictors): F_x at gamma = 1.5 %
-    // agrees to round-off (measured: to the last digit), so the cut-back
-    // restores everything a step changes.
+    // Five donuts, coarse, sheared in 2 strain increments with a Newton
+    // limit of 15 iterations, which the first increment's solve exceeds and
+    // a half increment does not: the increment is redone as two halves from
+    // the restored state. Those are exactly the first two increments of a
+    // run in 4 (same states, same predictors; it needs no cut): F_x at
+    // gamma = 1.5 % agrees to round-off (measured: to the last digit), so
+    // the cut-back restores everything a step changes.
     use metagrain::experiment::Mode;
     let mut p = SimulationParams::new(Design::DONUT, 2, 3);
     p.mesh.size_m = 1e-3;
+    p.newton.max_iterations = 15;
     let run = |n: usize| {
         let mut q = p.clone();
         q.mode = Mode::quasi_static(n);
@@ -417,6 +419,14 @@ fn the_condensed_and_the_direct_solver_give_the_same_g_on_one_and_five_grains() 
             p.contact.friction = 0.5;
             p
         }),
+        // The rigid modes' lowered regularisation: a rank-3 update of the
+        // condensed compliance on one path, Woodbury on the direct path's
+        // global system (measured 3.7e-10).
+        ("one peanut, quasi-static", {
+            let mut p = peanuts(1, 1, true);
+            p.mode = metagrain::experiment::Mode::quasi_static(24);
+            p
+        }),
     ] {
         let (fast, direct) = both_paths(p);
         let rel = (fast - direct).abs() / direct.abs();
@@ -425,27 +435,6 @@ fn the_condensed_and_the_direct_solver_give_the_same_g_on_one_and_five_grains() 
             "{name}: condensed G {fast} against direct {direct}: {rel:.2e}"
         );
     }
-}
-
-#[test]
-fn the_two_solver_paths_agree_on_a_quasi_static_grain_within_its_proximal_tolerance() {
-    // The rigid modes' lowered regularisation is a rank-3 update of the
-    // condensed compliance on one path and Woodbury on the global system on
-    // the other, and the geometric stiffness makes the contact matrix
-    // indefinite (LDL^T on one path, LU on the other): the Newton solves
-    // agree to their tolerance, but the proximal iteration stops anywhere
-    // within its own (1e-5 P h a node), and a grain whose contacts slip
-    // creeps along a nearly neutral mode until it does, so the two paths
-    // end a few 1e-4 apart (measured 1.7e-4 on one peanut at 1 mm, 24
-    // increments; 2e-4 between proximal tolerances 1e-5 and 1e-7 on one
-    // donut). Asserted within 1e-3. (Any consistent regularisation ends at
-    // the same equilibrium, so this checks the two paths' residuals, not
-    // the update itself: tests/fem.rs checks that to round-off.)
-    let mut p = peanuts(1, 1, true);
-    p.mode = metagrain::experiment::Mode::quasi_static(24);
-    let (fast, direct) = both_paths(p);
-    let rel = (fast - direct).abs() / direct.abs();
-    assert!(rel < 1e-3, "condensed G {fast} against direct {direct}: {rel:.2e}");
 }
 
 #[test]

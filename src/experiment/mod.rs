@@ -29,10 +29,10 @@ use std::time::Instant;
 /// 5: a step's first linearisation keeps the last step's contacts closed
 /// (39 peanuts: 4.8 -> 3.2 Newton iterations per step, G within 5e-5).
 /// 6: quasi-static packings: the rigid modes' regularisation lowered at
-/// each proximal repetition, the contacts' geometric stiffness in the
-/// quasi-static tangent, a secant predictor for strain increments and
+/// each proximal repetition, a secant predictor for strain increments and
 /// increments cut back on failure; the segment guess follows a master
-/// grain's rigid rotation (dynamic `G` unchanged to the printed digits).
+/// grain's rigid rotation; C ordered by AMD on its column groups (dynamic
+/// `G` unchanged to the printed digits).
 pub const MODEL_VERSION: u32 = 6;
 
 use crate::error::Result;

@@ -200,9 +200,6 @@ struct Frame<'a> {
     /// `(c0, c)`: the factorised and the rigid modes' regularisation
     /// (quasi-static mode; `(0, 0)` in dynamic mode).
     c_rigid: (f64, f64),
-    /// Whether the tangent carries the contacts' geometric stiffness
-    /// (quasi-static mode; see [`geometric_columns`]).
-    geometric: bool,
     pairs: Vec<(usize, usize)>,
     disks: Vec<(usize, Master)>,
     walls: Vec<(usize, Master)>,
@@ -339,7 +336,6 @@ impl StepSolver {
             direct: params.newton.linear_solver == LinearSolver::Direct,
             alpha_rigid,
             c_rigid: (c0, c_rigid),
-            geometric: matches!(factor.scheme, Scheme::QuasiStatic { .. }),
 
             pairs: Vec::new(),
             disks: Vec::new(),
@@ -857,9 +853,6 @@ impl StepSolver {
                 }
             }
             cols.push(ncol);
-            if fr.geometric {
-                geometric_columns(fr, z, &c, lambda, &mut cols);
-            }
             forces.push(ContactForce {
                 contact: c,
                 lambda,
@@ -1157,7 +1150,7 @@ fn newton_increment_direct(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -
             (i / nb) * n + dofs[i % nb]
         }
     };
-    let symmetric = cols.iter().all(|c| c.weight > 0.0 && c.val[..c.len] == c.vval[..c.len]);
+    let symmetric = cols.iter().all(|c| c.val[..c.len] == c.vval[..c.len]);
     // A r, in the boundary space.
     let mut ar = vec![0.0; r.len()];
     for c in cols {
@@ -1345,7 +1338,6 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
     // compressed-column form (only its lower triangle when symmetric: the
     // Cholesky factorisation reads no more).
     let symmetric = cols.iter().all(|c| c.val[..c.len] == c.vval[..c.len]);
-    let definite = cols.iter().all(|c| c.weight > 0.0);
     let mut col_ptr = Vec::with_capacity(m + 1);
     let mut row_idx: Vec<usize> = Vec::with_capacity(m * 24);
     let mut values: Vec<f64> = Vec::with_capacity(m * 24);
@@ -1404,9 +1396,7 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
         .iter()
         .map(|c| (0..c.len).map(|e| c.vval[e] * r[c.idx[e]]).sum::<f64>())
         .collect();
-    if symmetric && !definite {
-        crate::fem::sparse::solve_ldlt_in_place(&cmat, &mut w, 1)?;
-    } else if symmetric {
+    if symmetric {
         let order = c_ordering(&parts, &part_of, &n_part)?;
         let chol = crate::fem::sparse::analyse_ordered(&cmat, &order)
             .and_then(|sym| Cholesky::factorize(sym, &cmat))
@@ -1574,85 +1564,6 @@ fn slave_node(g: usize, k: usize, master: Master) -> (ContactId, BodyNode) {
 }
 
 /// Narrow phase at boundary increments `z`: every penetrating node contact.
-/// The geometric stiffness of a contact with normal force `lambda`:
-/// `-lambda H`, `H` the Hessian of its gap, as columns of the tangent.
-///
-/// Node on segment (`x1 -> x2`, length `l`, normal `n`, tangent `t`):
-/// `H = -(T N0^T + N0 T^T) / l - g N0 N0^T / l^2`, with `T` the
-/// contact's weights times `t` (the relative tangential motion) and `N0 =
-/// [0, -n, n]` (the segment's turning), so `-lambda H` is
-/// `lambda / (2 l) [(T + N0)(T + N0)^T - (T - N0)(T - N0)^T]` and the small
-/// `lambda g / l^2 N0 N0^T`, left out. Node on a disk of radius `rho` at
-/// distance `r = rho + g`: `H = T T^T / r`, `T = [t, -t]`.
-///
-/// Against inertia (`4 m / dt^2`) these terms are negligible and dynamic
-/// mode leaves them out; against a small quasi-static regularisation of a
-/// grain's rigid modes they are the larger part of the tangent for sliding
-/// and rolling, and without them Newton converged linearly (tens of
-/// iterations a solve on five donuts). The columns of negative weight make
-/// `C` indefinite: it is then factorised by LU.
-fn geometric_columns(fr: &Frame, z: &[f64], c: &Contact, lambda: f64, cols: &mut Vec<Col>) {
-    let col = |weight: f64| Col {
-        idx: [0; 7],
-        val: [0.0; 7],
-        vval: [0.0; 7],
-        len: 0,
-        weight,
-    };
-    // Pushes the nodal vectors `v[k]` (world frame) of the contact's nodes.
-    let fill = |colm: &mut Col, v: &[[f64; 2]; 3]| {
-        for (k, node) in c.nodes.iter().enumerate().take(c.n_nodes) {
-            match *node {
-                BodyNode::Grain { grain, pos } => {
-                    let (sn, cs) = fr.scene.grains[grain as usize].sin_cos;
-                    let o = 2 * (grain as usize * fr.n_outer + pos as usize);
-                    let l = rotate_sc(v[k], (-sn, cs));
-                    push(colm, o, l[0]);
-                    push(colm, o + 1, l[1]);
-                }
-                BodyNode::TopPlaten if fr.platen_free => push(colm, fr.zp(), v[k][1]),
-                _ => {}
-            }
-        }
-    };
-    let (n, t, w) = (c.normal, c.tangent, c.weights);
-    match c.id.master {
-        Master::Grain(_) => {
-            let (BodyNode::Grain { grain, pos: p1 }, BodyNode::Grain { pos: p2, .. }) = (c.nodes[1], c.nodes[2]) else {
-                return;
-            };
-            let x1 = fr.node_pos(z, grain as usize, p1 as usize);
-            let x2 = fr.node_pos(z, grain as usize, p2 as usize);
-            let l = (x2[0] - x1[0]).hypot(x2[1] - x1[1]);
-            if l <= 0.0 {
-                return;
-            }
-            for sign in [1.0, -1.0] {
-                let v = [
-                    [w[0] * t[0], w[0] * t[1]],
-                    [w[1] * t[0] - sign * n[0], w[1] * t[1] - sign * n[1]],
-                    [w[2] * t[0] + sign * n[0], w[2] * t[1] + sign * n[1]],
-                ];
-                let mut colm = col(sign * lambda / (2.0 * l));
-                fill(&mut colm, &v);
-                cols.push(colm);
-            }
-        }
-        Master::BottomDisk(k) | Master::TopDisk(k) => {
-            let rho = match c.id.master {
-                Master::BottomDisk(_) => fr.scene.bottom[k as usize].radius_m,
-                _ => fr.scene.top_ref[k as usize].radius_m,
-            };
-            let r = rho + c.gap;
-            let v = [[w[0] * t[0], w[0] * t[1]], [w[1] * t[0], w[1] * t[1]], [0.0; 2]];
-            let mut colm = col(-lambda / r);
-            fill(&mut colm, &v);
-            cols.push(colm);
-        }
-        _ => {}
-    }
-}
-
 /// The rigid rotation (radians) of grain `g`'s outer boundary at boundary
 /// increments `z`: `sum X x u / sum |X|^2` over its nodes (`X` the reference
 /// position, `u` the displacement, both in the grain's frame).

@@ -7,7 +7,7 @@ use std::sync::Arc;
 
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::sparse::linalg::cholesky::{
-    factorize_symbolic_cholesky, CholeskySymbolicParams, LdltRef, LltRef, SymbolicCholesky, SymmetricOrdering,
+    factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering,
 };
 use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{SparseColMat, Triplet};
@@ -215,42 +215,6 @@ impl Cholesky {
     pub fn factor_nnz(&self) -> usize {
         self.values.len()
     }
-}
-
-/// Solves `A X = B` in place (`x` holds the `k` columns of `B`,
-/// column-major) for the symmetric, possibly indefinite `A` whose lower
-/// triangle is `a_lower`, by a sparse `L D L^T` factorisation without
-/// pivoting (AMD ordering, supernodal). For quasi-definite matrices (a
-/// definite matrix plus diagonal terms of either sign that dominate their
-/// rows, like the contact matrix with geometric-stiffness columns): fails on
-/// a zero pivot, and pivots are not checked beyond that.
-pub fn solve_ldlt_in_place(a_lower: &Csc, x: &mut [f64], k: usize) -> Result<()> {
-    let symbolic = analyse(a_lower)?;
-    let n = a_lower.nrows();
-    let mut values = vec![0.0; symbolic.len_val()];
-    let req = symbolic
-        .factorize_numeric_ldlt_scratch::<f64>(Par::Seq, Default::default())
-        .or(symbolic.solve_in_place_scratch::<f64>(k, Par::Seq));
-    let mut buf = MemBuffer::new(req);
-    let ldlt = symbolic
-        .factorize_numeric_ldlt(
-            &mut values,
-            a_lower.as_ref(),
-            Side::Lower,
-            Default::default(),
-            Par::Seq,
-            MemStack::new(&mut buf),
-            Default::default(),
-        )
-        .map_err(|e| Error::Numerical(format!("LDL^T factorisation: {e:?}")))?;
-    let ldlt: LdltRef<'_, usize, f64> = ldlt;
-    ldlt.solve_in_place_with_conj(
-        Conj::No,
-        MatMut::from_column_major_slice_mut(x, n, k),
-        Par::Seq,
-        MemStack::new(&mut buf),
-    );
-    Ok(())
 }
 
 /// Caller-owned scratch memory for solves: make one per thread, reuse it
