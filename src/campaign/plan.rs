@@ -209,7 +209,10 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     let base = 0.073 * n.powf(1.555);
     let steps = match p.mode {
         Mode::Dynamic { dt_s } => 4e-5 / dt_s,
-        Mode::QuasiStatic { .. } => 4.0,
+        // Quasi-static against a dynamic run of the same cell (version 6,
+        // peanuts, 60 increments): 1.35 on one grain (0.27 s), 10.7 on five
+        // (9.6 s), 35 on 39 (622 s); `1.35 n^0.9` is within a factor 2.
+        Mode::QuasiStatic { .. } => 1.35 * n.powf(0.9),
     };
     let order = match p.order {
         ElementOrder::Linear => 1.0,
