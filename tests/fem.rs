@@ -388,6 +388,7 @@ fn the_rigid_mode_update_of_the_quasi_static_factor_is_exact() {
             f[d] = 1.0 + 0.1 * j as f64;
         }
         let fb: Vec<f64> = dofs.iter().map(|&d| f[d]).collect();
+        let s = BoundaryCompliance::new(&factor, dofs.clone());
         for c in [1e3, 1e5, 1e9] {
             let mut x = f.clone();
             let mut ws = SolveWorkspace::new(&factor.cholesky, 1);
@@ -412,7 +413,6 @@ fn the_rigid_mode_update_of_the_quasi_static_factor_is_exact() {
                 "c = {c}: residual {res} N/m against terms of {terms} N/m"
             );
             // The condensed compliance with the same update gives the boundary of x.
-            let s = BoundaryCompliance::new(&factor, dofs.clone());
             let mut y = vec![0.0; dofs.len()];
             s.apply_sparse_add(&fb, &mut y);
             rigid.add_boundary(alpha, &fb, &mut y);

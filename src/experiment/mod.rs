@@ -382,8 +382,8 @@ const MAX_CUTS: usize = 4;
 /// ([`crate::fem::condensed::RigidModes`]): `RIGID_START c0` for the
 /// increment's first solve, tenfold lower at each repetition down to
 /// `RIGID_FLOOR c0`; a solve that fails is retried at a hundredfold `c`
-/// (a failed solve changes nothing). The report's Newton iterations count every solve of the
-/// increment.
+/// (a failed solve changes nothing). The report's Newton iterations count
+/// every solve of the increment.
 fn advance(
     solver: &mut StepSolver,
     scene: &mut Scene,
@@ -414,10 +414,7 @@ fn advance(
         solver.rigid_regularisation = Some(c);
         match solver.step(scene, params, drive, label) {
             Ok(r) => return Ok((r, c)),
-            Err(e) if c >= RIGID_CEILING * c0 => {
-                solver.rigid_regularisation = None;
-                return Err(e);
-            }
+            Err(e) if c >= RIGID_CEILING * c0 => return Err(e),
             Err(_) => {
                 c = (c * RIGID_RETRY).min(RIGID_CEILING * c0);
             }
@@ -441,7 +438,6 @@ fn advance(
         }
         if it > max_proximal_iterations {
             let tail: Vec<String> = history.iter().rev().take(8).rev().map(|d| format!("{d:.3e}")).collect();
-            solver.rigid_regularisation = None;
             return Err(crate::error::Error::Numerical(format!(
                 "quasi-static increment did not settle at {label}: after {max_proximal_iterations} proximal solves the regularisation force is {:.3e} N/m at its largest node (tolerance {tol:.3e} N/m; last values [{}]) and its moment {:.3e} N m/m (tolerance {tol_moment:.3e}); the rigid modes' regularisation is at {c:.3e} 1/s^2; raise the iteration limit or lower the regularisation `c`",
                 rep.regularisation_force,
@@ -455,7 +451,6 @@ fn advance(
         history.push(rep.regularisation_force);
         rep.proximal_iterations = it;
     }
-    solver.rigid_regularisation = None;
     rep.newton_iterations = newton;
     Ok(rep)
 }

@@ -193,10 +193,6 @@ struct Frame<'a> {
     eps_n: f64,
     /// The reference linear algebra (`LinearSolver::Direct`).
     direct: bool,
-    /// `1/c - 1/c0`: the extra compliance of every grain's rigid modes
-    /// (quasi-static mode, rigid regularisation `c` below the factorised
-    /// `c0`); 0 in dynamic mode.
-    alpha_rigid: f64,
     /// `(c0, c)`: the factorised and the rigid modes' regularisation
     /// (quasi-static mode; `(0, 0)` in dynamic mode).
     c_rigid: (f64, f64),
@@ -207,6 +203,11 @@ struct Frame<'a> {
 }
 
 impl Frame<'_> {
+    /// `1/c - 1/c0`: the extra compliance of every grain's rigid modes
+    /// (quasi-static mode); 0 in dynamic mode or where `c = c0`.
+    fn alpha_rigid(&self) -> f64 {
+        rigid_alpha(self.c_rigid)
+    }
     fn nz(&self) -> usize {
         2 * self.n_outer * self.n_grains + usize::from(self.platen_free)
     }
@@ -256,6 +257,17 @@ impl StepSolver {
         }
     }
 
+    /// `(c0, c)`: the factorised regularisation and the rigid modes' one
+    /// for the next solve (quasi-static; `(0, 0)` in dynamic mode).
+    fn rigid_c(&self, scheme: Scheme) -> (f64, f64) {
+        match scheme {
+            Scheme::QuasiStatic {
+                regularisation_per_s2: c0,
+            } => (c0, self.rigid_regularisation.unwrap_or(c0)),
+            Scheme::Newmark { .. } => (0.0, 0.0),
+        }
+    }
+
     /// The history the next steps will change.
     pub fn checkpoint(&self) -> Checkpoint {
         Checkpoint {
@@ -273,7 +285,6 @@ impl StepSolver {
         self.multipliers = c.multipliers;
         self.last_f = c.last_f;
         self.contacts = c.contacts;
-        self.rigid_regularisation = None;
         self.qs_predictor = None;
         self.qs_increment = None;
     }
@@ -317,14 +328,7 @@ impl StepSolver {
         };
         let h = params.mesh.size_m;
         // Quasi-static: the rigid modes' regularisation of this solve.
-        let (c0, c_rigid) = match factor.scheme {
-            Scheme::QuasiStatic { regularisation_per_s2 } => {
-                let c = self.rigid_regularisation.unwrap_or(regularisation_per_s2);
-                (regularisation_per_s2, c)
-            }
-            Scheme::Newmark { .. } => (0.0, 0.0),
-        };
-        let alpha_rigid = if c_rigid > 0.0 { 1.0 / c_rigid - 1.0 / c0 } else { 0.0 };
+        let (c0, c_rigid) = self.rigid_c(factor.scheme);
         let mut frame = Frame {
             scene: scene_ref,
             params,
@@ -334,7 +338,6 @@ impl StepSolver {
             dx_platen,
             eps_n: frame_eps(params),
             direct: params.newton.linear_solver == LinearSolver::Direct,
-            alpha_rigid,
             c_rigid: (c0, c_rigid),
 
             pairs: Vec::new(),
@@ -878,10 +881,8 @@ impl StepSolver {
         drive: PlatenDrive,
         factor: &crate::fem::StepFactor,
     ) -> (f64, f64) {
-        let c_rigid = match factor.scheme {
-            Scheme::QuasiStatic { regularisation_per_s2 } => self.rigid_regularisation.unwrap_or(regularisation_per_s2),
-            Scheme::Newmark { .. } => 0.0,
-        };
+        let cs = self.rigid_c(factor.scheme);
+        let (c_rigid, alpha) = (cs.1, rigid_alpha(cs));
         let n_grains = scene.grains.len();
         let model = scene.design.model.clone();
         let dofs = scene.design.compliance.dofs.clone();
@@ -912,10 +913,8 @@ impl StepSolver {
                 // regularisation: `(1/c - 1/c0) Phi m^-1 Phi^T` times the
                 // grain's load, the contact forces (its effective
                 // right-hand side `-K u` has no rigid part: `K Phi = 0`).
-                if c_rigid != c0 {
-                    let f_g = &f[nb * g..nb * (g + 1)];
-                    let q = rigid.boundary_coordinates(f_g);
-                    let alpha = 1.0 / c_rigid - 1.0 / c0;
+                if alpha != 0.0 {
+                    let q = rigid.boundary_coordinates(&f[nb * g..nb * (g + 1)]);
                     rigid.add_full(q.map(|v| -alpha * v), &mut du);
                 }
                 // The regularisation force and its moment about the grain centre.
@@ -1090,7 +1089,7 @@ fn apply_s(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
 /// `y += alpha Phi_b m^-1 Phi_b^T x` on every loaded grain: the rigid
 /// modes' extra compliance (quasi-static mode, lowered rigid regularisation).
 fn add_rigid(fr: &Frame, x: &[f64], y: &mut [f64]) {
-    if fr.alpha_rigid == 0.0 {
+    if fr.alpha_rigid() == 0.0 {
         return;
     }
     let nb = 2 * fr.n_outer;
@@ -1100,7 +1099,7 @@ fn add_rigid(fr: &Frame, x: &[f64], y: &mut [f64]) {
             fr.scene
                 .design
                 .rigid
-                .add_boundary(fr.alpha_rigid, xg, &mut y[nb * g..nb * (g + 1)]);
+                .add_boundary(fr.alpha_rigid(), xg, &mut y[nb * g..nb * (g + 1)]);
         }
     }
 }
@@ -1194,7 +1193,7 @@ fn newton_increment_direct(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -
             w[map(i)] -= v;
         }
     }
-    if fr.alpha_rigid == 0.0 {
+    if fr.alpha_rigid() == 0.0 {
         solve_sparse(&a, symmetric, &mut w, 1, "global contact system")?;
     } else {
         // The grains' matrices with their rigid modes regularised by `c`
@@ -1266,7 +1265,7 @@ struct Part {
     val: [f64; 7],
     vval: [f64; 7],
     /// `Phi_b^T` of `val` and of `vval` over the grain (the rigid modes'
-    /// coordinates of the part; used when `alpha_rigid` is not 0).
+    /// coordinates of the part; used when `alpha_rigid()` is not 0).
     pu: [f64; 3],
     pv: [f64; 3],
 }
@@ -1317,7 +1316,7 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
             p.n += 1;
         }
     }
-    let alpha = fr.alpha_rigid;
+    let alpha = fr.alpha_rigid();
     if alpha != 0.0 {
         let phi_b = &fr.scene.design.rigid.phi_b;
         for list in &mut parts[..fr.n_grains] {
@@ -1564,6 +1563,15 @@ fn slave_node(g: usize, k: usize, master: Master) -> (ContactId, BodyNode) {
 }
 
 /// Narrow phase at boundary increments `z`: every penetrating node contact.
+/// `1/c - 1/c0` for `(c0, c)` (0 in dynamic mode, `(0, 0)`).
+fn rigid_alpha((c0, c): (f64, f64)) -> f64 {
+    if c > 0.0 {
+        1.0 / c - 1.0 / c0
+    } else {
+        0.0
+    }
+}
+
 /// The rigid rotation (radians) of grain `g`'s outer boundary at boundary
 /// increments `z`: `sum X x u / sum |X|^2` over its nodes (`X` the reference
 /// position, `u` the displacement, both in the grain's frame).
