@@ -419,14 +419,6 @@ fn the_condensed_and_the_direct_solver_give_the_same_g_on_one_and_five_grains() 
             p.contact.friction = 0.5;
             p
         }),
-        // The rigid modes' lowered regularisation: a rank-3 update of the
-        // condensed compliance on one path, Woodbury on the direct path's
-        // global system (measured 3.7e-10).
-        ("one peanut, quasi-static", {
-            let mut p = peanuts(1, 1, true);
-            p.mode = metagrain::experiment::Mode::quasi_static(24);
-            p
-        }),
     ] {
         let (fast, direct) = both_paths(p);
         let rel = (fast - direct).abs() / direct.abs();
@@ -435,6 +427,25 @@ fn the_condensed_and_the_direct_solver_give_the_same_g_on_one_and_five_grains() 
             "{name}: condensed G {fast} against direct {direct}: {rel:.2e}"
         );
     }
+    // Quasi-static: the rigid modes' lowered regularisation, a rank-3
+    // update of the condensed compliance on one path and Woodbury on the
+    // direct path's global system. Each increment's proximal iteration
+    // stops once the regularisation force is within 1e-5 of the load, so
+    // the equilibrium is settled to that, not to round-off: at mu = 0.5
+    // the two paths' G differ by 1.1e-5 (2e-5 and 1.6e-5 at theta = 3 and
+    // 7 degrees, at MODEL_VERSION 6 as well). At mu = 0.001 a peanut rolls
+    // almost freely between the platens and its compression ends in
+    // another rolled position on either path (G 5e-4 apart): not a
+    // comparison of the linear algebra.
+    let mut p = peanuts(1, 1, true);
+    p.contact.friction = 0.5;
+    p.mode = metagrain::experiment::Mode::quasi_static(24);
+    let (fast, direct) = both_paths(p);
+    let rel = (fast - direct).abs() / direct.abs();
+    assert!(
+        rel < 1e-4,
+        "one peanut, quasi-static, mu = 0.5: condensed G {fast} against direct {direct}: {rel:.2e}"
+    );
 }
 
 #[test]

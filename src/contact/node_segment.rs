@@ -28,8 +28,9 @@ pub fn node_segment(xs: Point, x1: Point, x2: Point, slack: f64) -> Option<(f64,
 /// pairing is searched again.
 pub const SEGMENT_SLACK: f64 = 0.25;
 
-/// The closest segment of the master boundary `points` (counter-clockwise,
-/// closed) to `xs`, among the five around segment `guess`; or, if `kept` is
+/// The closest segment of the master boundary of `m` points `point(k)`
+/// (counter-clockwise, closed) to `xs`, among the five around segment
+/// `guess`; or, if `kept` is
 /// given and `xs` still projects within `SEGMENT_SLACK` of it, that segment.
 /// Keeping a pairing within a Newton solve keeps the gap smooth: where a
 /// slave node sits on a master vertex, the closest segment would otherwise
@@ -41,15 +42,15 @@ pub fn node_boundary(
     slave: BodyNode,
     xs: Point,
     master_grain: u32,
-    points: &[Point],
+    point: impl Fn(usize) -> Point,
+    m: usize,
     guess: usize,
     kept: Option<usize>,
     max_gap: f64,
     tributary_m: f64,
 ) -> Option<Contact> {
-    let m = points.len();
     let eval_with = |k: usize, slack: f64| {
-        node_segment(xs, points[k % m], points[(k + 1) % m], slack).map(|(g, n, xi)| (k % m, g, n, xi))
+        node_segment(xs, point(k % m), point((k + 1) % m), slack).map(|(g, n, xi)| (k % m, g, n, xi))
     };
     let eval = |k: usize| eval_with(k, 0.0);
     let mut best: Option<(usize, f64, Point, f64)> = kept.and_then(|k| eval_with(k, SEGMENT_SLACK));

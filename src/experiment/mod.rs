@@ -33,7 +33,13 @@ use std::time::Instant;
 /// increments cut back on failure; the segment guess follows a master
 /// grain's rigid rotation; C ordered by AMD on its column groups (dynamic
 /// `G` unchanged to the printed digits).
-pub const MODEL_VERSION: u32 = 6;
+/// 7: the warm-started first linearisation keeps the last step's stick/slip
+/// states too; Newton solves for the boundary nodes near a contact alone
+/// and detection visits the contacts found within `0.1 h` at the end of the
+/// step before (checked by a detection over every node at convergence);
+/// contacts in id order (dynamic `G` within 3e-6; quasi-static packings
+/// take other equally converged paths, within their proximal tolerance).
+pub const MODEL_VERSION: u32 = 7;
 
 use crate::error::Result;
 

@@ -130,6 +130,9 @@ pub struct StepSolver {
     pub qs_increment: Option<Vec<f64>>,
     /// Right-hand sides of the grains' solves, one column per grain.
     batch: Batch,
+    /// The candidate contacts of the next step, found at the end of the
+    /// last one (empty: found at the next step's predictor).
+    candidates: Vec<Candidate>,
 }
 
 /// Several right-hand sides (column-major) solved together with one
@@ -200,6 +203,39 @@ struct Frame<'a> {
     disks: Vec<(usize, Master)>,
     walls: Vec<(usize, Master)>,
     start_pos: Vec<Point>,
+    /// The node contacts the Newton iterates look for (see [`Candidate`]).
+    candidates: Vec<Candidate>,
+    /// The outer nodes of the candidates (grain-major, `n_outer` per
+    /// grain): the only rows of `z` Newton solves for (see [`set_near`]).
+    near: Vec<bool>,
+    /// Per grain: the condensed DOFs of its near nodes (two per node), as
+    /// ascending ranges.
+    near_rows: Vec<Vec<std::ops::Range<usize>>>,
+}
+
+/// A node contact the Newton iterates of a step look for: a slave node
+/// against a master, with the master segment to search around (0 for a
+/// disk or a wall). The candidates of a step are the contacts with a gap
+/// below `NEAR_GAP_REL h` at the end of the step before, over every node;
+/// a detection over every node at the converged increments checks that
+/// none is missing (see [`escaped`]).
+#[derive(Debug, Clone, Copy)]
+pub struct Candidate {
+    id: ContactId,
+    segment: usize,
+}
+
+/// A grain's current centre (the mean of its outer nodes), reach (its
+/// farthest outer node plus the detection band: only slave nodes within it
+/// can touch the grain, however it deforms) and
+/// rigid rotation (the outer boundary's mean rotation in the grain's frame,
+/// which the segment guess must follow: a grain rolls freely where nothing
+/// resists it, and a guess off by more than two segments finds a wrong one).
+#[derive(Clone, Copy)]
+struct Geometry {
+    centre: Point,
+    reach: f64,
+    rotation: f64,
 }
 
 impl Frame<'_> {
@@ -227,6 +263,7 @@ pub struct Checkpoint {
     multipliers: BTreeMap<ContactId, f64>,
     last_f: Vec<f64>,
     contacts: Vec<ContactForce>,
+    candidates: Vec<Candidate>,
 }
 
 impl Default for StepSolver {
@@ -254,6 +291,7 @@ impl StepSolver {
             qs_predictor: None,
             qs_increment: None,
             batch: Batch::default(),
+            candidates: Vec::new(),
         }
     }
 
@@ -275,6 +313,7 @@ impl StepSolver {
             multipliers: self.multipliers.clone(),
             last_f: self.last_f.clone(),
             contacts: self.contacts.clone(),
+            candidates: self.candidates.clone(),
         }
     }
 
@@ -285,6 +324,7 @@ impl StepSolver {
         self.multipliers = c.multipliers;
         self.last_f = c.last_f;
         self.contacts = c.contacts;
+        self.candidates = c.candidates;
         self.qs_predictor = None;
         self.qs_increment = None;
     }
@@ -344,6 +384,9 @@ impl StepSolver {
             disks: Vec::new(),
             walls: Vec::new(),
             start_pos: Vec::with_capacity(n_grains * n_outer),
+            candidates: Vec::new(),
+            near: Vec::new(),
+            near_rows: Vec::new(),
         };
         let nz = frame.nz();
         let zero_z = vec![0.0; nz];
@@ -391,7 +434,7 @@ impl StepSolver {
         // from the start it needs few changes.
         let mut z = vec![0.0; nz];
         if self.last_f.len() == nz && dynamic {
-            let sf = apply_s(&frame, s_platen, &self.last_f);
+            let sf = apply_s_all(&frame, s_platen, &self.last_f);
             for ((zi, bi), s) in z.iter_mut().zip(&b).zip(&sf) {
                 *zi = bi - s;
             }
@@ -401,6 +444,19 @@ impl StepSolver {
                 z = p;
             }
         }
+        // The candidate contacts, and the nodes near another body: Newton
+        // solves for their increments alone (the others follow from the
+        // contact forces, `z = b - S f`, once converged), checked against
+        // a detection over every node.
+        frame.candidates = if self.candidates.is_empty() {
+            candidates(&frame, &z)
+        } else {
+            std::mem::take(&mut self.candidates)
+        };
+        let all = frame.candidates.clone();
+        mark_near(&mut frame, &all);
+        set_rows(&mut frame);
+        let mut extensions = 0;
         // The residual is a displacement: where a body is nearly free (the
         // force-driven platen, a grain's rigid motion in quasi-static mode)
         // its compliance multiplies the round-off of the contact forces, so
@@ -447,7 +503,21 @@ impl StepSolver {
         // never converges on this linearisation. Dynamic mode only: a
         // quasi-static predictor can be far off, and the tension would
         // throw a body that only its regularisation holds.
-        let warm_set: BTreeSet<ContactId> = self.contacts.iter().map(|c| c.contact.id).collect();
+        // The last step's stick/slip states are kept in it as well (the
+        // predictor's trial forces would otherwise have many sliding
+        // contacts of a shear step stick for one iteration).
+        let warm_set: BTreeMap<ContactId, FrictionState> = self
+            .contacts
+            .iter()
+            .map(|c| {
+                let st = if c.stick {
+                    FrictionState::Stick
+                } else {
+                    FrictionState::Slip(c.tau.signum())
+                };
+                (c.contact.id, st)
+            })
+            .collect();
         let mut warm = !warm_set.is_empty() && matches!(factor.scheme, Scheme::Newmark { .. });
         loop {
             let mut seen: Vec<(ActiveSet, f64)> = Vec::new();
@@ -671,6 +741,36 @@ impl StepSolver {
                     continue;
                 }
             }
+            // The nodes left out: their increments from the contact forces;
+            // where one of them carries a contact or is about to, it joins
+            // the near nodes and the solve goes on from there.
+            let z_all = complete(&frame, s_platen, &z, &b, &evaluation.f);
+            let next = detect_all(&frame, &z_all, NEAR_GAP_REL * h);
+            let (missing, off) = escaped(&frame, &next, &evaluation);
+            z = z_all;
+            if !missing.is_empty() || !off.is_empty() {
+                extensions += 1;
+                if extensions > MAX_EXTENSIONS {
+                    let what = format!("the candidate contacts did not settle in {MAX_EXTENSIONS} extensions");
+                    return Err(self.diagnostic(label, &what, &history, report.active_set_changes, &evaluation));
+                }
+                if trace {
+                    eprintln!("extension {extensions}: missing {:?} off {:?}", missing.iter().map(|c| (c.id, c.segment)).collect::<Vec<_>>(), off);
+                }
+                mark_near(&mut frame, &missing);
+                for c in missing {
+                    match frame.candidates.binary_search_by_key(&c.id, |k| k.id) {
+                        Ok(i) => frame.candidates[i] = c,
+                        Err(i) => frame.candidates.insert(i, c),
+                    }
+                }
+                for i in off {
+                    frame.near[i] = true;
+                }
+                set_rows(&mut frame);
+                continue;
+            }
+            self.candidates = next.iter().map(Candidate::of).collect();
             break;
         }
         let ev = evaluation;
@@ -730,9 +830,11 @@ impl StepSolver {
         states: &BTreeMap<ContactId, FrictionState>,
         normal: &BTreeMap<ContactId, bool>,
         segments: &BTreeMap<ContactId, usize>,
-        warm: Option<&BTreeSet<ContactId>>,
+        warm: Option<&BTreeMap<ContactId, FrictionState>>,
     ) -> Evaluation {
-        let contacts = detect(fr, z, segments);
+        let max_gap = DETECT_GAP_REL * fr.params.mesh.size_m;
+        let contacts = detect_candidates(fr, z, segments, max_gap);
+        let detected = contacts.iter().map(|c| c.id).collect();
         let mu = fr.params.contact.friction;
         // A frozen stick force is held within STICK_CAP mu lambda at high friction only.
         let stick_cap = if mu >= SLIP_COUPLING_MU {
@@ -756,7 +858,7 @@ impl StepSolver {
                     inactive.push((c.id, c.gap));
                     continue;
                 }
-                None if linear >= band || warm.is_some_and(|w| w.contains(&c.id)) => (linear, eps),
+                None if linear >= band || warm.is_some_and(|w| w.contains_key(&c.id)) => (linear, eps),
                 None if linear <= -band => (0.0, 0.0),
                 None => (
                     (linear + band).powi(2) / (4.0 * band),
@@ -788,7 +890,7 @@ impl StepSolver {
                 }
                 let tau_n = self.friction.get(&c.id).copied().unwrap_or(0.0);
                 let eps_t = fr.params.contact.tangential_ratio * eps;
-                let fo = match states.get(&c.id) {
+                let fo = match states.get(&c.id).or_else(|| warm.and_then(|w| w.get(&c.id))) {
                     Some(&st) => frozen(st, tau_n + eps_t * ds, mu, lambda, stick_cap),
                     None => return_map(tau_n, eps_t, ds, mu, lambda),
                 };
@@ -869,6 +971,7 @@ impl StepSolver {
             forces,
             cols,
             inactive,
+            detected,
         }
     }
 
@@ -1002,6 +1105,8 @@ struct Evaluation {
     cols: Vec<Col>,
     /// Contacts frozen open, with their gaps.
     inactive: Vec<(ContactId, f64)>,
+    /// Every contact the detection found (by id), with a force or not.
+    detected: Vec<ContactId>,
 }
 
 /// Friction coefficient from which the tangent includes the coupling of a
@@ -1047,6 +1152,17 @@ const NORMAL_SMOOTHING_REL: f64 = 1e-7;
 /// frozen closed can still be followed when it opens slightly.
 const DETECT_GAP_REL: f64 = 0.05;
 
+/// Nodes with a gap below this (over the element size) at the predictor
+/// are near: Newton solves for them (twice the detection band: a node
+/// moves micrometres in a dynamic step).
+const NEAR_GAP_REL: f64 = 0.1;
+
+/// Near nodes are widened by this many nodes along the boundary on each side.
+const NEAR_WIDENING: usize = 1;
+
+/// Times the near nodes may grow within one step before it fails.
+const MAX_EXTENSIONS: usize = 5;
+
 /// Changes of a contact's open/closed state within one Newton solve after
 /// which it is frozen closed (a penalty law with a kink at `g = 0` can
 /// otherwise make Newton alternate between its two sides).
@@ -1068,8 +1184,29 @@ fn inf_norm(v: &[f64]) -> f64 {
     v.iter().fold(0.0, |m, x| m.max(x.abs()))
 }
 
-/// `S x` over z (block diagonal: each grain's compliance, and the platen's).
+/// `S x` over z (block diagonal: each grain's compliance, and the
+/// platen's) on the near rows alone (0 on the others).
 fn apply_s(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
+    if fr.direct {
+        let mut y = apply_s_by_solves(fr, s_platen, x);
+        keep_near(fr, &mut y);
+        return y;
+    }
+    let cmp = &fr.scene.design.compliance;
+    let nb = 2 * fr.n_outer;
+    let mut y = vec![0.0; x.len()];
+    for (g, rows) in fr.near_rows.iter().enumerate() {
+        cmp.apply_sparse_runs_add(&x[nb * g..nb * (g + 1)], rows, &mut y[nb * g..nb * (g + 1)]);
+    }
+    add_rigid(fr, x, &mut y, false);
+    if fr.platen_free {
+        y[fr.zp()] = s_platen * x[fr.zp()];
+    }
+    y
+}
+
+/// `S x` over every row of z.
+fn apply_s_all(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
     if fr.direct {
         return apply_s_by_solves(fr, s_platen, x);
     }
@@ -1079,27 +1216,41 @@ fn apply_s(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
     for g in 0..fr.n_grains {
         cmp.apply_sparse_add(&x[nb * g..nb * (g + 1)], &mut y[nb * g..nb * (g + 1)]);
     }
-    add_rigid(fr, x, &mut y);
+    add_rigid(fr, x, &mut y, true);
     if fr.platen_free {
         y[fr.zp()] = s_platen * x[fr.zp()];
     }
     y
 }
 
-/// `y += alpha Phi_b m^-1 Phi_b^T x` on every loaded grain: the rigid
-/// modes' extra compliance (quasi-static mode, lowered rigid regularisation).
-fn add_rigid(fr: &Frame, x: &[f64], y: &mut [f64]) {
+/// Zeroes the rows of the grains' nodes that are not near.
+fn keep_near(fr: &Frame, y: &mut [f64]) {
+    for (i, near) in fr.near.iter().enumerate() {
+        if !near {
+            y[2 * i] = 0.0;
+            y[2 * i + 1] = 0.0;
+        }
+    }
+}
+
+/// `y += alpha Phi_b m^-1 Phi_b^T x` on every loaded grain, on its near
+/// rows or on all of them: the rigid modes' extra compliance (quasi-static
+/// mode, lowered rigid regularisation).
+fn add_rigid(fr: &Frame, x: &[f64], y: &mut [f64], all: bool) {
     if fr.alpha_rigid() == 0.0 {
         return;
     }
     let nb = 2 * fr.n_outer;
+    let rigid = &fr.scene.design.rigid;
     for g in 0..fr.n_grains {
         let xg = &x[nb * g..nb * (g + 1)];
         if xg.iter().any(|v| *v != 0.0) {
-            fr.scene
-                .design
-                .rigid
-                .add_boundary(fr.alpha_rigid(), xg, &mut y[nb * g..nb * (g + 1)]);
+            let yg = &mut y[nb * g..nb * (g + 1)];
+            if all {
+                rigid.add_boundary(fr.alpha_rigid(), xg, yg);
+            } else {
+                rigid.add_boundary_runs(fr.alpha_rigid(), xg, &fr.near_rows[g], yg);
+            }
         }
     }
 }
@@ -1119,7 +1270,7 @@ fn apply_s_by_solves(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
             y[nb * g + j] = batch.x[col * n + d];
         }
     }
-    add_rigid(fr, x, &mut y);
+    add_rigid(fr, x, &mut y, true);
     if fr.platen_free {
         y[fr.zp()] = s_platen * x[fr.zp()];
     }
@@ -1246,12 +1397,70 @@ fn newton_increment_direct(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -
     for (i, d) in delta.iter_mut().enumerate() {
         *d -= w[map(i)];
     }
+    keep_near(fr, &mut delta);
     Ok(delta)
 }
 
+/// The residual `z - b + S f` on the near rows (0 on the others).
 fn residual(fr: &Frame, s_platen: f64, z: &[f64], b: &[f64], f: &[f64]) -> Vec<f64> {
-    let sf = apply_s(fr, s_platen, f);
-    z.iter().zip(b).zip(&sf).map(|((z, b), s)| z - b + s).collect()
+    let mut r = apply_s(fr, s_platen, f);
+    let nb = 2 * fr.n_outer;
+    for (g, rows) in fr.near_rows.iter().enumerate() {
+        for i in rows.iter().flat_map(|r| r.clone()) {
+            let o = nb * g + i;
+            r[o] += z[o] - b[o];
+        }
+    }
+    if fr.platen_free {
+        let o = fr.zp();
+        r[o] += z[o] - b[o];
+    }
+    r
+}
+
+/// `z` on the near rows, `b - S f` on the others: the boundary increments
+/// of every node once Newton has solved for the near ones.
+fn complete(fr: &Frame, s_platen: f64, z: &[f64], b: &[f64], f: &[f64]) -> Vec<f64> {
+    let sf = apply_s_all(fr, s_platen, f);
+    let mut out: Vec<f64> = b.iter().zip(&sf).map(|(b, s)| b - s).collect();
+    let n = fr.n_outer;
+    for (i, _) in fr.near.iter().enumerate().filter(|(_, near)| **near) {
+        out[2 * i] = z[2 * i];
+        out[2 * i + 1] = z[2 * i + 1];
+    }
+    if fr.platen_free {
+        out[fr.zp()] = z[fr.zp()];
+    }
+    debug_assert_eq!(fr.near.len(), n * fr.n_grains);
+    out
+}
+
+/// What the candidates of a converged solve missed: the contacts of a
+/// detection over every node at the completed increments (`next`, sorted
+/// by id) within the penalty law's force band that the candidates' own
+/// detection did not find, and the outer nodes (grain-major) outside the
+/// near set that a converged force acts on.
+fn escaped(fr: &Frame, next: &[Contact], ev: &Evaluation) -> (Vec<Candidate>, Vec<usize>) {
+    let band = NORMAL_SMOOTHING_REL * fr.params.mesh.size_m;
+    let missing = next
+        .iter()
+        .filter(|c| c.gap < band && ev.detected.binary_search(&c.id).is_err())
+        .map(Candidate::of)
+        .collect();
+    let n = fr.n_outer;
+    let mut off: Vec<usize> = ev
+        .forces
+        .iter()
+        .flat_map(|c| c.contact.nodes[..c.contact.n_nodes].iter())
+        .filter_map(|node| match *node {
+            BodyNode::Grain { grain, pos } => Some(grain as usize * n + pos as usize),
+            _ => None,
+        })
+        .filter(|&i| !fr.near[i])
+        .collect();
+    off.sort_unstable();
+    off.dedup();
+    (missing, off)
 }
 
 /// `delta = -R + S U C^-1 V^T R`, `C = W^-1 + V^T S U` (Woodbury for the
@@ -1562,7 +1771,6 @@ fn slave_node(g: usize, k: usize, master: Master) -> (ContactId, BodyNode) {
     )
 }
 
-/// Narrow phase at boundary increments `z`: every penetrating node contact.
 /// `1/c - 1/c0` for `(c0, c)` (0 in dynamic mode, `(0, 0)`).
 fn rigid_alpha((c0, c): (f64, f64)) -> f64 {
     if c > 0.0 {
@@ -1588,61 +1796,29 @@ fn rotation(fr: &Frame, z: &[f64], g: usize) -> f64 {
     num / den
 }
 
-fn detect(fr: &Frame, z: &[f64], segments: &BTreeMap<ContactId, usize>) -> Vec<Contact> {
+/// Narrow phase over every outer node at boundary increments `z`: every
+/// node contact with a gap below `max_gap`, by id.
+fn detect_all(fr: &Frame, z: &[f64], max_gap: f64) -> Vec<Contact> {
     let scene = fr.scene;
     let d = &scene.design;
     let n = fr.n_outer;
     let mut out = Vec::new();
-    let pos: Vec<Point> = (0..fr.n_grains)
-        .flat_map(|g| (0..n).map(move |k| (g, k)))
-        .map(|(g, k)| fr.node_pos(z, g, k))
-        .collect();
-    let dy = if fr.platen_free { z[fr.zp()] } else { 0.0 };
-    let max_gap = DETECT_GAP_REL * fr.params.mesh.size_m;
-    // Each grain's current centre (the mean of its boundary nodes), reach
-    // (its farthest boundary node plus the detection band: only slave nodes
-    // within it can touch the grain, however it deforms) and rigid rotation
-    // (the boundary's mean rotation in the grain's frame, which the
-    // segment guess must follow: a grain rolls freely where nothing resists
-    // it, and a guess off by more than two segments finds a wrong one).
-    // Computed once per grain, for every pair it masters.
-    let mut centre_reach: Vec<Option<(Point, f64, f64)>> = vec![None; fr.n_grains];
-    for &(a, b) in &fr.pairs {
-        for g in [a, b] {
-            if centre_reach[g].is_none() {
-                let mpts = &pos[g * n..(g + 1) * n];
-                let (mut cx, mut cy) = (0.0, 0.0);
-                for p in mpts {
-                    cx += p[0];
-                    cy += p[1];
-                }
-                let c = [cx / n as f64, cy / n as f64];
-                let r2 = mpts
-                    .iter()
-                    .map(|p| (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2))
-                    .fold(0.0, f64::max);
-                centre_reach[g] = Some((c, r2.sqrt() + max_gap, rotation(fr, z, g)));
-            }
-        }
-    }
+    let pos = positions(fr, z);
+    let geom = geometry(fr, z, max_gap);
     for &(a, bgr) in &fr.pairs {
         for (slave, master) in [(a, bgr), (bgr, a)] {
-            let gm = &scene.grains[master];
             let mpts = &pos[master * n..(master + 1) * n];
-            let (c, reach, phi) = centre_reach[master].expect("computed above");
+            let Geometry { centre: c, reach, .. } = geom[master];
             for k in 0..n {
                 let xs = pos[slave * n + k];
                 let dx = [xs[0] - c[0], xs[1] - c[1]];
                 if dx[0] * dx[0] + dx[1] * dx[1] > reach * reach {
                     continue;
                 }
-                let mut ang = dx[1].atan2(dx[0]) - gm.theta - phi;
-                let a0 = d.outer_angle[0];
-                ang = a0 + (ang - a0).rem_euclid(2.0 * std::f64::consts::PI);
-                let guess = d.outer_angle.partition_point(|&p| p <= ang).saturating_sub(1);
+                let guess = segment_guess(fr, &geom, master, xs);
                 let (id, sn) = slave_node(slave, k, Master::Grain(master as u32));
-                let kept = segments.get(&id).copied();
-                if let Some(ct) = node_boundary(id, sn, xs, master as u32, mpts, guess, kept, max_gap, d.tributary_m[k])
+                let point = |j: usize| mpts[j];
+                if let Some(ct) = node_boundary(id, sn, xs, master as u32, point, n, guess, None, max_gap, d.tributary_m[k])
                 {
                     out.push(ct);
                 }
@@ -1650,21 +1826,8 @@ fn detect(fr: &Frame, z: &[f64], segments: &BTreeMap<ContactId, usize>) -> Vec<C
         }
     }
     for &(g, m) in &fr.disks {
-        let (centre, radius, node) = match m {
-            Master::BottomDisk(k) => (
-                scene.bottom[k as usize].centre,
-                scene.bottom[k as usize].radius_m,
-                BodyNode::Fixed,
-            ),
-            Master::TopDisk(k) => {
-                let c = scene.top_disk_centre(k as usize, dy);
-                (
-                    [c[0] + fr.dx_platen, c[1]],
-                    scene.top_ref[k as usize].radius_m,
-                    BodyNode::TopPlaten,
-                )
-            }
-            _ => continue,
+        let Some((centre, radius, node)) = disk(fr, z, m) else {
+            continue;
         };
         for k in 0..n {
             let (id, sn) = slave_node(g, k, m);
@@ -1683,5 +1846,164 @@ fn detect(fr: &Frame, z: &[f64], segments: &BTreeMap<ContactId, usize>) -> Vec<C
             }
         }
     }
+    out.sort_unstable_by_key(|c| c.id);
     out
+}
+
+/// The master segment of grain `master` that the point `xs` faces (by the
+/// angle about the grain's centre, following its rigid rotation).
+fn segment_guess(fr: &Frame, geom: &[Geometry], master: usize, xs: Point) -> usize {
+    let d = &fr.scene.design;
+    let Geometry { centre: c, rotation, .. } = geom[master];
+    let mut ang = (xs[1] - c[1]).atan2(xs[0] - c[0]) - fr.scene.grains[master].theta - rotation;
+    let a0 = d.outer_angle[0];
+    ang = a0 + (ang - a0).rem_euclid(2.0 * std::f64::consts::PI);
+    d.outer_angle.partition_point(|&p| p <= ang).saturating_sub(1)
+}
+
+/// Narrow phase over the step's candidates at boundary increments `z`:
+/// the node contacts with a gap below `max_gap`, in the candidates' order.
+/// A grain-grain contact met earlier in the step keeps its master segment
+/// (`segments`), else the five segments around the candidate's are searched.
+fn detect_candidates(fr: &Frame, z: &[f64], segments: &BTreeMap<ContactId, usize>, max_gap: f64) -> Vec<Contact> {
+    let scene = fr.scene;
+    let d = &scene.design;
+    let n = fr.n_outer;
+    let lx = scene.layout.width_m();
+    let mut out = Vec::with_capacity(fr.candidates.len());
+    for cand in &fr.candidates {
+        let id = cand.id;
+        let (g, k) = (id.grain as usize, id.pos as usize);
+        let (_, sn) = slave_node(g, k, id.master);
+        let xs = fr.node_pos(z, g, k);
+        let tributary = d.tributary_m[k];
+        let found = match id.master {
+            Master::Grain(m) => {
+                let point = |j: usize| fr.node_pos(z, m as usize, j);
+                let kept = segments.get(&id).copied();
+                node_boundary(id, sn, xs, m, point, n, cand.segment, kept, max_gap, tributary)
+            }
+            Master::BottomDisk(_) | Master::TopDisk(_) => disk(fr, z, id.master)
+                .and_then(|(centre, radius, node)| node_disk(id, sn, xs, centre, radius, node, max_gap, tributary)),
+            Master::LeftWall => node_wall(id, sn, xs, 0.0, max_gap, tributary),
+            Master::RightWall => node_wall(id, sn, xs, lx, max_gap, tributary),
+        };
+        out.extend(found);
+    }
+    out
+}
+
+/// Every outer node's position at boundary increments `z` (grain-major).
+fn positions(fr: &Frame, z: &[f64]) -> Vec<Point> {
+    (0..fr.n_grains)
+        .flat_map(|g| (0..fr.n_outer).map(move |k| (g, k)))
+        .map(|(g, k)| fr.node_pos(z, g, k))
+        .collect()
+}
+
+/// The centre, radius and platen node of the disk `m` at boundary
+/// increments `z` (`None` if `m` is not a disk).
+fn disk(fr: &Frame, z: &[f64], m: Master) -> Option<(Point, f64, BodyNode)> {
+    let scene = fr.scene;
+    let dy = if fr.platen_free { z[fr.zp()] } else { 0.0 };
+    match m {
+        Master::BottomDisk(k) => Some((
+            scene.bottom[k as usize].centre,
+            scene.bottom[k as usize].radius_m,
+            BodyNode::Fixed,
+        )),
+        Master::TopDisk(k) => {
+            let c = scene.top_disk_centre(k as usize, dy);
+            Some((
+                [c[0] + fr.dx_platen, c[1]],
+                scene.top_ref[k as usize].radius_m,
+                BodyNode::TopPlaten,
+            ))
+        }
+        _ => None,
+    }
+}
+
+/// Every grain's [`Geometry`] at boundary increments `z`, for a detection
+/// band `band`.
+fn geometry(fr: &Frame, z: &[f64], band: f64) -> Vec<Geometry> {
+    let n = fr.n_outer;
+    let pos = positions(fr, z);
+    (0..fr.n_grains)
+        .map(|g| {
+            let pts = &pos[g * n..(g + 1) * n];
+            let (mut cx, mut cy) = (0.0, 0.0);
+            for p in pts {
+                cx += p[0];
+                cy += p[1];
+            }
+            let c = [cx / n as f64, cy / n as f64];
+            let r2 = pts
+                .iter()
+                .map(|p| (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2))
+                .fold(0.0, f64::max);
+            Geometry {
+                centre: c,
+                reach: r2.sqrt() + band,
+                rotation: rotation(fr, z, g),
+            }
+        })
+        .collect()
+}
+
+/// The candidate contacts at boundary increments `z`: every node contact
+/// with a gap below `NEAR_GAP_REL h`, over every node, by id.
+fn candidates(fr: &Frame, z: &[f64]) -> Vec<Candidate> {
+    let gap = NEAR_GAP_REL * fr.params.mesh.size_m;
+    detect_all(fr, z, gap).iter().map(Candidate::of).collect()
+}
+
+impl Candidate {
+    fn of(c: &Contact) -> Self {
+        let segment = match c.nodes[1] {
+            BodyNode::Grain { pos, .. } if c.n_nodes == 3 => pos as usize,
+            _ => 0,
+        };
+        Candidate { id: c.id, segment }
+    }
+}
+
+/// Marks the outer nodes of the candidates `cands` near: the slave node
+/// and, against a grain, the master segment's two nodes, each widened by
+/// `NEAR_WIDENING` nodes along its boundary on either side (the pairing
+/// may move to a neighbouring segment within a step).
+fn mark_near(fr: &mut Frame, cands: &[Candidate]) {
+    let n = fr.n_outer;
+    let w = NEAR_WIDENING.min(n / 2);
+    if fr.near.len() != n * fr.n_grains {
+        fr.near = vec![false; n * fr.n_grains];
+    }
+    let mut mark = |g: usize, k: usize, span: usize| {
+        for o in 0..=span + 2 * w {
+            fr.near[g * n + (k + n + o - w) % n] = true;
+        }
+    };
+    for c in cands {
+        mark(c.id.grain as usize, c.id.pos as usize, 0);
+        if let Master::Grain(m) = c.id.master {
+            mark(m as usize, c.segment, 1);
+        }
+    }
+}
+
+/// The near rows from the near nodes.
+fn set_rows(fr: &mut Frame) {
+    let n = fr.n_outer;
+    fr.near_rows = (0..fr.n_grains)
+        .map(|g| {
+            let mut runs: Vec<std::ops::Range<usize>> = Vec::new();
+            for k in (0..n).filter(|&k| fr.near[g * n + k]) {
+                match runs.last_mut() {
+                    Some(r) if r.end == 2 * k => r.end = 2 * k + 2,
+                    _ => runs.push(2 * k..2 * k + 2),
+                }
+            }
+            runs
+        })
+        .collect();
 }

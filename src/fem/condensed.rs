@@ -61,9 +61,25 @@ impl BoundaryCompliance {
         self.dofs.is_empty()
     }
 
-    /// `y += S x` for vectors over the condensed DOFs, visiting only the
-    /// non-zero entries of `x` (contact forces live on a few nodes): each
-    /// costs one row of `S`, which is symmetric.
+    /// `y_i += (S x)_i` for the condensed DOFs `i` in the ranges `runs`
+    /// alone, visiting only the non-zero entries of `x` (contact forces live
+    /// on a few nodes): each costs a few contiguous pieces of one row of
+    /// `S`, which is symmetric.
+    pub fn apply_sparse_runs_add(&self, x: &[f64], runs: &[std::ops::Range<usize>], y: &mut [f64]) {
+        let nb = self.dofs.len();
+        for (j, &xj) in x.iter().enumerate().take(nb) {
+            if xj != 0.0 {
+                let col = &self.s[j * nb..(j + 1) * nb];
+                for r in runs {
+                    for (yi, sij) in y[r.clone()].iter_mut().zip(&col[r.clone()]) {
+                        *yi += sij * xj;
+                    }
+                }
+            }
+        }
+    }
+
+    /// `y += S x` over every condensed DOF, for a sparse `x`.
     pub fn apply_sparse_add(&self, x: &[f64], y: &mut [f64]) {
         let nb = self.dofs.len();
         for (j, &xj) in x.iter().enumerate().take(nb) {
@@ -168,6 +184,15 @@ impl RigidModes {
         let q = self.boundary_coordinates(x);
         for (yi, ph) in y.iter_mut().zip(&self.phi_b) {
             *yi += alpha * (ph[0] * q[0] + ph[1] * q[1] + ph[2] * q[2]);
+        }
+    }
+
+    /// `y_i += alpha (Phi_b m^-1 Phi_b^T x)_i` for the condensed DOFs `i` in the ranges `runs`.
+    pub fn add_boundary_runs(&self, alpha: f64, x: &[f64], runs: &[std::ops::Range<usize>], y: &mut [f64]) {
+        let q = self.boundary_coordinates(x);
+        for i in runs.iter().flat_map(|r| r.clone()) {
+            let ph = self.phi_b[i];
+            y[i] += alpha * (ph[0] * q[0] + ph[1] * q[1] + ph[2] * q[2]);
         }
     }
 
