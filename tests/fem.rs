@@ -56,6 +56,37 @@ fn patch_test_reproduces_a_linear_field_to_round_off() {
     }
 }
 
+#[test]
+fn the_deformation_extremes_of_a_uniform_deformation_are_exact() {
+    // u = H x with a constant displacement gradient H: at every quadrature
+    // point the Jacobian ratio is det(I + H) and the largest principal
+    // strain magnitude that of sym(H); a flip of one axis inverts every element.
+    let m = mesh(3, 0.16, 1.0e-3);
+    for order in ORDERS {
+        let model = GrainModel::new(&m, order, &Material::default()).unwrap();
+        let field = |h: [[f64; 2]; 2]| -> Vec<f64> {
+            model
+                .space
+                .nodes
+                .iter()
+                .flat_map(|p| [h[0][0] * p[0] + h[0][1] * p[1], h[1][0] * p[0] + h[1][1] * p[1]])
+                .collect()
+        };
+        let h = [[2e-2, -3e-2], [1e-2, -5e-3]];
+        let (ratio, strain) = model.deformation_extremes(&field(h));
+        let det = (1.0 + h[0][0]) * (1.0 + h[1][1]) - h[0][1] * h[1][0];
+        let (exx, eyy, gxy) = (h[0][0], h[1][1], h[0][1] + h[1][0]);
+        let r = (0.25 * (exx - eyy).powi(2) + 0.25 * gxy * gxy).sqrt();
+        let principal = (0.5 * (exx + eyy)).abs() + r;
+        assert!((ratio - det).abs() < 1e-12, "{order:?}: ratio {ratio} against {det}");
+        assert!((strain - principal).abs() < 1e-12, "{order:?}: strain {strain} against {principal}");
+        let (ratio, _) = model.deformation_extremes(&field([[-2.0, 0.0], [0.0, 0.0]]));
+        assert!((ratio + 1.0).abs() < 1e-12, "{order:?}: inverted ratio {ratio}");
+        let (ratio, strain) = model.deformation_extremes(&vec![0.0; model.n_dofs()]);
+        assert_eq!((ratio, strain), (1.0, 0.0));
+    }
+}
+
 fn rigid_modes(nodes: &[Point]) -> [Vec<f64>; 3] {
     let tx = nodes.iter().flat_map(|_| [1.0, 0.0]).collect();
     let ty = nodes.iter().flat_map(|_| [0.0, 1.0]).collect();

@@ -491,8 +491,8 @@ pub fn compressed(params: &SimulationParams) -> Result<(Scene, StepSolver, Vec<F
 fn collapsed(scene: &Scene) -> bool {
     let m = &scene.design.model;
     scene.grains.iter().any(|g| {
-        m.min_jacobian_ratio(&g.state.u) <= 0.0
-            || m.max_strain(&g.state.u).map_or(true, |e| e > outcome::COLLAPSE_STRAIN)
+        let (ratio, strain) = m.deformation_extremes(&g.state.u);
+        ratio <= 0.0 || strain.is_nan() || strain > outcome::COLLAPSE_STRAIN
     })
 }
 

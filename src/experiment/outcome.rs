@@ -237,13 +237,14 @@ pub(super) fn finish(
     let model = &scene.design.model;
     let mut max_strain: f64 = 0.0;
     for g in &scene.grains {
-        if model.min_jacobian_ratio(&g.state.u) <= 0.0 {
+        let (ratio, strain) = model.deformation_extremes(&g.state.u);
+        if ratio <= 0.0 {
             if !flags.contains(&Flag::ElementInverted) {
                 flags.push(Flag::ElementInverted);
             }
             continue;
         }
-        max_strain = max_strain.max(model.max_strain(&g.state.u)?);
+        max_strain = max_strain.max(strain);
         let void: Vec<Point> = model
             .space
             .void_loop

@@ -295,6 +295,9 @@ pub struct GrainModel {
     symbolic: Symbolic,
     area_m2: f64,
     fused: FusedKm,
+    /// Every element's physical shape-function gradients at each point of
+    /// its quadrature rule, in the reference configuration (element-major).
+    qp_gradients: Vec<[[f64; 2]; 6]>,
 }
 
 /// `K` and `M` on their common pattern (both triangles), 32-bit indices and
@@ -381,6 +384,17 @@ impl GrainModel {
         debug_assert_eq!(stiffness_lower.symbolic().row_idx(), mass_lower.symbolic().row_idx());
         let symbolic = sparse::analyse(&stiffness_lower)?;
         let fused = FusedKm::new(&stiffness, &mass)?;
+        let rule = element::rule(order);
+        let mut qp_gradients = Vec::with_capacity(space.n_elements() * rule.points.len());
+        for e in 0..space.n_elements() {
+            let mut x = [[0.0; 2]; 6];
+            for (xi, &i) in x.iter_mut().zip(space.element(e)) {
+                *xi = space.nodes[i];
+            }
+            for l in rule.points {
+                qp_gradients.push(element::gradients(order, &x[..k], *l)?.1);
+            }
+        }
         Ok(GrainModel {
             key: ModelKey::new(mesh, order, material, treatment),
             space,
@@ -392,6 +406,7 @@ impl GrainModel {
             symbolic,
             area_m2: area,
             fused,
+            qp_gradients,
         })
     }
 
@@ -484,16 +499,18 @@ impl GrainModel {
             x_k.len() == n && y_m.len() == n && v.len() == n && y.len() == n,
             "vector lengths"
         );
+        // Both matrices are symmetric: column j is row j, so each output
+        // entry is a gather over one column (no scattered stores).
         let mut ke = 0.0;
         for j in 0..n {
-            let (a, b) = (-x_k[j], y_m[j]);
             let range = col_ptr[j] as usize..col_ptr[j + 1] as usize;
-            let mut mv = 0.0;
+            let (mut acc, mut mv) = (0.0, 0.0);
             for (&r, &[kv, mvv]) in row_idx[range.clone()].iter().zip(&km[range]) {
                 let r = r as usize;
-                y[r] += kv * a + mvv * b;
+                acc += mvv * y_m[r] - kv * x_k[r];
                 mv += mvv * v[r];
             }
+            y[j] += acc;
             ke += mv * v[j];
         }
         0.5 * ke
@@ -558,43 +575,35 @@ impl GrainModel {
         element::strain_at(self.space.order, &x[..k], &ue[..2 * k], l)
     }
 
-    /// The largest principal strain magnitude over every element's
-    /// quadrature points, for displacements `u`.
-    pub fn max_strain(&self, u: &[f64]) -> Result<f64> {
-        let rule = element::rule(self.space.order);
-        let mut worst: f64 = 0.0;
+    /// Over every element's quadrature points, for displacements `u`: the
+    /// smallest ratio of the deformed to the reference Jacobian determinant,
+    /// `det(I + grad u)` (zero or negative when an element inverts), and the
+    /// largest principal strain magnitude. One pass, with the reference
+    /// gradients cached when the model was built.
+    pub fn deformation_extremes(&self, u: &[f64]) -> (f64, f64) {
+        let k = self.space.order.nodes_per_element();
+        let n_points = element::rule(self.space.order).points.len();
+        let (mut min_ratio, mut max_strain) = (f64::INFINITY, 0.0f64);
         for e in 0..self.space.n_elements() {
-            for l in rule.points {
-                let [exx, eyy, gxy] = self.strain(e, u, *l)?;
-                let c = 0.5 * (exx + eyy);
-                let r = (0.25 * (exx - eyy).powi(2) + 0.25 * gxy * gxy).sqrt();
-                worst = worst.max((c + r).abs()).max((c - r).abs());
+            let nodes = self.space.element(e);
+            for g in &self.qp_gradients[e * n_points..(e + 1) * n_points] {
+                // grad u = [[a, b], [c, d]] = [[dux/dx, dux/dy], [duy/dx, duy/dy]].
+                let (mut a, mut b, mut c, mut d) = (0.0, 0.0, 0.0, 0.0);
+                for (ga, &i) in g[..k].iter().zip(nodes) {
+                    let (ux, uy) = (u[2 * i], u[2 * i + 1]);
+                    a += ux * ga[0];
+                    b += ux * ga[1];
+                    c += uy * ga[0];
+                    d += uy * ga[1];
+                }
+                min_ratio = min_ratio.min((1.0 + a) * (1.0 + d) - b * c);
+                let (exx, eyy, gxy) = (a, d, b + c);
+                let centre = 0.5 * (exx + eyy);
+                let radius = (0.25 * (exx - eyy).powi(2) + 0.25 * gxy * gxy).sqrt();
+                max_strain = max_strain.max((centre + radius).abs()).max((centre - radius).abs());
             }
         }
-        Ok(worst)
-    }
-
-    /// The smallest ratio, over every element's quadrature points, of the
-    /// deformed to the reference Jacobian determinant for displacements `u`;
-    /// zero or negative when an element inverts.
-    pub fn min_jacobian_ratio(&self, u: &[f64]) -> f64 {
-        let order = self.space.order;
-        let k = order.nodes_per_element();
-        let rule = element::rule(order);
-        let mut worst = f64::INFINITY;
-        for e in 0..self.space.n_elements() {
-            let (x, ue) = self.gather(e, u);
-            let mut xd = x;
-            for a in 0..k {
-                xd[a] = [x[a][0] + ue[2 * a], x[a][1] + ue[2 * a + 1]];
-            }
-            for l in rule.points {
-                let d0 = element::jacobian_det(order, &x[..k], *l);
-                let d1 = element::jacobian_det(order, &xd[..k], *l);
-                worst = worst.min(d1 / d0);
-            }
-        }
-        worst
+        (min_ratio, max_strain)
     }
 
     fn gather(&self, e: usize, u: &[f64]) -> ([Point; 6], [f64; 12]) {
