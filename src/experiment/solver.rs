@@ -1871,15 +1871,29 @@ fn detect_candidates(fr: &Frame, z: &[f64], segments: &BTreeMap<ContactId, usize
     let n = fr.n_outer;
     let lx = scene.layout.width_m();
     let mut out = Vec::with_capacity(fr.candidates.len());
+    // The near nodes' positions, once (a candidate's slave node is near,
+    // and so are most of the master nodes its segment search visits).
+    let mut pos = vec![[0.0; 2]; fr.near.len()];
+    for (i, _) in fr.near.iter().enumerate().filter(|(_, near)| **near) {
+        pos[i] = fr.node_pos(z, i / n, i % n);
+    }
+    let at = |g: usize, k: usize| {
+        let i = g * n + k;
+        if fr.near[i] {
+            pos[i]
+        } else {
+            fr.node_pos(z, g, k)
+        }
+    };
     for cand in &fr.candidates {
         let id = cand.id;
         let (g, k) = (id.grain as usize, id.pos as usize);
         let (_, sn) = slave_node(g, k, id.master);
-        let xs = fr.node_pos(z, g, k);
+        let xs = at(g, k);
         let tributary = d.tributary_m[k];
         let found = match id.master {
             Master::Grain(m) => {
-                let point = |j: usize| fr.node_pos(z, m as usize, j);
+                let point = |j: usize| at(m as usize, j);
                 let kept = segments.get(&id).copied();
                 node_boundary(id, sn, xs, m, point, n, cand.segment, kept, max_gap, tributary)
             }
