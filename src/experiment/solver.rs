@@ -11,6 +11,11 @@
 //! sticking tangential constraint, W their penalties) is inverted with the
 //! Woodbury identity: only the small dense `C = W^-1 + U^T S U` is factorised.
 //! The interior is recovered once per step with one more solve per grain.
+//! Newton solves for the rows of `z` at the nodes near a contact alone (the
+//! step's candidate contacts, found within `0.1 h` at the end of the step
+//! before, see [`Candidate`]); the other rows follow from the converged
+//! forces, `z = b - S f`, and a detection over every node then checks that
+//! no contact was missed.
 //! The tangent omits the terms of order `g / l` from the rotation of segment
 //! normals and the coupling of sliding friction to the normal gap, which
 //! costs Newton a few iterations at high friction, never the answer (the
