@@ -195,9 +195,9 @@ impl Job {
 }
 
 /// Rough single-core cost of one job (s), from the benchmark (`metagrain
-/// bench --simulate`, model version 5, peanuts at the default mesh: 0.20 s
-/// for 1 grain, 0.89 s for 5, 17.9 s for 39, 153 s for 137), as the power
-/// law through 5 and 137 grains (22 % high at 39, 0.07 s at 1), scaled by
+/// bench --simulate`, model version 7, peanuts at the default mesh: 0.20 s
+/// for 1 grain, 0.79 s for 5, 14.8 s for 39, 118 s for 137), as the power
+/// law through 5 and 137 grains (19 % high at 39, 0.07 s at 1), scaled by
 /// the steps (time step, or increments), the friction, and the grain's
 /// size: a 39-grain step costs about `13 b + 0.0027 D` ms with `D` the DOFs
 /// of one grain (`dofs_per_grain`) and `b` the outer-boundary node count
@@ -206,7 +206,7 @@ impl Job {
 /// step; the peanut: 2562 DOFs, 19.9 ms).
 pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     let n = p.layout().map(|l| l.n_grains()).unwrap_or(1) as f64;
-    let base = 0.073 * n.powf(1.555);
+    let base = 0.0694 * n.powf(1.512);
     let steps = match p.mode {
         Mode::Dynamic { dt_s } => 4e-5 / dt_s,
         // Quasi-static against a dynamic run of the same cell (version 6,
