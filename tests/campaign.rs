@@ -262,11 +262,23 @@ fn failing_and_panicking_jobs_keep_their_errors_and_the_others_go_on() {
         &[("METAGRAIN_FAULT", "panic@20,error@40")],
     );
     assert!(c.wait().unwrap().success());
-    // 2 designs x 3 angles: the 4 jobs at 20 and 40 degrees failed twice each, the rest done.
+    // 2 designs x 3 angles: the 2 jobs at 20 degrees panicked twice each,
+    // the 2 at 40 failed numerically once each (a numerical failure repeats
+    // exactly: no second attempt), the rest done.
     assert_eq!(scalar(&db, "SELECT COUNT(*) FROM jobs WHERE state = 'done'"), 2);
     assert_eq!(
-        scalar(&db, "SELECT COUNT(*) FROM jobs WHERE state = 'failed' AND attempts = 2"),
-        4
+        scalar(
+            &db,
+            "SELECT COUNT(*) FROM jobs WHERE state = 'failed' AND attempts = 2 AND theta_deg = 20"
+        ),
+        2
+    );
+    assert_eq!(
+        scalar(
+            &db,
+            "SELECT COUNT(*) FROM jobs WHERE state = 'failed' AND attempts = 1 AND theta_deg = 40"
+        ),
+        2
     );
     assert_eq!(
         scalar(&db, "SELECT COUNT(*) FROM jobs WHERE state = 'failed' AND theta_deg = 20 AND last_error LIKE 'panic: injected fault%'"),
@@ -281,7 +293,7 @@ fn failing_and_panicking_jobs_keep_their_errors_and_the_others_go_on() {
             &db,
             "SELECT COUNT(*) FROM attempts WHERE outcome = 'failed' AND error IS NOT NULL"
         ),
-        8
+        6
     );
     let status = ok(&["status", "--db", db.to_str().unwrap()]);
     assert!(status.contains("injected fault"), "{status}");

@@ -79,7 +79,10 @@ fn the_deformation_extremes_of_a_uniform_deformation_are_exact() {
         let r = (0.25 * (exx - eyy).powi(2) + 0.25 * gxy * gxy).sqrt();
         let principal = (0.5 * (exx + eyy)).abs() + r;
         assert!((ratio - det).abs() < 1e-12, "{order:?}: ratio {ratio} against {det}");
-        assert!((strain - principal).abs() < 1e-12, "{order:?}: strain {strain} against {principal}");
+        assert!(
+            (strain - principal).abs() < 1e-12,
+            "{order:?}: strain {strain} against {principal}"
+        );
         let (ratio, _) = model.deformation_extremes(&field([[-2.0, 0.0], [0.0, 0.0]]));
         assert!((ratio + 1.0).abs() < 1e-12, "{order:?}: inverted ratio {ratio}");
         let (ratio, strain) = model.deformation_extremes(&vec![0.0; model.n_dofs()]);

@@ -27,7 +27,8 @@ pub struct RunOptions {
     pub workers: usize,
     /// Stop claiming after this many jobs (all workers together).
     pub limit: Option<usize>,
-    /// Attempts before a job is failed for good.
+    /// Attempts before a job is failed for good (a numerical failure, which
+    /// repeats exactly, fails at its first).
     pub max_attempts: usize,
     /// Lease length (s); the heartbeat renews it every third of it.
     pub lease_s: f64,
@@ -268,7 +269,16 @@ pub fn run(opts: &RunOptions) -> Result<RunSummary> {
                             Ok(Err(e)) => {
                                 failed.fetch_add(1, Ordering::Relaxed);
                                 let msg = e.to_string();
-                                store.fail(&claim, &msg, opts.max_attempts)?;
+                                // A numerical failure (a Newton diagnostic, a
+                                // collapse the solver cannot pass) repeats
+                                // exactly on the same inputs: it fails at once
+                                // instead of costing its attempts again.
+                                let attempts = if matches!(e, Error::Numerical(_)) {
+                                    1
+                                } else {
+                                    opts.max_attempts
+                                };
+                                store.fail(&claim, &msg, attempts)?;
                                 progress.done(&claim.job_id, None, Some(&msg), t0.elapsed().as_secs_f64());
                             }
                             Err(p) if p.is::<Stopped>() => {

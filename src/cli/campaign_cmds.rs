@@ -49,7 +49,7 @@ pub struct RunArgs {
     /// Run only the slice I of N (0-based) of the jobs, e.g. `--shard 0/4`.
     #[arg(long, value_name = "I/N")]
     shard: Option<String>,
-    /// Attempts before a failing job is failed for good.
+    /// Attempts before a failing job is failed for good (a numerical failure, which repeats exactly on the same inputs, fails at its first)
     #[arg(long, default_value_t = 3)]
     max_attempts: usize,
     /// Lease of a claim in seconds (renewed by a heartbeat every third of it).

@@ -760,7 +760,11 @@ impl StepSolver {
                     return Err(self.diagnostic(label, &what, &history, report.active_set_changes, &evaluation));
                 }
                 if trace {
-                    eprintln!("extension {extensions}: missing {:?} off {:?}", missing.iter().map(|c| (c.id, c.segment)).collect::<Vec<_>>(), off);
+                    eprintln!(
+                        "extension {extensions}: missing {:?} off {:?}",
+                        missing.iter().map(|c| (c.id, c.segment)).collect::<Vec<_>>(),
+                        off
+                    );
                 }
                 mark_near(&mut frame, &missing);
                 for c in missing {
@@ -1823,8 +1827,18 @@ fn detect_all(fr: &Frame, z: &[f64], max_gap: f64) -> Vec<Contact> {
                 let guess = segment_guess(fr, &geom, master, xs);
                 let (id, sn) = slave_node(slave, k, Master::Grain(master as u32));
                 let point = |j: usize| mpts[j];
-                if let Some(ct) = node_boundary(id, sn, xs, master as u32, point, n, guess, None, max_gap, d.tributary_m[k])
-                {
+                if let Some(ct) = node_boundary(
+                    id,
+                    sn,
+                    xs,
+                    master as u32,
+                    point,
+                    n,
+                    guess,
+                    None,
+                    max_gap,
+                    d.tributary_m[k],
+                ) {
                     out.push(ct);
                 }
             }
@@ -1859,7 +1873,9 @@ fn detect_all(fr: &Frame, z: &[f64], max_gap: f64) -> Vec<Contact> {
 /// angle about the grain's centre, following its rigid rotation).
 fn segment_guess(fr: &Frame, geom: &[Geometry], master: usize, xs: Point) -> usize {
     let d = &fr.scene.design;
-    let Geometry { centre: c, rotation, .. } = geom[master];
+    let Geometry {
+        centre: c, rotation, ..
+    } = geom[master];
     let mut ang = (xs[1] - c[1]).atan2(xs[0] - c[0]) - fr.scene.grains[master].theta - rotation;
     let a0 = d.outer_angle[0];
     ang = a0 + (ang - a0).rem_euclid(2.0 * std::f64::consts::PI);
