@@ -99,6 +99,17 @@ pub struct ContactForce {
     pub trial: f64,
 }
 
+impl ContactForce {
+    /// Its stick/slip state, to freeze or to warm-start with.
+    fn friction_state(&self) -> FrictionState {
+        if self.stick {
+            FrictionState::Stick
+        } else {
+            FrictionState::Slip(self.tau.signum())
+        }
+    }
+}
+
 /// One rank-one term `weight u v^T` of the contact tangent, `u` and `v`
 /// sparse over the unknowns with the same pattern (`v = u` but for the
 /// coupling of sliding friction to the normal force).
@@ -211,11 +222,13 @@ struct Frame<'a> {
     /// The node contacts the Newton iterates look for (see [`Candidate`]).
     candidates: Vec<Candidate>,
     /// The outer nodes of the candidates (grain-major, `n_outer` per
-    /// grain): the only rows of `z` Newton solves for (see [`set_near`]).
+    /// grain): the only rows of `z` Newton solves for (see [`mark_near`]).
     near: Vec<bool>,
     /// Per grain: the condensed DOFs of its near nodes (two per node), as
     /// ascending ranges.
     near_rows: Vec<Vec<std::ops::Range<usize>>>,
+    /// A grain's condensed DOFs, all of them.
+    all_rows: std::ops::Range<usize>,
 }
 
 /// A node contact the Newton iterates of a step look for: a slave node
@@ -225,7 +238,7 @@ struct Frame<'a> {
 /// a detection over every node at the converged increments checks that
 /// none is missing (see [`escaped`]).
 #[derive(Debug, Clone, Copy)]
-pub struct Candidate {
+struct Candidate {
     id: ContactId,
     segment: usize,
 }
@@ -248,6 +261,13 @@ impl Frame<'_> {
     /// (quasi-static mode); 0 in dynamic mode or where `c = c0`.
     fn alpha_rigid(&self) -> f64 {
         rigid_alpha(self.c_rigid)
+    }
+    /// Grain `g`'s condensed DOFs in `rows`, as ascending ranges.
+    fn runs(&self, g: usize, rows: Rows) -> &[std::ops::Range<usize>] {
+        match rows {
+            Rows::Near => &self.near_rows[g],
+            Rows::All => std::slice::from_ref(&self.all_rows),
+        }
     }
     fn nz(&self) -> usize {
         2 * self.n_outer * self.n_grains + usize::from(self.platen_free)
@@ -392,6 +412,7 @@ impl StepSolver {
             candidates: Vec::new(),
             near: Vec::new(),
             near_rows: Vec::new(),
+            all_rows: 0..2 * n_outer,
         };
         let nz = frame.nz();
         let zero_z = vec![0.0; nz];
@@ -439,7 +460,7 @@ impl StepSolver {
         // from the start it needs few changes.
         let mut z = vec![0.0; nz];
         if self.last_f.len() == nz && dynamic {
-            let sf = apply_s_all(&frame, s_platen, &self.last_f);
+            let sf = apply_s(&frame, s_platen, &self.last_f, Rows::All);
             for ((zi, bi), s) in z.iter_mut().zip(&b).zip(&sf) {
                 *zi = bi - s;
             }
@@ -453,14 +474,14 @@ impl StepSolver {
         // solves for their increments alone (the others follow from the
         // contact forces, `z = b - S f`, once converged), checked against
         // a detection over every node.
-        frame.candidates = if self.candidates.is_empty() {
+        let cands = if self.candidates.is_empty() {
             candidates(&frame, &z)
         } else {
             std::mem::take(&mut self.candidates)
         };
-        let all = frame.candidates.clone();
-        mark_near(&mut frame, &all);
+        mark_near(&mut frame, &cands);
         set_rows(&mut frame);
+        frame.candidates = cands;
         let mut extensions = 0;
         // The residual is a displacement: where a body is nearly free (the
         // force-driven platen, a grain's rigid motion in quasi-static mode)
@@ -514,14 +535,7 @@ impl StepSolver {
         let warm_set: BTreeMap<ContactId, FrictionState> = self
             .contacts
             .iter()
-            .map(|c| {
-                let st = if c.stick {
-                    FrictionState::Stick
-                } else {
-                    FrictionState::Slip(c.tau.signum())
-                };
-                (c.contact.id, st)
-            })
+            .map(|c| (c.contact.id, c.friction_state()))
             .collect();
         let mut warm = !warm_set.is_empty() && matches!(factor.scheme, Scheme::Newmark { .. });
         loop {
@@ -581,11 +595,7 @@ impl StepSolver {
                 // would need a round of correction each.
                 if rnorm <= FREEZE_RESIDUAL * tol || it >= FREEZE_ITERATIONS {
                     for c in &evaluation.forces {
-                        states.entry(c.contact.id).or_insert(if c.stick {
-                            FrictionState::Stick
-                        } else {
-                            FrictionState::Slip(c.tau.signum())
-                        });
+                        states.entry(c.contact.id).or_insert(c.friction_state());
                     }
                 }
                 // Newton increment by Woodbury.
@@ -1161,9 +1171,10 @@ const NORMAL_SMOOTHING_REL: f64 = 1e-7;
 /// frozen closed can still be followed when it opens slightly.
 const DETECT_GAP_REL: f64 = 0.05;
 
-/// Nodes with a gap below this (over the element size) at the predictor
-/// are near: Newton solves for them (twice the detection band: a node
-/// moves micrometres in a dynamic step).
+/// The node contacts with a gap below this (over the element size) at the
+/// end of a step (at the predictor on a first step) are the next step's
+/// candidates, their nodes near: Newton solves for them (twice the
+/// detection band: a node moves micrometres in a dynamic step).
 const NEAR_GAP_REL: f64 = 0.1;
 
 /// Near nodes are widened by this many nodes along the boundary on each side.
@@ -1193,39 +1204,32 @@ fn inf_norm(v: &[f64]) -> f64 {
     v.iter().fold(0.0, |m, x| m.max(x.abs()))
 }
 
+/// Which rows of `z` a product fills.
+#[derive(Clone, Copy, PartialEq)]
+enum Rows {
+    /// The near nodes' rows (and the platen's); 0 on the others.
+    Near,
+    /// Every row.
+    All,
+}
+
 /// `S x` over z (block diagonal: each grain's compliance, and the
-/// platen's) on the near rows alone (0 on the others).
-fn apply_s(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
+/// platen's) on the rows `rows`.
+fn apply_s(fr: &Frame, s_platen: f64, x: &[f64], rows: Rows) -> Vec<f64> {
     if fr.direct {
         let mut y = apply_s_by_solves(fr, s_platen, x);
-        keep_near(fr, &mut y);
+        if rows == Rows::Near {
+            keep_near(fr, &mut y);
+        }
         return y;
     }
     let cmp = &fr.scene.design.compliance;
     let nb = 2 * fr.n_outer;
     let mut y = vec![0.0; x.len()];
-    for (g, rows) in fr.near_rows.iter().enumerate() {
-        cmp.apply_sparse_runs_add(&x[nb * g..nb * (g + 1)], rows, &mut y[nb * g..nb * (g + 1)]);
-    }
-    add_rigid(fr, x, &mut y, false);
-    if fr.platen_free {
-        y[fr.zp()] = s_platen * x[fr.zp()];
-    }
-    y
-}
-
-/// `S x` over every row of z.
-fn apply_s_all(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
-    if fr.direct {
-        return apply_s_by_solves(fr, s_platen, x);
-    }
-    let cmp = &fr.scene.design.compliance;
-    let nb = 2 * fr.n_outer;
-    let mut y = vec![0.0; x.len()];
     for g in 0..fr.n_grains {
-        cmp.apply_sparse_add(&x[nb * g..nb * (g + 1)], &mut y[nb * g..nb * (g + 1)]);
+        cmp.apply_sparse_runs_add(&x[nb * g..nb * (g + 1)], fr.runs(g, rows), &mut y[nb * g..nb * (g + 1)]);
     }
-    add_rigid(fr, x, &mut y, true);
+    add_rigid(fr, x, &mut y, rows);
     if fr.platen_free {
         y[fr.zp()] = s_platen * x[fr.zp()];
     }
@@ -1242,10 +1246,10 @@ fn keep_near(fr: &Frame, y: &mut [f64]) {
     }
 }
 
-/// `y += alpha Phi_b m^-1 Phi_b^T x` on every loaded grain, on its near
-/// rows or on all of them: the rigid modes' extra compliance (quasi-static
-/// mode, lowered rigid regularisation).
-fn add_rigid(fr: &Frame, x: &[f64], y: &mut [f64], all: bool) {
+/// `y += alpha Phi_b m^-1 Phi_b^T x` on every loaded grain, on the rows
+/// `rows`: the rigid modes' extra compliance (quasi-static mode, lowered
+/// rigid regularisation).
+fn add_rigid(fr: &Frame, x: &[f64], y: &mut [f64], rows: Rows) {
     if fr.alpha_rigid() == 0.0 {
         return;
     }
@@ -1254,12 +1258,7 @@ fn add_rigid(fr: &Frame, x: &[f64], y: &mut [f64], all: bool) {
     for g in 0..fr.n_grains {
         let xg = &x[nb * g..nb * (g + 1)];
         if xg.iter().any(|v| *v != 0.0) {
-            let yg = &mut y[nb * g..nb * (g + 1)];
-            if all {
-                rigid.add_boundary(fr.alpha_rigid(), xg, yg);
-            } else {
-                rigid.add_boundary_runs(fr.alpha_rigid(), xg, &fr.near_rows[g], yg);
-            }
+            rigid.add_boundary_runs(fr.alpha_rigid(), xg, fr.runs(g, rows), &mut y[nb * g..nb * (g + 1)]);
         }
     }
 }
@@ -1279,7 +1278,7 @@ fn apply_s_by_solves(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
             y[nb * g + j] = batch.x[col * n + d];
         }
     }
-    add_rigid(fr, x, &mut y, true);
+    add_rigid(fr, x, &mut y, Rows::All);
     if fr.platen_free {
         y[fr.zp()] = s_platen * x[fr.zp()];
     }
@@ -1412,7 +1411,7 @@ fn newton_increment_direct(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -
 
 /// The residual `z - b + S f` on the near rows (0 on the others).
 fn residual(fr: &Frame, s_platen: f64, z: &[f64], b: &[f64], f: &[f64]) -> Vec<f64> {
-    let mut r = apply_s(fr, s_platen, f);
+    let mut r = apply_s(fr, s_platen, f, Rows::Near);
     let nb = 2 * fr.n_outer;
     for (g, rows) in fr.near_rows.iter().enumerate() {
         for i in rows.iter().flat_map(|r| r.clone()) {
@@ -1430,9 +1429,8 @@ fn residual(fr: &Frame, s_platen: f64, z: &[f64], b: &[f64], f: &[f64]) -> Vec<f
 /// `z` on the near rows, `b - S f` on the others: the boundary increments
 /// of every node once Newton has solved for the near ones.
 fn complete(fr: &Frame, s_platen: f64, z: &[f64], b: &[f64], f: &[f64]) -> Vec<f64> {
-    let sf = apply_s_all(fr, s_platen, f);
+    let sf = apply_s(fr, s_platen, f, Rows::All);
     let mut out: Vec<f64> = b.iter().zip(&sf).map(|(b, s)| b - s).collect();
-    let n = fr.n_outer;
     for (i, _) in fr.near.iter().enumerate().filter(|(_, near)| **near) {
         out[2 * i] = z[2 * i];
         out[2 * i + 1] = z[2 * i + 1];
@@ -1440,7 +1438,6 @@ fn complete(fr: &Frame, s_platen: f64, z: &[f64], b: &[f64], f: &[f64]) -> Vec<f
     if fr.platen_free {
         out[fr.zp()] = z[fr.zp()];
     }
-    debug_assert_eq!(fr.near.len(), n * fr.n_grains);
     out
 }
 
@@ -1629,7 +1626,7 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
             g[c.idx[e]] += c.val[e] * w[q];
         }
     }
-    let sg = apply_s(fr, s_platen, &g);
+    let sg = apply_s(fr, s_platen, &g, Rows::Near);
     for (d, s) in delta.iter_mut().zip(&sg) {
         *d += s;
     }
@@ -1813,7 +1810,7 @@ fn detect_all(fr: &Frame, z: &[f64], max_gap: f64) -> Vec<Contact> {
     let n = fr.n_outer;
     let mut out = Vec::new();
     let pos = positions(fr, z);
-    let geom = geometry(fr, z, max_gap);
+    let geom = geometry(fr, z, &pos, max_gap);
     for &(a, bgr) in &fr.pairs {
         for (slave, master) in [(a, bgr), (bgr, a)] {
             let mpts = &pos[master * n..(master + 1) * n];
@@ -1959,11 +1956,10 @@ fn disk(fr: &Frame, z: &[f64], m: Master) -> Option<(Point, f64, BodyNode)> {
     }
 }
 
-/// Every grain's [`Geometry`] at boundary increments `z`, for a detection
-/// band `band`.
-fn geometry(fr: &Frame, z: &[f64], band: f64) -> Vec<Geometry> {
+/// Every grain's [`Geometry`] at boundary increments `z` (its outer nodes
+/// at `pos`), for a detection band `band`.
+fn geometry(fr: &Frame, z: &[f64], pos: &[Point], band: f64) -> Vec<Geometry> {
     let n = fr.n_outer;
-    let pos = positions(fr, z);
     (0..fr.n_grains)
         .map(|g| {
             let pts = &pos[g * n..(g + 1) * n];

@@ -81,14 +81,7 @@ impl BoundaryCompliance {
 
     /// `y += S x` over every condensed DOF, for a sparse `x`.
     pub fn apply_sparse_add(&self, x: &[f64], y: &mut [f64]) {
-        let nb = self.dofs.len();
-        for (j, &xj) in x.iter().enumerate().take(nb) {
-            if xj != 0.0 {
-                for (yi, sij) in y.iter_mut().zip(&self.s[j * nb..(j + 1) * nb]) {
-                    *yi += sij * xj;
-                }
-            }
-        }
+        self.apply_sparse_runs_add(x, std::slice::from_ref(&(0..self.dofs.len())), y);
     }
 }
 
@@ -181,10 +174,7 @@ impl RigidModes {
 
     /// `y += alpha Phi_b m^-1 Phi_b^T x` over the condensed DOFs.
     pub fn add_boundary(&self, alpha: f64, x: &[f64], y: &mut [f64]) {
-        let q = self.boundary_coordinates(x);
-        for (yi, ph) in y.iter_mut().zip(&self.phi_b) {
-            *yi += alpha * (ph[0] * q[0] + ph[1] * q[1] + ph[2] * q[2]);
-        }
+        self.add_boundary_runs(alpha, x, std::slice::from_ref(&(0..self.phi_b.len())), y);
     }
 
     /// `y_i += alpha (Phi_b m^-1 Phi_b^T x)_i` for the condensed DOFs `i` in the ranges `runs`.

@@ -83,20 +83,6 @@ pub fn gradients(order: ElementOrder, x: &[Point], l: [f64; 3]) -> Result<([f64;
     Ok((n, g, det))
 }
 
-/// Jacobian determinant of the element map at barycentric point `l`
-/// (negative when inverted).
-pub fn jacobian_det(order: ElementOrder, x: &[Point], l: [f64; 3]) -> f64 {
-    let (_, dn) = shape(order, l);
-    let (mut a, mut b, mut c, mut d) = (0.0, 0.0, 0.0, 0.0);
-    for i in 0..order.nodes_per_element() {
-        a += x[i][0] * dn[i][0];
-        b += x[i][0] * dn[i][1];
-        c += x[i][1] * dn[i][0];
-        d += x[i][1] * dn[i][1];
-    }
-    a * d - b * c
-}
-
 /// Element stiffness and consistent mass, row-major `ndof x ndof` into `ke`
 /// and `me` (`ndof = 2 * nodes_per_element`).
 pub fn element_matrices(
