@@ -248,3 +248,75 @@ fn quasi_static_and_heavily_damped_slow_dynamic_loading_agree() {
     );
     assert!(model.kinetic_energy(&state.v) < 1e-8 * strain_static);
 }
+
+/// The state images (`K u`, `K v`, `M v`, `M a`, advanced by one product
+/// with `K` a step) give the effective right-hand side of the products from
+/// the state over a long loaded run, within the round-off envelope of the
+/// trajectory itself: that envelope is measured by a third run whose
+/// products are only summed in another order (two separate matrix passes
+/// instead of the fused one). At the protocol's step and at 25 times it,
+/// where `c_K K` dominates more of `K_eff` and the mass image taken from
+/// the increment equation loses the most. Measured: at 4e-5 s the images
+/// drift 1.2e-10 from the reference in 2000 steps, the reordered run
+/// 9.5e-11; at 1e-3 s, 1.2e-8 and 7.6e-8.
+#[test]
+fn state_images_follow_the_state_over_a_long_loaded_run() {
+    let model = donut_model(0.5e-3, ElementOrder::Linear);
+    let damping = Damping::default();
+    let n = model.n_dofs();
+    let zero = vec![0.0; n];
+    let pressure = model.pressure_load(Boundary::Outer, 1e4);
+    let max_abs = |v: &[f64]| v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let max_diff = |a: &[f64], b: &[f64]| a.iter().zip(b).fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+    for dt in [4e-5, 1e-3] {
+        let factor = model.newmark_factor(dt, damping).unwrap();
+        let mut stepper = GrainStepper::new(&model, &factor);
+        let mut reference =
+            NewmarkState::balanced(&model, damping, initial_field(&model), zero.clone(), &zero).unwrap();
+        let mut tracked = reference.clone();
+        let mut reordered = reference.clone();
+        let mut images = StateImages::of(&model, &tracked);
+        let mut ws = sparse::SolveWorkspace::new(&factor.cholesky, 1);
+        let (mut worst_rhs, mut worst_u, mut worst_ke, mut envelope) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        let cv = 4.0 / dt + damping.alpha_per_s;
+        for k in 0..2000 {
+            // A pressure pulsing with a period of 100 steps and an uneven
+            // tangential load on the first outer nodes.
+            let s = (2.0 * std::f64::consts::PI * k as f64 / 100.0).sin();
+            let mut f: Vec<f64> = pressure.iter().map(|p| s * p).collect();
+            for &i in &model.space.outer_loop[..20] {
+                f[2 * i] += 0.05 * s * s;
+            }
+            let kinetic_ref = model.kinetic_energy(&reference.v);
+            let mut du_ref = stepper.effective_rhs(&reference, &f).to_vec();
+            let (r, kinetic) = stepper.effective_rhs_from_images(&images, &tracked.v, &f);
+            let r = r.to_vec();
+            worst_rhs = worst_rhs.max(max_diff(&r, &du_ref) / max_abs(&du_ref));
+            worst_ke = worst_ke.max((kinetic - kinetic_ref).abs() / kinetic_ref);
+            factor.cholesky.solve_in_place(&mut du_ref, &mut ws);
+            stepper.advance(&mut reference, &du_ref);
+            let mut du = r.clone();
+            factor.cholesky.solve_in_place(&mut du, &mut ws);
+            stepper.advance_with_images(&mut tracked, &mut images, &du, &r);
+            let mut du_other = f;
+            let x: Vec<f64> = reordered
+                .u
+                .iter()
+                .zip(&reordered.v)
+                .map(|(u, v)| u - damping.beta_s * v)
+                .collect();
+            let y: Vec<f64> = reordered.v.iter().zip(&reordered.a).map(|(v, a)| cv * v + a).collect();
+            sparse::matvec_add(model.stiffness(), -1.0, &x, &mut du_other);
+            sparse::matvec_add(model.mass(), 1.0, &y, &mut du_other);
+            factor.cholesky.solve_in_place(&mut du_other, &mut ws);
+            stepper.advance(&mut reordered, &du_other);
+            let scale = max_abs(&reference.u);
+            worst_u = worst_u.max(max_diff(&reference.u, &tracked.u) / scale);
+            envelope = envelope.max(max_diff(&reference.u, &reordered.u) / scale);
+        }
+        assert!(
+            envelope < 1e-6 && worst_u < 3.0 * envelope && worst_rhs < 10.0 * envelope && worst_ke < 10.0 * envelope,
+            "dt {dt:e}: the images drift from the state (relative): displacement {worst_u:e}, right-hand side {worst_rhs:e}, kinetic energy {worst_ke:e}; the reordered products' displacement {envelope:e}"
+        );
+    }
+}

@@ -39,7 +39,11 @@ use std::time::Instant;
 /// step before (checked by a detection over every node at convergence);
 /// contacts in id order (dynamic `G` within 3e-6; quasi-static packings
 /// take other equally converged paths, within their proximal tolerance).
-pub const MODEL_VERSION: u32 = 7;
+/// 8: a dynamic step's right-hand side from the state's images `K u`,
+/// `K v`, `M v`, `M a`, advanced by one product with `K` (trajectories
+/// move within their round-off envelope, 1e-10 relative in 2000 steps;
+/// `G` and Newton counts unchanged on 1, 5 and 39 peanuts).
+pub const MODEL_VERSION: u32 = 8;
 
 use crate::error::Result;
 
@@ -503,7 +507,7 @@ fn kinetic(scene: &Scene) -> f64 {
         .map(|g| {
             g.prepared
                 .as_ref()
-                .map_or_else(|| m.kinetic_energy(&g.state.v), |p| p.1)
+                .map_or_else(|| m.kinetic_energy(&g.state.v), |p| p.kinetic)
         })
         .sum::<f64>()
         + 0.5 * scene.platen.mass_kg_m * scene.platen.vy * scene.platen.vy

@@ -126,11 +126,22 @@ pub struct Grain {
     pub state: NewmarkState,
     /// This step's contact-free displacement increment (own frame).
     pub du_free: Vec<f64>,
-    /// The next step's effective right-hand side under no contact force
-    /// and the kinetic energy (J/m) of `state`, computed together when the
-    /// step solver advances the grain; `None` until then. Whoever changes
-    /// `state` otherwise must reset it.
-    pub prepared: Option<(Vec<f64>, f64)>,
+    /// What the step solver prepared for the next step when it advanced
+    /// the grain; `None` until then. Whoever changes `state` otherwise must
+    /// reset it.
+    pub prepared: Option<Prepared>,
+}
+
+/// A grain's next step, prepared when its last one completed.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    /// The effective right-hand side under no contact force.
+    pub rhs: Vec<f64>,
+    /// The kinetic energy (J/m) of the grain's state.
+    pub kinetic: f64,
+    /// The state's images under the matrices (Newmark scheme only), from
+    /// which the next right-hand side follows without a pass over them.
+    pub images: Option<crate::fem::StateImages>,
 }
 
 impl Grain {

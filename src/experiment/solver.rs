@@ -376,7 +376,7 @@ impl StepSolver {
             let batch = self.batch.columns(&factor.cholesky, n_grains);
             for (g, grain) in scene.grains.iter().enumerate() {
                 let rhs = match &grain.prepared {
-                    Some((rhs, _)) => rhs.as_slice(),
+                    Some(p) => p.rhs.as_slice(),
                     None => stepper.effective_rhs(&grain.state, &zero),
                 };
                 batch[g * n..(g + 1) * n].copy_from_slice(rhs);
@@ -1045,16 +1045,43 @@ impl StepSolver {
                 max_moment = max_moment.max(moment.abs());
                 max_force = max_force.max(force);
             }
-            stepper.advance(&mut grain.state, &du);
-            // The next predictor's right-hand side and this state's kinetic
-            // energy, from one pass over the grain's matrices.
-            let (rhs, kinetic) = stepper.effective_rhs_and_kinetic(&grain.state, &zero);
-            match &mut grain.prepared {
-                Some((r, k)) => {
-                    r.copy_from_slice(rhs);
-                    *k = kinetic;
+            match (&mut grain.prepared, factor.scheme) {
+                // Newmark: the state's images advance by one product with
+                // K, and the next right-hand side is their combination. The
+                // increment solved `K_eff du = rhs - B f`.
+                (Some(p), Scheme::Newmark { .. }) if p.images.is_some() => {
+                    let img = p.images.as_mut().expect("just checked");
+                    for (j, &d) in dofs.iter().enumerate() {
+                        p.rhs[d] -= f[nb * g + j];
+                    }
+                    stepper.advance_with_images(&mut grain.state, img, &du, &p.rhs);
+                    let (rhs, kinetic) = stepper.effective_rhs_from_images(img, &grain.state.v, &zero);
+                    p.rhs.copy_from_slice(rhs);
+                    p.kinetic = kinetic;
                 }
-                None => grain.prepared = Some((rhs.to_vec(), kinetic)),
+                // The first step (or a quasi-static one): the next
+                // right-hand side and this state's kinetic energy from one
+                // pass over the grain's matrices.
+                (prepared, scheme) => {
+                    stepper.advance(&mut grain.state, &du);
+                    let (rhs, kinetic) = stepper.effective_rhs_and_kinetic(&grain.state, &zero);
+                    let images = matches!(scheme, Scheme::Newmark { .. })
+                        .then(|| crate::fem::StateImages::of(&model, &grain.state));
+                    match prepared {
+                        Some(p) => {
+                            p.rhs.copy_from_slice(rhs);
+                            p.kinetic = kinetic;
+                            p.images = images;
+                        }
+                        None => {
+                            *prepared = Some(super::scene::Prepared {
+                                rhs: rhs.to_vec(),
+                                kinetic,
+                                images,
+                            })
+                        }
+                    }
+                }
             }
         }
         let p = &mut scene.platen;

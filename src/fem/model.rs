@@ -300,14 +300,15 @@ pub struct GrainModel {
     qp_gradients: Vec<[[f64; 2]; 6]>,
 }
 
-/// `K` and `M` on their common pattern (both triangles), 32-bit indices and
-/// the two values side by side: the step's products `K x`, `M y` and
-/// `v^T M v` in one pass over the pattern instead of three.
+/// `K` and `M` on their common pattern (both triangles), 32-bit indices:
+/// the products `K x`, `M y` and `v^T M v` in one pass over the pattern
+/// instead of three, and `K x` alone as a gather over `K`'s values.
 #[derive(Debug, Clone)]
 struct FusedKm {
     col_ptr: Vec<u32>,
     row_idx: Vec<u32>,
-    km: Vec<[f64; 2]>,
+    k: Vec<f64>,
+    m: Vec<f64>,
 }
 
 impl FusedKm {
@@ -321,7 +322,8 @@ impl FusedKm {
         Ok(FusedKm {
             col_ptr: sk.col_ptr().iter().map(|&v| small(v)).collect::<Result<_>>()?,
             row_idx: sk.row_idx().iter().map(|&v| small(v)).collect::<Result<_>>()?,
-            km: k.val().iter().zip(m.val()).map(|(&a, &b)| [a, b]).collect(),
+            k: k.val().to_vec(),
+            m: m.val().to_vec(),
         })
     }
 }
@@ -493,7 +495,7 @@ impl GrainModel {
     /// energy that of [`GrainModel::kinetic_energy`], summed in another
     /// order (equal to round-off).
     pub fn newmark_products(&self, x_k: &[f64], y_m: &[f64], v: &[f64], y: &mut [f64]) -> f64 {
-        let FusedKm { col_ptr, row_idx, km } = &self.fused;
+        let FusedKm { col_ptr, row_idx, k, m } = &self.fused;
         let n = self.n_dofs();
         assert!(
             x_k.len() == n && y_m.len() == n && v.len() == n && y.len() == n,
@@ -505,7 +507,7 @@ impl GrainModel {
         for j in 0..n {
             let range = col_ptr[j] as usize..col_ptr[j + 1] as usize;
             let (mut acc, mut mv) = (0.0, 0.0);
-            for (&r, &[kv, mvv]) in row_idx[range.clone()].iter().zip(&km[range]) {
+            for ((&r, &kv), &mvv) in row_idx[range.clone()].iter().zip(&k[range.clone()]).zip(&m[range]) {
                 let r = r as usize;
                 acc += mvv * y_m[r] - kv * x_k[r];
                 mv += mvv * v[r];
@@ -514,6 +516,24 @@ impl GrainModel {
             ke += mv * v[j];
         }
         0.5 * ke
+    }
+
+    /// `y = K x`, as [`sparse::matvec`] with the stiffness (summed in
+    /// another order: equal to round-off), a gather per output entry.
+    pub fn stiffness_product(&self, x: &[f64], y: &mut [f64]) {
+        let FusedKm {
+            col_ptr, row_idx, k, ..
+        } = &self.fused;
+        let n = self.n_dofs();
+        assert!(x.len() == n && y.len() == n, "vector lengths");
+        for (j, yj) in y.iter_mut().enumerate() {
+            let range = col_ptr[j] as usize..col_ptr[j + 1] as usize;
+            let mut acc = 0.0;
+            for (&r, &kv) in row_idx[range.clone()].iter().zip(&k[range]) {
+                acc += kv * x[r as usize];
+            }
+            *yj = acc;
+        }
     }
 
     /// Kinetic energy `v^T M v / 2` (J per metre of depth).

@@ -54,6 +54,48 @@ impl NewmarkState {
     }
 }
 
+/// The matrices' images `K u`, `K v`, `M v`, `M a` of a Newmark state,
+/// carried along with it ([`GrainStepper::advance_with_images`]): the next
+/// step's effective right-hand side is their combination, and advancing
+/// them takes one product with `K`, of the increment, where the right-hand
+/// side from the state takes a pass over both matrices with three vectors.
+/// The increment's mass image comes from the increment equation it solved,
+/// `K_eff du = r`: `M du = (r - c_K K du) / c_M`. At a dynamic time step
+/// `c_M M` is the larger part of `K_eff` (`c_K K` exceeds it only on the
+/// mesh's highest modes, a few times at the protocol's step), so the
+/// subtraction loses no more than a digit; in the quasi-static scheme
+/// (`c_M` a small regularisation) it would lose everything, so images are
+/// for the Newmark scheme alone.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StateImages {
+    /// `K u` (N/m).
+    pub ku: Vec<f64>,
+    /// `K v`.
+    pub kv: Vec<f64>,
+    /// `M v`.
+    pub mv: Vec<f64>,
+    /// `M a`.
+    pub ma: Vec<f64>,
+}
+
+impl StateImages {
+    /// The images of `state`, by four products.
+    pub fn of(model: &GrainModel, state: &NewmarkState) -> Self {
+        let n = model.n_dofs();
+        let product = |a: &sparse::Csc, x: &[f64]| {
+            let mut y = vec![0.0; n];
+            sparse::matvec(a, x, &mut y);
+            y
+        };
+        StateImages {
+            ku: product(model.stiffness(), &state.u),
+            kv: product(model.stiffness(), &state.v),
+            mv: product(model.mass(), &state.v),
+            ma: product(model.mass(), &state.a),
+        }
+    }
+}
+
 /// Steps one grain with a step factorisation (Newmark or quasi-static);
 /// owns its scratch vectors, so a step allocates nothing.
 pub struct GrainStepper<'a> {
@@ -116,6 +158,63 @@ impl<'a> GrainStepper<'a> {
             }
         };
         (&self.rhs, kinetic)
+    }
+
+    /// Newmark scheme: the effective right-hand side (as
+    /// [`GrainStepper::effective_rhs`]) and the kinetic energy of a state
+    /// with velocity `v` and images `img`, without a pass over the matrices.
+    ///
+    /// Panics for the quasi-static scheme.
+    pub fn effective_rhs_from_images(&mut self, img: &StateImages, v: &[f64], f_next: &[f64]) -> (&[f64], f64) {
+        let Scheme::Newmark { dt_s: dt, damping: d } = self.factor.scheme else {
+            panic!("state images are for the Newmark scheme");
+        };
+        let cv = 4.0 / dt + d.alpha_per_s;
+        let mut kinetic = 0.0;
+        for (((((r, f), ku), kv), mv), (ma, vi)) in self
+            .rhs
+            .iter_mut()
+            .zip(f_next)
+            .zip(&img.ku)
+            .zip(&img.kv)
+            .zip(&img.mv)
+            .zip(img.ma.iter().zip(v))
+        {
+            *r = f - (ku - d.beta_s * kv) + (cv * mv + ma);
+            kinetic += vi * mv;
+        }
+        (&self.rhs, 0.5 * kinetic)
+    }
+
+    /// Newmark scheme: completes a step with the increment `du` that solves
+    /// `K_eff du = r`, advancing the images `img` of `state` with it (one
+    /// product with `K`; see [`StateImages`]).
+    ///
+    /// Panics for the quasi-static scheme.
+    pub fn advance_with_images(&mut self, state: &mut NewmarkState, img: &mut StateImages, du: &[f64], r: &[f64]) {
+        let Scheme::Newmark { dt_s: dt, .. } = self.factor.scheme else {
+            panic!("state images are for the Newmark scheme");
+        };
+        let (c_k, c_m) = (self.factor.c_k, self.factor.c_m);
+        let kdu = &mut self.tmp;
+        self.model.stiffness_product(du, kdu);
+        for (((((ku, kv), mv), ma), kd), ri) in img
+            .ku
+            .iter_mut()
+            .zip(img.kv.iter_mut())
+            .zip(img.mv.iter_mut())
+            .zip(img.ma.iter_mut())
+            .zip(kdu.iter())
+            .zip(r)
+        {
+            let md = (ri - c_k * kd) / c_m;
+            let (mv0, ma0) = (*mv, *ma);
+            *ku += kd;
+            *kv = 2.0 / dt * kd - *kv;
+            *mv = 2.0 / dt * md - mv0;
+            *ma = 4.0 / (dt * dt) * md - 4.0 / dt * mv0 - ma0;
+        }
+        self.advance(state, du);
     }
 
     /// Completes a step with the displacement increment `du`.
