@@ -279,25 +279,36 @@ fn state_images_follow_the_state_over_a_long_loaded_run() {
         let mut ws = sparse::SolveWorkspace::new(&factor.cholesky, 1);
         let (mut worst_rhs, mut worst_u, mut worst_ke, mut envelope) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
         let cv = 4.0 / dt + damping.alpha_per_s;
-        for k in 0..2000 {
-            // A pressure pulsing with a period of 100 steps and an uneven
-            // tangential load on the first outer nodes.
+        // A pressure pulsing with a period of 100 steps and an uneven
+        // tangential load on the first outer nodes.
+        let load = |k: usize| {
             let s = (2.0 * std::f64::consts::PI * k as f64 / 100.0).sin();
             let mut f: Vec<f64> = pressure.iter().map(|p| s * p).collect();
             for &i in &model.space.outer_loop[..20] {
                 f[2 * i] += 0.05 * s * s;
             }
+            f
+        };
+        let (r0, mut kinetic) = stepper.effective_rhs_from_images(&images, &tracked.v, &load(0));
+        let mut r = r0.to_vec();
+        for k in 0..2000 {
+            let f = load(k);
             let kinetic_ref = model.kinetic_energy(&reference.v);
             let mut du_ref = stepper.effective_rhs(&reference, &f).to_vec();
-            let (r, kinetic) = stepper.effective_rhs_from_images(&images, &tracked.v, &f);
-            let r = r.to_vec();
             worst_rhs = worst_rhs.max(max_diff(&r, &du_ref) / max_abs(&du_ref));
             worst_ke = worst_ke.max((kinetic - kinetic_ref).abs() / kinetic_ref);
             factor.cholesky.solve_in_place(&mut du_ref, &mut ws);
             stepper.advance(&mut reference, &du_ref);
             let mut du = r.clone();
             factor.cholesky.solve_in_place(&mut du, &mut ws);
-            stepper.advance_with_images(&mut tracked, &mut images, &du, &r);
+            // The fused pass leaves the next step's right-hand side in `r`:
+            // the one the images give.
+            kinetic = stepper.advance_with_images(&mut tracked, &mut images, &du, &mut r, &load(k + 1));
+            let (again, ke_again) = stepper.effective_rhs_from_images(&images, &tracked.v, &load(k + 1));
+            assert!(
+                again == r.as_slice() && ke_again == kinetic,
+                "step {k}: the fused pass's right-hand side"
+            );
             let mut du_other = f;
             let x: Vec<f64> = reordered
                 .u

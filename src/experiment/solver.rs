@@ -1054,10 +1054,7 @@ impl StepSolver {
                     for (j, &d) in dofs.iter().enumerate() {
                         p.rhs[d] -= f[nb * g + j];
                     }
-                    stepper.advance_with_images(&mut grain.state, img, &du, &p.rhs);
-                    let (rhs, kinetic) = stepper.effective_rhs_from_images(img, &grain.state.v, &zero);
-                    p.rhs.copy_from_slice(rhs);
-                    p.kinetic = kinetic;
+                    p.kinetic = stepper.advance_with_images(&mut grain.state, img, &du, &mut p.rhs, &zero);
                 }
                 // The first step (or a quasi-static one): the next
                 // right-hand side and this state's kinetic energy from one
@@ -1576,29 +1573,54 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
     let rigid = &fr.scene.design.rigid;
     // C is sparse: two columns couple only through a grain (or the platen)
     // they both touch. It is assembled column by column straight into
-    // compressed-column form (only its lower triangle when symmetric: the
-    // Cholesky factorisation reads no more).
+    // compressed-column form. When symmetric, only its lower triangle (the
+    // Cholesky factorisation reads no more), and in its elimination order:
+    // column `k` of the assembled matrix is constraint `order[k]`, so the
+    // factorisation and its solve permute nothing.
     let symmetric = cols.iter().all(|c| c.val[..c.len] == c.vval[..c.len]);
+    let order = if symmetric {
+        c_ordering(&parts, &part_of, &n_part)?
+    } else {
+        (0..m).collect()
+    };
+    let mut pos = vec![0usize; m];
+    for (k, &q) in order.iter().enumerate() {
+        pos[q] = k;
+    }
+    // Each block's parts in the order of their columns' positions, so that
+    // a column's entries over one block come out sorted (and, symmetric,
+    // those below the diagonal start at a binary search), and the column
+    // is a merge of at most three sorted runs.
+    for (bl, list) in parts.iter_mut().enumerate() {
+        list.sort_unstable_by_key(|p| pos[p.q]);
+        for (k, p) in list.iter().enumerate() {
+            let slot = part_of[p.q][..n_part[p.q]]
+                .iter_mut()
+                .find(|s| s.0 == bl)
+                .expect("a part's column touches its block");
+            slot.1 = k;
+        }
+    }
     let mut col_ptr = Vec::with_capacity(m + 1);
     let mut row_idx: Vec<usize> = Vec::with_capacity(m * 24);
     let mut values: Vec<f64> = Vec::with_capacity(m * 24);
-    let mut column: Vec<(usize, f64)> = Vec::with_capacity(128);
+    let mut runs: [Vec<(usize, f64)>; 3] = std::array::from_fn(|_| Vec::with_capacity(64));
     col_ptr.push(0);
-    for (q, c) in cols.iter().enumerate() {
-        column.clear();
-        column.push((q, 1.0 / c.weight));
-        for &(bl, k) in &part_of[q][..n_part[q]] {
-            let b = &parts[bl][k];
+    for (k, &q) in order.iter().enumerate() {
+        let c = &cols[q];
+        let n_runs = n_part[q];
+        for (run, &(bl, kk)) in runs.iter_mut().zip(&part_of[q][..n_runs]) {
+            run.clear();
+            let b = &parts[bl][kk];
             // alpha m^-1 Phi_b^T u_q: the rigid modes' extra compliance.
             let mq = if alpha != 0.0 && bl < fr.n_grains {
                 rigid.times_m_inv(b.pu).map(|v| alpha * v)
             } else {
                 [0.0; 3]
             };
-            for a in &parts[bl] {
-                if symmetric && a.q < q {
-                    continue;
-                }
+            let list = &parts[bl];
+            let first = if symmetric { kk } else { 0 };
+            for a in &list[first..] {
                 let v = if bl == fr.n_grains {
                     let va: f64 = a.vval[..a.n].iter().sum();
                     let vb: f64 = b.val[..b.n].iter().sum();
@@ -1607,39 +1629,62 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
                     // (V^T S U)_aq over this grain: a few entries of S.
                     let mut acc = 0.0;
                     for e in 0..a.n {
-                        let row = &cmp.s[a.local[e] * nb..(a.local[e] + 1) * nb];
+                        let srow = &cmp.s[a.local[e] * nb..(a.local[e] + 1) * nb];
                         let mut inner = 0.0;
                         for f in 0..b.n {
-                            inner += row[b.local[f]] * b.val[f];
+                            inner += srow[b.local[f]] * b.val[f];
                         }
                         acc += a.vval[e] * inner;
                     }
                     acc + a.pv[0] * mq[0] + a.pv[1] * mq[1] + a.pv[2] * mq[2]
                 };
-                column.push((a.q, v));
+                run.push((pos[a.q], v));
             }
         }
-        column.sort_unstable_by_key(|e| e.0);
-        let mut last = usize::MAX;
-        for &(row, v) in column.iter() {
-            if row == last {
-                *values.last_mut().expect("an entry") += v;
-            } else {
-                row_idx.push(row);
-                values.push(v);
-                last = row;
-            }
+        // The diagonal's W^-1, then the merge (a row met in two blocks, a
+        // column sharing two grains with this one, sums).
+        let start = row_idx.len();
+        if n_runs == 0 {
+            row_idx.push(k);
+            values.push(1.0 / c.weight);
         }
+        let mut heads = [0usize; 3];
+        loop {
+            let mut next = usize::MAX;
+            for (run, &h) in runs.iter().zip(&heads).take(n_runs) {
+                if let Some(&(row, _)) = run.get(h) {
+                    next = next.min(row);
+                }
+            }
+            if next == usize::MAX {
+                break;
+            }
+            let mut v = if next == k { 1.0 / c.weight } else { 0.0 };
+            for (run, h) in runs.iter().zip(heads.iter_mut()).take(n_runs) {
+                if let Some(&(row, x)) = run.get(*h) {
+                    if row == next {
+                        v += x;
+                        *h += 1;
+                    }
+                }
+            }
+            row_idx.push(next);
+            values.push(v);
+        }
+        debug_assert!(row_idx[start..].windows(2).all(|w| w[0] < w[1]));
+        debug_assert!(!symmetric || row_idx.get(start) == Some(&k));
         col_ptr.push(row_idx.len());
     }
     let cmat = SparseColMat::<usize, f64>::new(SymbolicSparseColMat::new_checked(m, m, col_ptr, None, row_idx), values);
-    let mut w: Vec<f64> = cols
+    let mut w: Vec<f64> = order
         .iter()
-        .map(|c| (0..c.len).map(|e| c.vval[e] * r[c.idx[e]]).sum::<f64>())
+        .map(|&q| {
+            let c = &cols[q];
+            (0..c.len).map(|e| c.vval[e] * r[c.idx[e]]).sum::<f64>()
+        })
         .collect();
     if symmetric {
-        let order = c_ordering(&parts, &part_of, &n_part)?;
-        let chol = crate::fem::sparse::analyse_ordered(&cmat, &order)
+        let chol = crate::fem::sparse::analyse_in_order(&cmat)
             .and_then(|sym| Cholesky::factorize(sym, &cmat))
             .map_err(|e| Error::Numerical(format!("contact matrix C is not positive definite ({e})")))?;
         let mut ws = SolveWorkspace::new(&chol, 1);
@@ -1650,7 +1695,7 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
     let mut g = vec![0.0; r.len()];
     for (q, c) in cols.iter().enumerate() {
         for e in 0..c.len {
-            g[c.idx[e]] += c.val[e] * w[q];
+            g[c.idx[e]] += c.val[e] * w[pos[q]];
         }
     }
     let sg = apply_s(fr, s_platen, &g, Rows::Near);

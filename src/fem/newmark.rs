@@ -96,6 +96,41 @@ impl StateImages {
     }
 }
 
+/// The Newmark scheme's coefficients as the image recursions use them.
+struct ImageCoefficients {
+    c_k: f64,
+    inv_c_m: f64,
+    two_dt: f64,
+    four_dt: f64,
+    four_dt2: f64,
+    beta: f64,
+    cv: f64,
+}
+
+impl ImageCoefficients {
+    fn of(factor: &StepFactor) -> Self {
+        let Scheme::Newmark { dt_s: dt, damping: d } = factor.scheme else {
+            panic!("state images are for the Newmark scheme");
+        };
+        ImageCoefficients {
+            c_k: factor.c_k,
+            inv_c_m: 1.0 / factor.c_m,
+            two_dt: 2.0 / dt,
+            four_dt: 4.0 / dt,
+            four_dt2: 4.0 / (dt * dt),
+            beta: d.beta_s,
+            cv: 4.0 / dt + d.alpha_per_s,
+        }
+    }
+
+    /// One entry of the effective right-hand side,
+    /// `f - K (u - beta v) + M ((4/dt + alpha) v + a)`, from the images.
+    #[inline]
+    fn rhs(&self, f: f64, ku: f64, kv: f64, mv: f64, ma: f64) -> f64 {
+        f - (ku - self.beta * kv) + (self.cv * mv + ma)
+    }
+}
+
 /// Steps one grain with a step factorisation (Newmark or quasi-static);
 /// owns its scratch vectors, so a step allocates nothing.
 pub struct GrainStepper<'a> {
@@ -166,55 +201,50 @@ impl<'a> GrainStepper<'a> {
     ///
     /// Panics for the quasi-static scheme.
     pub fn effective_rhs_from_images(&mut self, img: &StateImages, v: &[f64], f_next: &[f64]) -> (&[f64], f64) {
-        let Scheme::Newmark { dt_s: dt, damping: d } = self.factor.scheme else {
-            panic!("state images are for the Newmark scheme");
-        };
-        let cv = 4.0 / dt + d.alpha_per_s;
+        let c = ImageCoefficients::of(self.factor);
         let mut kinetic = 0.0;
-        for (((((r, f), ku), kv), mv), (ma, vi)) in self
-            .rhs
-            .iter_mut()
-            .zip(f_next)
-            .zip(&img.ku)
-            .zip(&img.kv)
-            .zip(&img.mv)
-            .zip(img.ma.iter().zip(v))
-        {
-            *r = f - (ku - d.beta_s * kv) + (cv * mv + ma);
-            kinetic += vi * mv;
+        for (i, r) in self.rhs.iter_mut().enumerate() {
+            *r = c.rhs(f_next[i], img.ku[i], img.kv[i], img.mv[i], img.ma[i]);
+            kinetic += v[i] * img.mv[i];
         }
         (&self.rhs, 0.5 * kinetic)
     }
 
     /// Newmark scheme: completes a step with the increment `du` that solves
     /// `K_eff du = r`, advancing the images `img` of `state` with it (one
-    /// product with `K`; see [`StateImages`]).
+    /// product with `K`; see [`StateImages`]), in one pass that leaves in
+    /// `r` the next step's effective right-hand side under the force
+    /// `f_next`; returns the new state's kinetic energy (J/m).
     ///
     /// Panics for the quasi-static scheme.
-    pub fn advance_with_images(&mut self, state: &mut NewmarkState, img: &mut StateImages, du: &[f64], r: &[f64]) {
-        let Scheme::Newmark { dt_s: dt, .. } = self.factor.scheme else {
-            panic!("state images are for the Newmark scheme");
-        };
-        let (c_k, c_m) = (self.factor.c_k, self.factor.c_m);
+    pub fn advance_with_images(
+        &mut self,
+        state: &mut NewmarkState,
+        img: &mut StateImages,
+        du: &[f64],
+        r: &mut [f64],
+        f_next: &[f64],
+    ) -> f64 {
+        let c = ImageCoefficients::of(self.factor);
         let kdu = &mut self.tmp;
         self.model.stiffness_product(du, kdu);
-        for (((((ku, kv), mv), ma), kd), ri) in img
-            .ku
-            .iter_mut()
-            .zip(img.kv.iter_mut())
-            .zip(img.mv.iter_mut())
-            .zip(img.ma.iter_mut())
-            .zip(kdu.iter())
-            .zip(r)
-        {
-            let md = (ri - c_k * kd) / c_m;
-            let (mv0, ma0) = (*mv, *ma);
-            *ku += kd;
-            *kv = 2.0 / dt * kd - *kv;
-            *mv = 2.0 / dt * md - mv0;
-            *ma = 4.0 / (dt * dt) * md - 4.0 / dt * mv0 - ma0;
+        let NewmarkState { u, v, a } = state;
+        let mut kinetic = 0.0;
+        for i in 0..du.len() {
+            let (d, kd) = (du[i], kdu[i]);
+            let md = (r[i] - c.c_k * kd) * c.inv_c_m;
+            let (v0, mv0, ma0) = (v[i], img.mv[i], img.ma[i]);
+            u[i] += d;
+            v[i] = c.two_dt * d - v0;
+            a[i] = c.four_dt2 * d - c.four_dt * v0 - a[i];
+            img.ku[i] += kd;
+            img.kv[i] = c.two_dt * kd - img.kv[i];
+            img.mv[i] = c.two_dt * md - mv0;
+            img.ma[i] = c.four_dt2 * md - c.four_dt * mv0 - ma0;
+            r[i] = c.rhs(f_next[i], img.ku[i], img.kv[i], img.mv[i], img.ma[i]);
+            kinetic += v[i] * img.mv[i];
         }
-        self.advance(state, du);
+        0.5 * kinetic
     }
 
     /// Completes a step with the displacement increment `du`.

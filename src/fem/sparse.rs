@@ -108,22 +108,38 @@ pub fn analyse_variant(a_lower: &Csc, variant: Variant) -> Result<Symbolic> {
         .map_err(|e| Error::Numerical(format!("symbolic Cholesky analysis: {e:?}")))
 }
 
-/// Supernodal symbolic analysis of the lower triangle `a_lower` with the
-/// fill-reducing ordering `order` (`order[k]`: the column eliminated k-th),
-/// e.g. one made by [`amd_order`] on a smaller graph with the same
-/// structure.
-pub fn analyse_ordered(a_lower: &Csc, order: &[usize]) -> Result<Symbolic> {
-    let n = order.len();
-    let mut inv = vec![0usize; n];
-    for (k, &c) in order.iter().enumerate() {
-        inv[c] = k;
+/// Supernodal symbolic analysis of the lower triangle `a_lower`, already
+/// in its elimination order (no permutation: the factorisation and its
+/// solves then work on `a_lower` and the right-hand sides as they are),
+/// e.g. assembled in an order made by [`amd_order`] on a smaller graph with
+/// the same structure.
+pub fn analyse_in_order(a_lower: &Csc) -> Result<Symbolic> {
+    // faer analyses an unpermuted pattern as given, as the upper triangle
+    // (the permuting paths make that triangle themselves): the lower
+    // pattern's transpose, by a counting sort (rows come out sorted).
+    let sym = a_lower.symbolic();
+    let (n, cp, ri) = (sym.ncols(), sym.col_ptr(), sym.row_idx());
+    let mut col_ptr = vec![0usize; n + 1];
+    for &i in ri {
+        col_ptr[i + 1] += 1;
     }
-    let perm = faer::perm::PermRef::new_checked(order, &inv, n);
+    for j in 0..n {
+        col_ptr[j + 1] += col_ptr[j];
+    }
+    let mut next = col_ptr[..n].to_vec();
+    let mut row_idx = vec![0usize; ri.len()];
+    for j in 0..n {
+        for &i in &ri[cp[j]..cp[j + 1]] {
+            row_idx[next[i]] = j;
+            next[i] += 1;
+        }
+    }
+    let upper = faer::sparse::SymbolicSparseColMatRef::new_checked(n, n, &col_ptr, None, &row_idx);
     let params = CholeskySymbolicParams {
         supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
         ..Default::default()
     };
-    factorize_symbolic_cholesky(a_lower.symbolic(), Side::Lower, SymmetricOrdering::Custom(perm), params)
+    factorize_symbolic_cholesky(upper, Side::Upper, SymmetricOrdering::Identity, params)
         .map(Arc::new)
         .map_err(|e| Error::Numerical(format!("symbolic Cholesky analysis: {e:?}")))
 }
