@@ -149,6 +149,70 @@ pub struct StepSolver {
     /// The candidate contacts of the next step, found at the end of the
     /// last one (empty: found at the next step's predictor).
     candidates: Vec<Candidate>,
+    /// The LU factorisation of the last non-symmetric C, for reuse.
+    lu: LuCache,
+}
+
+/// The LU factorisation of a non-symmetric C (friction at or above
+/// `SLIP_COUPLING_MU`): its symbolic part with the pattern it was made for,
+/// reused while C keeps that pattern (a contact's tangential column has the
+/// same entries whether it sticks or slides, so the pattern changes only
+/// with the contacts; COLAMD and the symbolic analysis were a quarter of a
+/// high-friction run), with the numeric part's storage and the scratch
+/// (their allocations were another 6 %). A cache only: faer
+/// orders and analyses a pattern the same way each time, so the factors
+/// are those made afresh.
+#[derive(Default)]
+struct LuCache {
+    col_ptr: Vec<usize>,
+    row_idx: Vec<usize>,
+    symbolic: Option<faer::sparse::linalg::lu::SymbolicLu<usize>>,
+    numeric: Option<faer::sparse::linalg::lu::NumericLu<usize, f64>>,
+    scratch: Option<faer::dyn_stack::MemBuffer>,
+}
+
+impl LuCache {
+    /// Solves `a x = b` in place (`x` holds `b`) by partial-pivoting LU.
+    fn solve(&mut self, a: &SparseColMat<usize, f64>, x: &mut [f64]) -> Result<()> {
+        use faer::sparse::linalg::lu;
+        let sym = a.symbolic();
+        let fresh = !(self.symbolic.is_some() && self.col_ptr == sym.col_ptr() && self.row_idx == sym.row_idx());
+        if fresh {
+            let s = lu::factorize_symbolic_lu(sym, Default::default())
+                .map_err(|e| Error::Numerical(format!("symbolic LU of the contact matrix C ({e:?})")))?;
+            let req = faer::dyn_stack::StackReq::any_of(&[
+                s.factorize_numeric_lu_scratch::<f64>(faer::Par::Seq, Default::default()),
+                s.solve_in_place_scratch::<f64>(1, faer::Par::Seq),
+            ]);
+            self.scratch = Some(faer::dyn_stack::MemBuffer::new(req));
+            // Fresh numeric storage too: faer's simplicial LU does not
+            // resize storage made for another size.
+            self.numeric = None;
+            self.col_ptr = sym.col_ptr().to_vec();
+            self.row_idx = sym.row_idx().to_vec();
+            self.symbolic = Some(s);
+        }
+        let (Some(s), Some(buf)) = (&self.symbolic, &mut self.scratch) else {
+            unreachable!("made above");
+        };
+        let numeric = self.numeric.get_or_insert_with(lu::NumericLu::new);
+        let n = x.len();
+        s.factorize_numeric_lu(
+            numeric,
+            a.as_ref(),
+            faer::Par::Seq,
+            faer::dyn_stack::MemStack::new(buf),
+            Default::default(),
+        )
+        .map_err(|e| Error::Numerical(format!("contact matrix C is singular ({e:?})")))?
+        .solve_in_place_with_conj(
+            faer::Conj::No,
+            MatMut::from_column_major_slice_mut(x, n, 1),
+            faer::Par::Seq,
+            faer::dyn_stack::MemStack::new(buf),
+        );
+        Ok(())
+    }
 }
 
 /// Several right-hand sides (column-major) solved together with one
@@ -317,6 +381,7 @@ impl StepSolver {
             qs_increment: None,
             batch: Batch::default(),
             candidates: Vec::new(),
+            lu: LuCache::default(),
         }
     }
 
@@ -599,7 +664,7 @@ impl StepSolver {
                     }
                 }
                 // Newton increment by Woodbury.
-                let mut delta = newton_increment(&frame, s_platen, &evaluation.cols, &r)?;
+                let mut delta = newton_increment(&frame, s_platen, &evaluation.cols, &r, &mut self.lu)?;
                 let mut dnorm = inf_norm(&delta);
                 // Quasi-static: a body held by contacts alone is nearly free
                 // under the small regularisation, and a linearisation that
@@ -1509,7 +1574,7 @@ struct Part {
     pv: [f64; 3],
 }
 
-fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Result<Vec<f64>> {
+fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64], lu: &mut LuCache) -> Result<Vec<f64>> {
     if fr.direct {
         return newton_increment_direct(fr, s_platen, cols, r);
     }
@@ -1690,7 +1755,7 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Resul
         let mut ws = SolveWorkspace::new(&chol, 1);
         chol.solve_in_place(&mut w, &mut ws);
     } else {
-        solve_sparse(&cmat, false, &mut w, 1, "contact matrix C")?;
+        lu.solve(&cmat, &mut w)?;
     }
     let mut g = vec![0.0; r.len()];
     for (q, c) in cols.iter().enumerate() {
@@ -2109,4 +2174,60 @@ fn set_rows(fr: &mut Frame) {
             runs
         })
         .collect();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A non-symmetric, structurally symmetric test matrix of size `n`
+    /// (a tridiagonal band plus a coupling of the ends), its values varied by
+    /// `s`.
+    fn matrix(n: usize, s: f64) -> SparseColMat<usize, f64> {
+        let mut t = Vec::new();
+        for j in 0..n {
+            t.push(faer::sparse::Triplet::new(j, j, 4.0 + s * j as f64));
+            if j + 1 < n {
+                t.push(faer::sparse::Triplet::new(j + 1, j, -1.0 - 0.3 * s));
+                t.push(faer::sparse::Triplet::new(j, j + 1, 0.5 + s));
+            }
+        }
+        t.push(faer::sparse::Triplet::new(n - 1, 0, 0.7));
+        t.push(faer::sparse::Triplet::new(0, n - 1, -0.2));
+        SparseColMat::try_new_from_triplets(n, n, &t).unwrap()
+    }
+
+    /// The LU cache gives the solution of a fresh factorisation to the last
+    /// bit through repeated patterns (reused analysis and storage), changed
+    /// ones and changed sizes (where faer's simplicial numeric storage must
+    /// not be reused), for both of faer's LU variants (small and large).
+    #[test]
+    fn the_lu_cache_solves_as_a_fresh_factorisation() {
+        let mut cache = LuCache::default();
+        for (n, s) in [
+            (3, 0.1),
+            (3, 0.2),
+            (2, 0.3),
+            (40, 0.1),
+            (40, 0.4),
+            (300, 0.2),
+            (300, 0.7),
+            (3, 0.5),
+            (40, 0.9),
+        ] {
+            let a = matrix(n, s);
+            let b: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin() + 1.0).collect();
+            let mut fresh = b.clone();
+            a.sp_lu()
+                .unwrap()
+                .solve_in_place(MatMut::from_column_major_slice_mut(&mut fresh, n, 1));
+            let mut cached = b.clone();
+            cache.solve(&a, &mut cached).unwrap();
+            assert_eq!(cached, fresh, "n = {n}, s = {s}");
+            // And it solves: the residual is round-off.
+            let mut r = b.clone();
+            crate::fem::sparse::matvec_add(&a, -1.0, &cached, &mut r);
+            assert!(inf_norm(&r) < 1e-12, "n = {n}, s = {s}: residual {:e}", inf_norm(&r));
+        }
+    }
 }
