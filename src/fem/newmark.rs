@@ -11,7 +11,9 @@
 //! `(K + c M) du = F_{n+1} - K u_n`, `u_{n+1} = u_n + du`.
 //! Contact adds forces that depend on `u_{n+1}`; the contact solver builds on
 //! [`GrainStepper::effective_rhs`] and [`GrainStepper::advance`] and solves
-//! with the same factorisation.
+//! with the same factorisation; from its second step on it carries each
+//! grain's [`StateImages`] and advances them with
+//! [`GrainStepper::advance_with_images`] (one product with `K` a step).
 
 use super::model::{GrainModel, Scheme, StepFactor};
 use super::sparse::{self, Cholesky, SolveWorkspace};
