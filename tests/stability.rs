@@ -103,3 +103,28 @@ fn one_hundred_thirty_seven_grains_end_valid_or_flagged() {
     sound_or_flagged(&o, "137 peanuts");
     assert!(o.g_pa.is_finite() && o.g_pa > 0.0, "G = {}", o.g_pa);
 }
+
+/// A high-friction packing whose Newton solve once cycled (39 grains,
+/// `N_lobe = 6`, `A = 0.16`, `mu_p = 0.9`, orientation seed 3: at shear step
+/// 417 a frozen sticking contact crossed the stick cap in every trial and
+/// the non-symmetric tangent's increments, 60 to 670 times the residual,
+/// pointed along a nearly singular direction). With the symmetric tangent
+/// taken for such an increment it runs through, and to the `G` another
+/// path (the round-off of `MODEL_VERSION` 7) found: 0.908204 MPa.
+#[test]
+#[ignore = "heavy: 39 grains at mu 0.9, about 45 s"]
+fn a_high_friction_packing_at_a_nearly_singular_tangent_runs_through() {
+    let l = CellLayout::named(39, DEFAULT_RADIUS_M).unwrap();
+    let mut p = SimulationParams::new(Design::new(6, 0.16).unwrap(), l.columns, l.rows);
+    p.contact.friction = 0.9;
+    p.orientation = metagrain::geometry::OrientationProtocol::Random { seed: 3 };
+    let o = simulate(&p, &mut |_| {}).unwrap();
+    sound_or_flagged(&o, "39 grains, N = 6, A = 0.16, mu 0.9, seed 3");
+    // Flagged beyond small strain at the contacts (as at version 7), with a G.
+    assert!(
+        (o.g_pa / 0.908204e6 - 1.0).abs() < 1e-4,
+        "G = {} Pa, flags {:?}",
+        o.g_pa,
+        o.flags
+    );
+}

@@ -42,7 +42,10 @@ use std::time::Instant;
 /// 8: a dynamic step's right-hand side from the state's images `K u`,
 /// `K v`, `M v`, `M a`, advanced by one product with `K` (trajectories
 /// move within their round-off envelope, 1e-10 relative in 2000 steps;
-/// `G` and Newton counts unchanged on 1, 5 and 39 peanuts).
+/// `G` and Newton counts unchanged on 1, 5 and 39 peanuts); C assembled in
+/// its elimination order; at friction of 0.05 and above, an increment
+/// larger than 10 residuals (a nearly singular non-symmetric tangent) is
+/// taken on the symmetric tangent instead.
 pub const MODEL_VERSION: u32 = 8;
 
 use crate::error::Result;

@@ -666,6 +666,28 @@ impl StepSolver {
                 // Newton increment by Woodbury.
                 let mut delta = newton_increment(&frame, s_platen, &evaluation.cols, &r, &mut self.lu)?;
                 let mut dnorm = inf_norm(&delta);
+                // With the friction coupling (non-symmetric C) the tangent
+                // can be nearly singular: an increment far larger than the
+                // residual (with the symmetric tangent, whose eigenvalues
+                // are at least 1, it is no larger) points along that
+                // direction, and the line search only crawls. That
+                // iteration takes the symmetric tangent instead (the
+                // coupling left out, as below SLIP_COUPLING_MU).
+                if dnorm > SINGULAR_STEP * rnorm {
+                    let symmetric: Vec<Col> = evaluation
+                        .cols
+                        .iter()
+                        .filter(|c| c.val[..c.len] == c.vval[..c.len])
+                        .copied()
+                        .collect();
+                    if symmetric.len() < evaluation.cols.len() {
+                        delta = newton_increment(&frame, s_platen, &symmetric, &r, &mut self.lu)?;
+                        dnorm = inf_norm(&delta);
+                        if trace {
+                            eprintln!("it {it}: increment {dnorm:.3e} on the symmetric tangent");
+                        }
+                    }
+                }
                 // Quasi-static: a body held by contacts alone is nearly free
                 // under the small regularisation, and a linearisation that
                 // has a contact open throws it far off. No Newton iterate
@@ -1221,6 +1243,12 @@ struct Evaluation {
 /// sliding contact's force to its normal gap (a non-symmetric term that makes
 /// `C` need an LU factorisation instead of a Cholesky one).
 const SLIP_COUPLING_MU: f64 = 0.05;
+
+/// A Newton increment larger than this many residuals is taken along a
+/// nearly singular direction of the non-symmetric tangent (healthy
+/// iterations at `mu_p` 0.9 stay below 1; the cycling ones seen were
+/// above 60).
+const SINGULAR_STEP: f64 = 10.0;
 
 /// Largest Newton iterate change in quasi-static mode, over the element size.
 const QS_STEP_LIMIT_REL: f64 = 0.1;
