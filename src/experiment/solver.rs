@@ -122,6 +122,13 @@ struct Col {
     weight: f64,
 }
 
+impl Col {
+    /// `v = u`: the term is symmetric.
+    fn symmetric(&self) -> bool {
+        self.val[..self.len] == self.vval[..self.len]
+    }
+}
+
 /// Persistent state of the step solver across steps.
 pub struct StepSolver {
     /// Committed tangential forces by contact (friction history).
@@ -163,12 +170,18 @@ pub struct StepSolver {
 /// orders and analyses a pattern the same way each time, so the factors
 /// are those made afresh.
 #[derive(Default)]
-struct LuCache {
+struct LuCache(Option<LuAnalysis>);
+
+/// A symbolic LU factorisation, the pattern it was made for, and the
+/// numeric storage and scratch that go with it.
+struct LuAnalysis {
     col_ptr: Vec<usize>,
     row_idx: Vec<usize>,
-    symbolic: Option<faer::sparse::linalg::lu::SymbolicLu<usize>>,
-    numeric: Option<faer::sparse::linalg::lu::NumericLu<usize, f64>>,
-    scratch: Option<faer::dyn_stack::MemBuffer>,
+    symbolic: faer::sparse::linalg::lu::SymbolicLu<usize>,
+    // Made for this analysis: faer's simplicial LU does not resize storage
+    // made for another size.
+    numeric: faer::sparse::linalg::lu::NumericLu<usize, f64>,
+    scratch: faer::dyn_stack::MemBuffer,
 }
 
 impl LuCache {
@@ -176,41 +189,39 @@ impl LuCache {
     fn solve(&mut self, a: &SparseColMat<usize, f64>, x: &mut [f64]) -> Result<()> {
         use faer::sparse::linalg::lu;
         let sym = a.symbolic();
-        let fresh = !(self.symbolic.is_some() && self.col_ptr == sym.col_ptr() && self.row_idx == sym.row_idx());
-        if fresh {
-            let s = lu::factorize_symbolic_lu(sym, Default::default())
+        let same = |c: &LuAnalysis| c.col_ptr == sym.col_ptr() && c.row_idx == sym.row_idx();
+        if !self.0.as_ref().is_some_and(same) {
+            let symbolic = lu::factorize_symbolic_lu(sym, Default::default())
                 .map_err(|e| Error::Numerical(format!("symbolic LU of the contact matrix C ({e:?})")))?;
             let req = faer::dyn_stack::StackReq::any_of(&[
-                s.factorize_numeric_lu_scratch::<f64>(faer::Par::Seq, Default::default()),
-                s.solve_in_place_scratch::<f64>(1, faer::Par::Seq),
+                symbolic.factorize_numeric_lu_scratch::<f64>(faer::Par::Seq, Default::default()),
+                symbolic.solve_in_place_scratch::<f64>(1, faer::Par::Seq),
             ]);
-            self.scratch = Some(faer::dyn_stack::MemBuffer::new(req));
-            // Fresh numeric storage too: faer's simplicial LU does not
-            // resize storage made for another size.
-            self.numeric = None;
-            self.col_ptr = sym.col_ptr().to_vec();
-            self.row_idx = sym.row_idx().to_vec();
-            self.symbolic = Some(s);
+            self.0 = Some(LuAnalysis {
+                col_ptr: sym.col_ptr().to_vec(),
+                row_idx: sym.row_idx().to_vec(),
+                symbolic,
+                numeric: lu::NumericLu::new(),
+                scratch: faer::dyn_stack::MemBuffer::new(req),
+            });
         }
-        let (Some(s), Some(buf)) = (&self.symbolic, &mut self.scratch) else {
-            unreachable!("made above");
-        };
-        let numeric = self.numeric.get_or_insert_with(lu::NumericLu::new);
+        let c = self.0.as_mut().expect("made above");
         let n = x.len();
-        s.factorize_numeric_lu(
-            numeric,
-            a.as_ref(),
-            faer::Par::Seq,
-            faer::dyn_stack::MemStack::new(buf),
-            Default::default(),
-        )
-        .map_err(|e| Error::Numerical(format!("contact matrix C is singular ({e:?})")))?
-        .solve_in_place_with_conj(
-            faer::Conj::No,
-            MatMut::from_column_major_slice_mut(x, n, 1),
-            faer::Par::Seq,
-            faer::dyn_stack::MemStack::new(buf),
-        );
+        c.symbolic
+            .factorize_numeric_lu(
+                &mut c.numeric,
+                a.as_ref(),
+                faer::Par::Seq,
+                faer::dyn_stack::MemStack::new(&mut c.scratch),
+                Default::default(),
+            )
+            .map_err(|e| Error::Numerical(format!("contact matrix C is singular ({e:?})")))?
+            .solve_in_place_with_conj(
+                faer::Conj::No,
+                MatMut::from_column_major_slice_mut(x, n, 1),
+                faer::Par::Seq,
+                faer::dyn_stack::MemStack::new(&mut c.scratch),
+            );
         Ok(())
     }
 }
@@ -666,28 +677,6 @@ impl StepSolver {
                 // Newton increment by Woodbury.
                 let mut delta = newton_increment(&frame, s_platen, &evaluation.cols, &r, &mut self.lu)?;
                 let mut dnorm = inf_norm(&delta);
-                // With the friction coupling (non-symmetric C) the tangent
-                // can be nearly singular: an increment far larger than the
-                // residual (with the symmetric tangent, whose eigenvalues
-                // are at least 1, it is no larger) points along that
-                // direction, and the line search only crawls. That
-                // iteration takes the symmetric tangent instead (the
-                // coupling left out, as below SLIP_COUPLING_MU).
-                if dnorm > SINGULAR_STEP * rnorm {
-                    let symmetric: Vec<Col> = evaluation
-                        .cols
-                        .iter()
-                        .filter(|c| c.val[..c.len] == c.vval[..c.len])
-                        .copied()
-                        .collect();
-                    if symmetric.len() < evaluation.cols.len() {
-                        delta = newton_increment(&frame, s_platen, &symmetric, &r, &mut self.lu)?;
-                        dnorm = inf_norm(&delta);
-                        if trace {
-                            eprintln!("it {it}: increment {dnorm:.3e} on the symmetric tangent");
-                        }
-                    }
-                }
                 // Quasi-static: a body held by contacts alone is nearly free
                 // under the small regularisation, and a linearisation that
                 // has a contact open throws it far off. No Newton iterate
@@ -1149,22 +1138,12 @@ impl StepSolver {
                 (prepared, scheme) => {
                     stepper.advance(&mut grain.state, &du);
                     let (rhs, kinetic) = stepper.effective_rhs_and_kinetic(&grain.state, &zero);
-                    let images = matches!(scheme, Scheme::Newmark { .. })
-                        .then(|| crate::fem::StateImages::of(&model, &grain.state));
-                    match prepared {
-                        Some(p) => {
-                            p.rhs.copy_from_slice(rhs);
-                            p.kinetic = kinetic;
-                            p.images = images;
-                        }
-                        None => {
-                            *prepared = Some(super::scene::Prepared {
-                                rhs: rhs.to_vec(),
-                                kinetic,
-                                images,
-                            })
-                        }
-                    }
+                    *prepared = Some(super::scene::Prepared {
+                        rhs: rhs.to_vec(),
+                        kinetic,
+                        images: matches!(scheme, Scheme::Newmark { .. })
+                            .then(|| crate::fem::StateImages::of(&model, &grain.state)),
+                    });
                 }
             }
         }
@@ -1173,11 +1152,7 @@ impl StepSolver {
             PlatenDrive::Force { .. } => {
                 let dy = z[2 * n_outer * n_grains];
                 match factor.scheme {
-                    Scheme::Newmark { dt_s: dt, .. } => {
-                        let (v0, a0) = (p.vy, p.ay);
-                        p.vy = 2.0 / dt * dy - v0;
-                        p.ay = 4.0 / (dt * dt) * dy - 4.0 / dt * v0 - a0;
-                    }
+                    Scheme::Newmark { dt_s: dt, .. } => (p.vy, p.ay) = crate::fem::newmark_rates(dt, dy, p.vy, p.ay),
                     Scheme::QuasiStatic { .. } => {
                         p.vy = 0.0;
                         p.ay = 0.0;
@@ -1425,7 +1400,7 @@ fn newton_increment_direct(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -
             (i / nb) * n + dofs[i % nb]
         }
     };
-    let symmetric = cols.iter().all(|c| c.val[..c.len] == c.vval[..c.len]);
+    let symmetric = cols.iter().all(Col::symmetric);
     // A r, in the boundary space.
     let mut ar = vec![0.0; r.len()];
     for c in cols {
@@ -1602,7 +1577,26 @@ struct Part {
     pv: [f64; 3],
 }
 
+/// The Newton increment `delta` of `(I + S U W V^T) delta = -r` over the
+/// tangent's terms `cols`.
+///
+/// With the friction coupling (non-symmetric terms) the tangent can be
+/// nearly singular: an increment far larger than the residual (with the
+/// symmetric tangent, whose eigenvalues are at least 1, it is no larger)
+/// points along that direction, and the line search only crawls. Such an
+/// increment is made again on the symmetric tangent (the coupling left
+/// out, as below `SLIP_COUPLING_MU`).
 fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64], lu: &mut LuCache) -> Result<Vec<f64>> {
+    let delta = tangent_increment(fr, s_platen, cols, r, lu)?;
+    if cols.iter().all(Col::symmetric) || inf_norm(&delta) <= SINGULAR_STEP * inf_norm(r) {
+        return Ok(delta);
+    }
+    let symmetric: Vec<Col> = cols.iter().filter(|c| c.symmetric()).copied().collect();
+    tangent_increment(fr, s_platen, &symmetric, r, lu)
+}
+
+/// The increment of [`newton_increment`] on the terms `cols` as they are.
+fn tangent_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64], lu: &mut LuCache) -> Result<Vec<f64>> {
     if fr.direct {
         return newton_increment_direct(fr, s_platen, cols, r);
     }
@@ -1670,7 +1664,7 @@ fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64], lu: &mut
     // Cholesky factorisation reads no more), and in its elimination order:
     // column `k` of the assembled matrix is constraint `order[k]`, so the
     // factorisation and its solve permute nothing.
-    let symmetric = cols.iter().all(|c| c.val[..c.len] == c.vval[..c.len]);
+    let symmetric = cols.iter().all(Col::symmetric);
     let order = if symmetric {
         c_ordering(&parts, &part_of, &n_part)?
     } else {

@@ -23,7 +23,7 @@ pub mod statics;
 
 pub use material::{Material, Plane};
 pub use model::{Boundary, Damping, FactorKey, GrainModel, MassTreatment, ModelKey, Scheme, StepFactor};
-pub use newmark::{GrainStepper, NewmarkState, StateImages};
+pub use newmark::{rates as newmark_rates, GrainStepper, NewmarkState, StateImages};
 pub use space::{ElementOrder, FeSpace};
 pub use statics::StaticSolver;
 

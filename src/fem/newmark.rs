@@ -98,28 +98,33 @@ impl StateImages {
     }
 }
 
+/// The velocity and acceleration after an increment `d` over a step
+/// `dt_s` from the velocity `v0` and acceleration `a0`, by average
+/// acceleration: `(2 d / dt - v0, 4 d / dt^2 - 4 v0 / dt - a0)`. Per DOF
+/// of a grain's state or of its images, and for a rigid body (the platen).
+#[inline]
+pub fn rates(dt_s: f64, d: f64, v0: f64, a0: f64) -> (f64, f64) {
+    (2.0 / dt_s * d - v0, 4.0 / (dt_s * dt_s) * d - 4.0 / dt_s * v0 - a0)
+}
+
 /// The Newmark scheme's coefficients as the image recursions use them.
-struct ImageCoefficients {
+struct Coefficients {
     c_k: f64,
     inv_c_m: f64,
-    two_dt: f64,
-    four_dt: f64,
-    four_dt2: f64,
+    dt: f64,
     beta: f64,
     cv: f64,
 }
 
-impl ImageCoefficients {
+impl Coefficients {
     fn of(factor: &StepFactor) -> Self {
         let Scheme::Newmark { dt_s: dt, damping: d } = factor.scheme else {
             panic!("state images are for the Newmark scheme");
         };
-        ImageCoefficients {
+        Coefficients {
             c_k: factor.c_k,
             inv_c_m: 1.0 / factor.c_m,
-            two_dt: 2.0 / dt,
-            four_dt: 4.0 / dt,
-            four_dt2: 4.0 / (dt * dt),
+            dt,
             beta: d.beta_s,
             cv: 4.0 / dt + d.alpha_per_s,
         }
@@ -203,7 +208,7 @@ impl<'a> GrainStepper<'a> {
     ///
     /// Panics for the quasi-static scheme.
     pub fn effective_rhs_from_images(&mut self, img: &StateImages, v: &[f64], f_next: &[f64]) -> (&[f64], f64) {
-        let c = ImageCoefficients::of(self.factor);
+        let c = Coefficients::of(self.factor);
         let mut kinetic = 0.0;
         for (i, r) in self.rhs.iter_mut().enumerate() {
             *r = c.rhs(f_next[i], img.ku[i], img.kv[i], img.mv[i], img.ma[i]);
@@ -227,7 +232,7 @@ impl<'a> GrainStepper<'a> {
         r: &mut [f64],
         f_next: &[f64],
     ) -> f64 {
-        let c = ImageCoefficients::of(self.factor);
+        let c = Coefficients::of(self.factor);
         let kdu = &mut self.tmp;
         self.model.stiffness_product(du, kdu);
         let NewmarkState { u, v, a } = state;
@@ -235,14 +240,11 @@ impl<'a> GrainStepper<'a> {
         for i in 0..du.len() {
             let (d, kd) = (du[i], kdu[i]);
             let md = (r[i] - c.c_k * kd) * c.inv_c_m;
-            let (v0, mv0, ma0) = (v[i], img.mv[i], img.ma[i]);
             u[i] += d;
-            v[i] = c.two_dt * d - v0;
-            a[i] = c.four_dt2 * d - c.four_dt * v0 - a[i];
+            (v[i], a[i]) = rates(c.dt, d, v[i], a[i]);
             img.ku[i] += kd;
-            img.kv[i] = c.two_dt * kd - img.kv[i];
-            img.mv[i] = c.two_dt * md - mv0;
-            img.ma[i] = c.four_dt2 * md - c.four_dt * mv0 - ma0;
+            img.kv[i] = rates(c.dt, kd, img.kv[i], 0.0).0;
+            (img.mv[i], img.ma[i]) = rates(c.dt, md, img.mv[i], img.ma[i]);
             r[i] = c.rhs(f_next[i], img.ku[i], img.kv[i], img.mv[i], img.ma[i]);
             kinetic += v[i] * img.mv[i];
         }
@@ -255,10 +257,8 @@ impl<'a> GrainStepper<'a> {
         match self.factor.scheme {
             Scheme::Newmark { dt_s: dt, .. } => {
                 for (((d, u), v), a) in du.iter().zip(u.iter_mut()).zip(v.iter_mut()).zip(a.iter_mut()) {
-                    let (v0, a0) = (*v, *a);
                     *u += d;
-                    *v = 2.0 / dt * d - v0;
-                    *a = 4.0 / (dt * dt) * d - 4.0 / dt * v0 - a0;
+                    (*v, *a) = rates(dt, *d, *v, *a);
                 }
             }
             Scheme::QuasiStatic { .. } => {

@@ -116,30 +116,17 @@ pub fn analyse_variant(a_lower: &Csc, variant: Variant) -> Result<Symbolic> {
 pub fn analyse_in_order(a_lower: &Csc) -> Result<Symbolic> {
     // faer analyses an unpermuted pattern as given, as the upper triangle
     // (the permuting paths make that triangle themselves): the lower
-    // pattern's transpose, by a counting sort (rows come out sorted).
-    let sym = a_lower.symbolic();
-    let (n, cp, ri) = (sym.ncols(), sym.col_ptr(), sym.row_idx());
-    let mut col_ptr = vec![0usize; n + 1];
-    for &i in ri {
-        col_ptr[i + 1] += 1;
-    }
-    for j in 0..n {
-        col_ptr[j + 1] += col_ptr[j];
-    }
-    let mut next = col_ptr[..n].to_vec();
-    let mut row_idx = vec![0usize; ri.len()];
-    for j in 0..n {
-        for &i in &ri[cp[j]..cp[j + 1]] {
-            row_idx[next[i]] = j;
-            next[i] += 1;
-        }
-    }
-    let upper = faer::sparse::SymbolicSparseColMatRef::new_checked(n, n, &col_ptr, None, &row_idx);
+    // pattern's transpose.
+    let upper = a_lower
+        .symbolic()
+        .transpose()
+        .to_col_major()
+        .map_err(|e| Error::Numerical(format!("transposing a pattern: {e:?}")))?;
     let params = CholeskySymbolicParams {
         supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
         ..Default::default()
     };
-    factorize_symbolic_cholesky(upper, Side::Upper, SymmetricOrdering::Identity, params)
+    factorize_symbolic_cholesky(upper.as_ref(), Side::Upper, SymmetricOrdering::Identity, params)
         .map(Arc::new)
         .map_err(|e| Error::Numerical(format!("symbolic Cholesky analysis: {e:?}")))
 }
