@@ -32,6 +32,11 @@ pub struct FemRow {
     pub factor_simplicial_s: f64,
     /// One solve with the factorisation (s).
     pub solve_s: f64,
+    /// `K x` over both triangles in compressed columns (s).
+    pub k_product_csc_s: f64,
+    /// `K x` as the step loop makes it, over the lower triangle of node
+    /// blocks (s).
+    pub k_product_s: f64,
 }
 
 /// Median of `repeats` timings of `f` (s).
@@ -82,6 +87,9 @@ pub fn fem(repeats: usize) -> Result<Vec<FemRow>> {
                 x.copy_from_slice(&b);
                 factor.cholesky.solve_in_place(&mut x, &mut ws);
             });
+            let mut y = vec![0.0; model.n_dofs()];
+            let k_product_csc_s = median_time(repeats * 20, || sparse::matvec(model.stiffness(), &b, &mut y));
+            let k_product_s = median_time(repeats * 20, || model.stiffness_product(&b, &mut y));
             rows.push(FemRow {
                 design: design.label(),
                 order: order.as_int(),
@@ -93,6 +101,8 @@ pub fn fem(repeats: usize) -> Result<Vec<FemRow>> {
                 factor_s,
                 factor_simplicial_s,
                 solve_s,
+                k_product_csc_s,
+                k_product_s,
             });
         }
     }

@@ -37,7 +37,7 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         a.repeat
     );
     println!(
-        "{:<12} {:>5} {:>7} {:>9} {:>8} {:>9} {:>9} {:>9} {:>11} {:>7} {:>9}",
+        "{:<12} {:>5} {:>7} {:>9} {:>8} {:>9} {:>9} {:>9} {:>11} {:>7} {:>9} {:>10} {:>10} {:>6}",
         "design",
         "order",
         "DOFs",
@@ -48,11 +48,14 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         "factor ms",
         "simplic. ms",
         "ratio",
-        "solve ms"
+        "solve ms",
+        "Kx csc us",
+        "Kx blk us",
+        "ratio"
     );
     for r in &rows {
         println!(
-            "{:<12} {:>5} {:>7} {:>9} {:>8.2} {:>9.2} {:>9.2} {:>9.2} {:>11.2} {:>7.2} {:>9.3}",
+            "{:<12} {:>5} {:>7} {:>9} {:>8.2} {:>9.2} {:>9.2} {:>9.2} {:>11.2} {:>7.2} {:>9.3} {:>10.1} {:>10.1} {:>6.2}",
             r.design,
             r.order,
             r.dofs,
@@ -63,7 +66,10 @@ pub fn bench(a: BenchArgs) -> Result<()> {
             r.factor_s * 1e3,
             r.factor_simplicial_s * 1e3,
             r.factor_simplicial_s / r.factor_s,
-            r.solve_s * 1e3
+            r.solve_s * 1e3,
+            r.k_product_csc_s * 1e6,
+            r.k_product_s * 1e6,
+            r.k_product_csc_s / r.k_product_s
         );
     }
     let solvers: Vec<crate::experiment::LinearSolver> = a.solvers.iter().map(|s| s.solver()).collect();

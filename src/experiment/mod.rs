@@ -46,7 +46,12 @@ use std::time::Instant;
 /// its elimination order; at friction of 0.05 and above, an increment
 /// larger than 10 residuals (a nearly singular non-symmetric tangent) is
 /// taken on the symmetric tangent instead.
-pub const MODEL_VERSION: u32 = 8;
+/// 9: `K x` over the lower triangle of 2x2 node blocks, the grains' factor
+/// analysed on its pattern put in AMD order beforehand (its solves permute
+/// nothing), the hold's strain energy from the image `K u` (trajectories
+/// move by round-off: five peanuts' `G` by 8e-12 relative; Newton counts
+/// unchanged).
+pub const MODEL_VERSION: u32 = 9;
 
 use crate::error::Result;
 
@@ -516,8 +521,14 @@ fn kinetic(scene: &Scene) -> f64 {
         + 0.5 * scene.platen.mass_kg_m * scene.platen.vy * scene.platen.vy
 }
 
-/// Strain energy of all grains (J/m).
+/// Strain energy of all grains (J/m): `u . (K u) / 2` from the state's
+/// image `K u` where the grain carries one (no pass over `K`).
 fn strain(scene: &Scene) -> f64 {
     let m = &scene.design.model;
-    scene.grains.iter().map(|g| m.strain_energy(&g.state.u)).sum()
+    (scene.grains.iter())
+        .map(|g| match g.prepared.as_ref().and_then(|p| p.images.as_ref()) {
+            Some(img) => 0.5 * g.state.u.iter().zip(&img.ku).map(|(u, k)| u * k).sum::<f64>(),
+            None => m.strain_energy(&g.state.u),
+        })
+        .sum()
 }

@@ -124,8 +124,6 @@ pub struct Grain {
     pub sin_cos: (f64, f64),
     /// Displacement, velocity, acceleration in the grain's own frame.
     pub state: NewmarkState,
-    /// This step's contact-free displacement increment (own frame).
-    pub du_free: Vec<f64>,
     /// What the step solver prepared for the next step when it advanced
     /// the grain; `None` until then. Whoever changes `state` otherwise must
     /// reset it.
@@ -208,7 +206,6 @@ impl Scene {
                 theta,
                 sin_cos: theta.sin_cos(),
                 state: NewmarkState::at_rest(n),
-                du_free: vec![0.0; n],
                 prepared: None,
             })
             .collect();

@@ -151,8 +151,12 @@ pub struct StepSolver {
     /// Quasi-static mode: the sum of the converged `z` of the solves since
     /// it was set to `Some` (an increment's whole boundary increment).
     pub qs_increment: Option<Vec<f64>>,
-    /// Right-hand sides of the grains' solves, one column per grain.
+    /// The grains' contact-free increments `du_free` of the step, one
+    /// column per grain (solved in place from their right-hand sides).
     batch: Batch,
+    /// The loaded grains' responses `K_eff^-1 B^T f` to the step's contact
+    /// forces, one column each.
+    loads: Batch,
     /// The candidate contacts of the next step, found at the end of the
     /// last one (empty: found at the next step's predictor).
     candidates: Vec<Candidate>,
@@ -227,7 +231,10 @@ impl LuCache {
 }
 
 /// Several right-hand sides (column-major) solved together with one
-/// factorisation, with their scratch, kept across steps.
+/// factorisation, with their scratch, kept across steps. Each column is in
+/// the factor's own order ([`Cholesky::factor_position`]): the solve then
+/// permutes nothing, and the vectors enter and leave it through the
+/// gathers and scatters the step makes anyway.
 #[derive(Default)]
 struct Batch {
     x: Vec<f64>,
@@ -259,11 +266,16 @@ impl Batch {
         cols.fill(0.0);
         for (col, &g) in loaded.iter().enumerate() {
             for (j, &d) in dofs.iter().enumerate() {
-                cols[col * n + d] = x[nb * g + j];
+                cols[col * n + factor.factor_position(d)] = x[nb * g + j];
             }
         }
         self.solve(factor, loaded.len());
         loaded
+    }
+
+    /// Column `c`'s entry at the matrix's row `r`.
+    fn at(&self, factor: &Cholesky, c: usize, r: usize) -> f64 {
+        self.x[c * factor.n() + factor.factor_position(r)]
     }
 
     /// Solves the first `k` columns in place.
@@ -273,7 +285,7 @@ impl Batch {
         }
         let n = factor.n();
         let (_, ws) = self.ws.as_mut().expect("columns() first");
-        factor.solve_many_in_place(&mut self.x[..n * k], k, ws);
+        factor.solve_many_in_factor_order(&mut self.x[..n * k], k, ws);
     }
 }
 
@@ -391,6 +403,7 @@ impl StepSolver {
             qs_predictor: None,
             qs_increment: None,
             batch: Batch::default(),
+            loads: Batch::default(),
             candidates: Vec::new(),
             lu: LuCache::default(),
         }
@@ -455,12 +468,13 @@ impl StepSolver {
                     Some(p) => p.rhs.as_slice(),
                     None => stepper.effective_rhs(&grain.state, &zero),
                 };
-                batch[g * n..(g + 1) * n].copy_from_slice(rhs);
+                let col = &mut batch[g * n..(g + 1) * n];
+                match factor.cholesky.factor_rows() {
+                    Some(rows) => col.iter_mut().zip(rows).for_each(|(c, &r)| *c = rhs[r]),
+                    None => col.copy_from_slice(rhs),
+                }
             }
             self.batch.solve(&factor.cholesky, n_grains);
-            for (g, grain) in scene.grains.iter_mut().enumerate() {
-                grain.du_free.copy_from_slice(&self.batch.x[g * n..(g + 1) * n]);
-            }
         }
         let scene_ref: &Scene = scene;
         let (platen_free, dx_platen) = match drive {
@@ -500,9 +514,9 @@ impl StepSolver {
         // b: the contact-free boundary increments; the platen's own compliance.
         let outer_dofs = &scene_ref.design.compliance.dofs;
         let mut b = vec![0.0; nz];
-        for (g, grain) in scene_ref.grains.iter().enumerate() {
+        for g in 0..n_grains {
             for (j, &d) in outer_dofs.iter().enumerate() {
-                b[2 * n_outer * g + j] = grain.du_free[d];
+                b[2 * n_outer * g + j] = self.batch.at(&factor.cholesky, g, d);
             }
         }
         let mut s_platen = 0.0;
@@ -1092,17 +1106,19 @@ impl StepSolver {
         let (mut max_force, mut max_moment) = (0.0f64, 0.0f64);
         let mut mdu = vec![0.0; n];
         // The contact forces' response of every loaded grain, solved at once.
-        let loaded = self.batch.solve_boundary_loads(&factor.cholesky, &dofs, f, n_grains);
+        let loaded = self.loads.solve_boundary_loads(&factor.cholesky, &dofs, f, n_grains);
         let mut du = vec![0.0; n];
         let mut next = 0;
+        let positions = factor.cholesky.factor_positions();
         for (g, grain) in scene.grains.iter_mut().enumerate() {
-            du.copy_from_slice(&grain.du_free);
-            if loaded.get(next) == Some(&g) {
-                for (a, r) in du.iter_mut().zip(&self.batch.x[next * n..(next + 1) * n]) {
-                    *a -= r;
-                }
-                next += 1;
+            // du = du_free - K_eff^-1 B^T f, back in the grain's own order.
+            let du_free = &self.batch.x[g * n..(g + 1) * n];
+            let response = (loaded.get(next) == Some(&g)).then(|| &self.loads.x[next * n..(next + 1) * n]);
+            for (i, a) in du.iter_mut().enumerate() {
+                let p = positions.map_or(i, |v| v[i]);
+                *a = du_free[p] - response.map_or(0.0, |r| r[p]);
             }
+            next += usize::from(response.is_some());
             if let Scheme::QuasiStatic {
                 regularisation_per_s2: c0,
             } = factor.scheme
@@ -1361,13 +1377,13 @@ fn apply_s_by_solves(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
     let design = &fr.scene.design;
     let chol = &design.factor.cholesky;
     let dofs = &design.compliance.dofs;
-    let (n, nb) = (chol.n(), dofs.len());
+    let nb = dofs.len();
     let mut batch = Batch::default();
     let loaded = batch.solve_boundary_loads(chol, dofs, x, fr.n_grains);
     let mut y = vec![0.0; x.len()];
     for (col, &g) in loaded.iter().enumerate() {
         for (j, &d) in dofs.iter().enumerate() {
-            y[nb * g + j] = batch.x[col * n + d];
+            y[nb * g + j] = batch.at(chol, col, d);
         }
     }
     add_rigid(fr, x, &mut y, Rows::All);

@@ -295,6 +295,8 @@ pub struct GrainModel {
     symbolic: Symbolic,
     area_m2: f64,
     fused: FusedKm,
+    /// `K` as its lower triangle of 2x2 node blocks, for `K x` alone.
+    stiffness_blocks: sparse::SymBlocks2,
     /// Every element's physical shape-function gradients at each point of
     /// its quadrature rule, in the reference configuration (element-major).
     qp_gradients: Vec<[[f64; 2]; 6]>,
@@ -386,6 +388,7 @@ impl GrainModel {
         debug_assert_eq!(stiffness_lower.symbolic().row_idx(), mass_lower.symbolic().row_idx());
         let symbolic = sparse::analyse(&stiffness_lower)?;
         let fused = FusedKm::new(&stiffness, &mass)?;
+        let stiffness_blocks = sparse::SymBlocks2::new(&stiffness)?;
         let rule = element::rule(order);
         let mut qp_gradients = Vec::with_capacity(space.n_elements() * rule.points.len());
         for e in 0..space.n_elements() {
@@ -408,6 +411,7 @@ impl GrainModel {
             symbolic,
             area_m2: area,
             fused,
+            stiffness_blocks,
             qp_gradients,
         })
     }
@@ -519,21 +523,10 @@ impl GrainModel {
     }
 
     /// `y = K x`, as [`sparse::matvec`] with the stiffness (summed in
-    /// another order: equal to round-off), a gather per output entry.
+    /// another order: equal to round-off), in one pass over `K`'s lower
+    /// triangle of node blocks ([`sparse::SymBlocks2`]).
     pub fn stiffness_product(&self, x: &[f64], y: &mut [f64]) {
-        let FusedKm {
-            col_ptr, row_idx, k, ..
-        } = &self.fused;
-        let n = self.n_dofs();
-        assert!(x.len() == n && y.len() == n, "vector lengths");
-        for (j, yj) in y.iter_mut().enumerate() {
-            let range = col_ptr[j] as usize..col_ptr[j + 1] as usize;
-            let mut acc = 0.0;
-            for (&r, &kv) in row_idx[range.clone()].iter().zip(&k[range]) {
-                acc += kv * x[r as usize];
-            }
-            *yj = acc;
-        }
+        self.stiffness_blocks.product(x, y);
     }
 
     /// Kinetic energy `v^T M v / 2` (J per metre of depth).

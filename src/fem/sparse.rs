@@ -10,7 +10,7 @@ use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering,
 };
 use faer::sparse::linalg::SupernodalThreshold;
-use faer::sparse::{SparseColMat, Triplet};
+use faer::sparse::{SparseColMat, SymbolicSparseColMat, Triplet};
 use faer::{Conj, MatMut, Par, Side};
 
 use crate::error::{Error, Result};
@@ -40,6 +40,102 @@ pub fn matvec_add(a: &Csc, s: f64, x: &[f64], y: &mut [f64]) {
         }
         for p in cp[j]..cp[j + 1] {
             y[ri[p]] += v[p] * xj;
+        }
+    }
+}
+
+/// A symmetric matrix over node-interleaved DOFs (`2 i`, `2 i + 1` at
+/// node `i`), stored as its lower triangle of 2x2 node blocks with 32-bit
+/// node indices: a third of the bytes of both triangles in compressed
+/// columns, and one index per four values. [`SymBlocks2::product`] is
+/// `y = A x` in one pass over the blocks.
+#[derive(Debug, Clone)]
+pub struct SymBlocks2 {
+    /// Start of each node column's blocks in `rows` and `blocks`.
+    col_ptr: Vec<u32>,
+    /// Node row of each block, the diagonal block first in its column.
+    rows: Vec<u32>,
+    /// Each block column-major: `[a_xx, a_yx, a_xy, a_yy]` of rows
+    /// `(2 I, 2 I + 1)` and columns `(2 J, 2 J + 1)`.
+    blocks: Vec<[f64; 4]>,
+}
+
+impl SymBlocks2 {
+    /// The lower block triangle of `a` (both triangles stored, symmetric,
+    /// even order). Entries outside the node blocks of `a`'s pattern are
+    /// zero in their block.
+    pub fn new(a: &Csc) -> Result<Self> {
+        let n = a.ncols();
+        if n % 2 != 0 || a.nrows() != n {
+            return Err(Error::Numerical(format!("a node-block matrix needs an even square order, not {}x{n}", a.nrows())));
+        }
+        let nodes = n / 2;
+        let small = |v: usize| u32::try_from(v).map_err(|_| Error::Numerical(format!("grain matrix too large ({v} blocks)")));
+        let sym = a.symbolic();
+        let (cp, ri, v) = (sym.col_ptr(), sym.row_idx(), a.val());
+        let mut col_ptr = Vec::with_capacity(nodes + 1);
+        let mut rows = Vec::new();
+        let mut blocks: Vec<[f64; 4]> = Vec::new();
+        col_ptr.push(0);
+        for jn in 0..nodes {
+            let start = rows.len();
+            rows.push(small(jn)?);
+            blocks.push([0.0; 4]);
+            for c in 0..2 {
+                let j = 2 * jn + c;
+                for p in cp[j]..cp[j + 1] {
+                    let inode = ri[p] / 2;
+                    if inode < jn {
+                        continue;
+                    }
+                    let k = match rows[start..].iter().position(|&r| r as usize == inode) {
+                        Some(k) => start + k,
+                        None => {
+                            rows.push(small(inode)?);
+                            blocks.push([0.0; 4]);
+                            rows.len() - 1
+                        }
+                    };
+                    blocks[k][2 * c + ri[p] % 2] = v[p];
+                }
+            }
+            col_ptr.push(small(rows.len())?);
+        }
+        Ok(SymBlocks2 { col_ptr, rows, blocks })
+    }
+
+    /// Order of the matrix.
+    pub fn n(&self) -> usize {
+        2 * (self.col_ptr.len() - 1)
+    }
+
+    /// Stored 2x2 blocks.
+    pub fn n_blocks(&self) -> usize {
+        self.blocks.len()
+    }
+
+    /// `y = A x`: each block below the diagonal adds its product to its
+    /// row's entries and its transpose's to its column's.
+    pub fn product(&self, x: &[f64], y: &mut [f64]) {
+        let n = self.n();
+        assert!(x.len() == n && y.len() == n, "vector lengths");
+        y.fill(0.0);
+        for jn in 0..self.col_ptr.len() - 1 {
+            let range = self.col_ptr[jn] as usize..self.col_ptr[jn + 1] as usize;
+            let (xj0, xj1) = (x[2 * jn], x[2 * jn + 1]);
+            let d = self.blocks[range.start];
+            // The diagonal block (symmetric: a_yx = a_xy).
+            let (mut yj0, mut yj1) = (d[0] * xj0 + d[2] * xj1, d[1] * xj0 + d[3] * xj1);
+            for (&i, b) in self.rows[range.start + 1..range.end].iter().zip(&self.blocks[range.start + 1..range.end]) {
+                let i = 2 * i as usize;
+                let (xi0, xi1) = (x[i], x[i + 1]);
+                y[i] += b[0] * xj0 + b[2] * xj1;
+                y[i + 1] += b[1] * xj0 + b[3] * xj1;
+                yj0 += b[0] * xi0 + b[1] * xi1;
+                yj1 += b[2] * xi0 + b[3] * xi1;
+            }
+            y[2 * jn] += yj0;
+            y[2 * jn + 1] += yj1;
         }
     }
 }
@@ -74,9 +170,32 @@ pub fn lower_triangle(a: &Csc) -> Result<Csc> {
     from_triplets(a.nrows(), &t)
 }
 
-/// The symbolic analysis of a sparsity pattern (AMD ordering, supernodal
-/// structure), shareable by every numeric factorisation of that pattern.
-pub type Symbolic = Arc<SymbolicCholesky<usize>>;
+/// The symbolic analysis of a sparsity pattern (elimination order,
+/// supernodal structure), shareable by every numeric factorisation of that
+/// pattern.
+pub type Symbolic = Arc<Analysis>;
+
+/// faer's symbolic Cholesky analysis of a pattern, and where the pattern
+/// was put in its fill-reducing order beforehand ([`analyse`]), that order:
+/// the factor is then of `P A P^T`, and faer's solves permute nothing.
+#[derive(Debug)]
+pub struct Analysis {
+    chol: SymbolicCholesky<usize>,
+    order: Option<Preorder>,
+}
+
+/// A fill-reducing order applied to the pattern before its analysis.
+#[derive(Debug)]
+struct Preorder {
+    /// Factor row `i` is the matrix's row `fwd[i]`...
+    fwd: Vec<usize>,
+    /// ... and the matrix's row `r` is factor row `inv[r]`.
+    inv: Vec<usize>,
+    /// The lower triangle's pattern of `P A P^T`.
+    pattern: SymbolicSparseColMat<usize>,
+    /// Where each stored value of `A`'s lower triangle goes in `pattern`.
+    value_pos: Vec<usize>,
+}
 
 /// The two factorisation algorithms of faer's sparse Cholesky.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -94,7 +213,11 @@ pub fn analyse(a_lower: &Csc) -> Result<Symbolic> {
     analyse_variant(a_lower, Variant::Supernodal)
 }
 
-/// Symbolic analysis with a chosen variant.
+/// Symbolic analysis with a chosen variant: faer's AMD order (with its
+/// postordering), applied to the pattern itself, then the analysis of the
+/// reordered pattern in its own order. The factorisation is that of faer's
+/// AMD path, but a solve in the factor's order ([`Cholesky::solve_many_in_factor_order`])
+/// permutes nothing: the grains' batched solves keep their vectors in it.
 pub fn analyse_variant(a_lower: &Csc, variant: Variant) -> Result<Symbolic> {
     let params = CholeskySymbolicParams {
         supernodal_flop_ratio_threshold: match variant {
@@ -103,9 +226,55 @@ pub fn analyse_variant(a_lower: &Csc, variant: Variant) -> Result<Symbolic> {
         },
         ..Default::default()
     };
-    factorize_symbolic_cholesky(a_lower.symbolic(), Side::Lower, SymmetricOrdering::Amd, params)
-        .map(Arc::new)
-        .map_err(|e| Error::Numerical(format!("symbolic Cholesky analysis: {e:?}")))
+    let amd = factorize_symbolic_cholesky(a_lower.symbolic(), Side::Lower, SymmetricOrdering::Amd, params)
+        .map_err(|e| Error::Numerical(format!("symbolic Cholesky analysis: {e:?}")))?;
+    let n = a_lower.ncols();
+    let (fwd, inv): (Vec<usize>, Vec<usize>) = match amd.perm() {
+        Some(p) => {
+            let (f, i) = p.arrays();
+            (f.to_vec(), i.to_vec())
+        }
+        None => ((0..n).collect(), (0..n).collect()),
+    };
+    // The lower triangle of P A P^T: entry (r, c) of A goes to
+    // (max, min) of (inv[r], inv[c]); its values' positions recorded.
+    let sym = a_lower.symbolic();
+    let (cp, ri) = (sym.col_ptr(), sym.row_idx());
+    let mut entries: Vec<(usize, usize, usize)> = Vec::with_capacity(ri.len());
+    for c in 0..n {
+        for p in cp[c]..cp[c + 1] {
+            let (a, b) = (inv[ri[p]], inv[c]);
+            entries.push((a.min(b), a.max(b), p));
+        }
+    }
+    entries.sort_unstable();
+    let mut col_ptr = vec![0usize; n + 1];
+    let mut row_idx = Vec::with_capacity(entries.len());
+    let mut value_pos = vec![0usize; entries.len()];
+    for (k, &(col, row, p)) in entries.iter().enumerate() {
+        col_ptr[col + 1] += 1;
+        row_idx.push(row);
+        value_pos[p] = k;
+    }
+    for c in 0..n {
+        col_ptr[c + 1] += col_ptr[c];
+    }
+    let pattern = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
+    let upper = pattern
+        .transpose()
+        .to_col_major()
+        .map_err(|e| Error::Numerical(format!("transposing a pattern: {e:?}")))?;
+    let chol = factorize_symbolic_cholesky(upper.as_ref(), Side::Upper, SymmetricOrdering::Identity, params)
+        .map_err(|e| Error::Numerical(format!("symbolic Cholesky analysis: {e:?}")))?;
+    Ok(Arc::new(Analysis {
+        chol,
+        order: Some(Preorder {
+            fwd,
+            inv,
+            pattern,
+            value_pos,
+        }),
+    }))
 }
 
 /// Supernodal symbolic analysis of the lower triangle `a_lower`, already
@@ -127,7 +296,7 @@ pub fn analyse_in_order(a_lower: &Csc) -> Result<Symbolic> {
         ..Default::default()
     };
     factorize_symbolic_cholesky(upper.as_ref(), Side::Upper, SymmetricOrdering::Identity, params)
-        .map(Arc::new)
+        .map(|chol| Arc::new(Analysis { chol, order: None }))
         .map_err(|e| Error::Numerical(format!("symbolic Cholesky analysis: {e:?}")))
 }
 
@@ -170,48 +339,101 @@ impl Cholesky {
     /// Factorises the symmetric positive definite matrix whose lower triangle
     /// is `a_lower`, with the pattern's symbolic analysis `symbolic`.
     pub fn factorize(symbolic: Symbolic, a_lower: &Csc) -> Result<Self> {
-        let mut values = vec![0.0; symbolic.len_val()];
-        let req = symbolic.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default());
+        let chol = &symbolic.chol;
+        let mut values = vec![0.0; chol.len_val()];
+        let req = chol.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default());
         let mut buf = MemBuffer::new(req);
-        symbolic
-            .factorize_numeric_llt(
-                &mut values,
-                a_lower.as_ref(),
-                Side::Lower,
-                Default::default(),
-                Par::Seq,
-                MemStack::new(&mut buf),
-                Default::default(),
-            )
-            .map_err(|e| Error::Numerical(format!("Cholesky factorisation: matrix not positive definite ({e:?})")))?;
+        let mut reordered = Vec::new();
+        let a = match &symbolic.order {
+            Some(o) => {
+                reordered.resize(o.value_pos.len(), 0.0);
+                for (&p, &x) in o.value_pos.iter().zip(a_lower.val()) {
+                    reordered[p] = x;
+                }
+                faer::sparse::SparseColMatRef::new(o.pattern.as_ref(), &reordered)
+            }
+            None => a_lower.as_ref(),
+        };
+        chol.factorize_numeric_llt(
+            &mut values,
+            a,
+            Side::Lower,
+            Default::default(),
+            Par::Seq,
+            MemStack::new(&mut buf),
+            Default::default(),
+        )
+        .map_err(|e| Error::Numerical(format!("Cholesky factorisation: matrix not positive definite ({e:?})")))?;
         Ok(Cholesky { symbolic, values })
     }
 
     /// Matrix size.
     pub fn n(&self) -> usize {
-        self.symbolic.nrows()
+        self.symbolic.chol.nrows()
     }
 
     /// Scratch needed by one solve with `ncols` right-hand sides.
     pub fn solve_scratch(&self, ncols: usize) -> StackReq {
-        LltRef::<'_, usize, f64>::new(&self.symbolic, &self.values).solve_in_place_scratch::<f64>(ncols, Par::Seq)
+        self.llt().solve_in_place_scratch::<f64>(ncols, Par::Seq)
+    }
+
+    fn llt(&self) -> LltRef<'_, usize, f64> {
+        LltRef::<'_, usize, f64>::new(&self.symbolic.chol, &self.values)
+    }
+
+    /// Where row `r` of the matrix is in the factor's order (the order of
+    /// [`Cholesky::solve_many_in_factor_order`]'s vectors).
+    pub fn factor_position(&self, r: usize) -> usize {
+        self.factor_positions().map_or(r, |inv| inv[r])
+    }
+
+    /// The matrix's row at each position of the factor's order (`None`:
+    /// the matrix's own order).
+    pub fn factor_rows(&self) -> Option<&[usize]> {
+        self.symbolic.order.as_ref().map(|o| o.fwd.as_slice())
+    }
+
+    /// Each matrix row's position in the factor's order (`None`: the
+    /// matrix's own order).
+    pub fn factor_positions(&self) -> Option<&[usize]> {
+        self.symbolic.order.as_ref().map(|o| o.inv.as_slice())
     }
 
     /// Solves `A x = b` in place (`x` holds `b` on entry), allocating nothing.
     pub fn solve_in_place(&self, x: &mut [f64], ws: &mut SolveWorkspace) {
-        let n = self.n();
-        assert_eq!(x.len(), n, "right-hand side length");
-        let llt = LltRef::<'_, usize, f64>::new(&self.symbolic, &self.values);
-        let rhs = MatMut::from_column_major_slice_mut(x, n, 1);
-        llt.solve_in_place_with_conj(Conj::No, rhs, Par::Seq, MemStack::new(&mut ws.0));
+        assert_eq!(x.len(), self.n(), "right-hand side length");
+        self.solve_many_in_place(x, 1, ws);
     }
 
     /// Solves for several right-hand sides stored column-major in `x` (`n x k`).
     pub fn solve_many_in_place(&self, x: &mut [f64], k: usize, ws: &mut SolveWorkspace) {
         let n = self.n();
-        let llt = LltRef::<'_, usize, f64>::new(&self.symbolic, &self.values);
-        let rhs = MatMut::from_column_major_slice_mut(x, n, k);
-        llt.solve_in_place_with_conj(Conj::No, rhs, Par::Seq, MemStack::new(&mut ws.0));
+        let Some(o) = &self.symbolic.order else {
+            return self.solve_many_in_factor_order(x, k, ws);
+        };
+        let mut tmp = std::mem::take(&mut ws.1);
+        tmp.resize(n * k, 0.0);
+        for (t, xc) in tmp.chunks_exact_mut(n).zip(x.chunks_exact(n)) {
+            for (ti, &r) in t.iter_mut().zip(&o.fwd) {
+                *ti = xc[r];
+            }
+        }
+        self.solve_many_in_factor_order(&mut tmp, k, ws);
+        for (t, xc) in tmp.chunks_exact(n).zip(x.chunks_exact_mut(n)) {
+            for (&ti, &r) in t.iter().zip(&o.fwd) {
+                xc[r] = ti;
+            }
+        }
+        ws.1 = tmp;
+    }
+
+    /// [`Cholesky::solve_many_in_place`] for right-hand sides already in
+    /// the factor's order ([`Cholesky::factor_position`]), the solutions
+    /// left in it: no permutation.
+    pub fn solve_many_in_factor_order(&self, x: &mut [f64], k: usize, ws: &mut SolveWorkspace) {
+        let n = self.n();
+        let rhs = MatMut::from_column_major_slice_mut(&mut x[..n * k], n, k);
+        self.llt().solve_in_place_with_conj(Conj::No, rhs, Par::Seq, MemStack::new(&mut ws.0));
     }
 
     /// Number of stored values of the factor `L`.
@@ -221,12 +443,109 @@ impl Cholesky {
 }
 
 /// Caller-owned scratch memory for solves: make one per thread, reuse it
-/// for every solve, and the solves allocate nothing.
-pub struct SolveWorkspace(MemBuffer);
+/// for every solve, and the solves allocate nothing (after the first
+/// through a factor's own order).
+pub struct SolveWorkspace(MemBuffer, Vec<f64>);
 
 impl SolveWorkspace {
     /// Scratch for solves with up to `ncols` right-hand sides with `factor`.
     pub fn new(factor: &Cholesky, ncols: usize) -> Self {
-        SolveWorkspace(MemBuffer::new(factor.solve_scratch(ncols)))
+        SolveWorkspace(MemBuffer::new(factor.solve_scratch(ncols)), Vec::new())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A symmetric matrix of `nodes` nodes with node blocks on a random
+    /// pattern (some blocks with single entries, some off-block gaps).
+    fn random_blocks(nodes: usize, seed: u64) -> Csc {
+        let mut state = seed;
+        let mut next = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((state >> 11) as f64) / ((1u64 << 53) as f64) - 0.5
+        };
+        let n = 2 * nodes;
+        let mut t = Vec::new();
+        for i in 0..nodes {
+            for j in 0..=i {
+                if i != j && next() < 0.3 {
+                    continue;
+                }
+                for a in 0..2 {
+                    for b in 0..2 {
+                        let (r, c) = (2 * i + a, 2 * j + b);
+                        // A block with one entry left out now and then.
+                        if r == c || next() > -0.4 {
+                            let v = next() + if r == c { 4.0 } else { 0.0 };
+                            t.push(Triplet::new(r, c, v));
+                            if r != c {
+                                t.push(Triplet::new(c, r, v));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        // Diagonal blocks' upper entries mirror the lower ones.
+        let a = from_triplets(n, &t).unwrap();
+        let sym = a.symbolic();
+        let (cp, ri, v) = (sym.col_ptr(), sym.row_idx(), a.val());
+        let mut t2 = Vec::new();
+        for j in 0..n {
+            for p in cp[j]..cp[j + 1] {
+                t2.push(Triplet::new(ri[p], j, 0.5 * v[p]));
+                t2.push(Triplet::new(j, ri[p], 0.5 * v[p]));
+            }
+        }
+        from_triplets(n, &t2).unwrap()
+    }
+
+    #[test]
+    fn the_node_block_product_equals_the_compressed_column_product() {
+        for (nodes, seed) in [(1, 1), (2, 2), (7, 3), (60, 4)] {
+            let a = random_blocks(nodes, seed);
+            let b = SymBlocks2::new(&a).unwrap();
+            let x: Vec<f64> = (0..2 * nodes).map(|i| ((i * 37 % 11) as f64) - 5.0).collect();
+            let (mut y0, mut y1) = (vec![0.0; 2 * nodes], vec![7.0; 2 * nodes]);
+            matvec(&a, &x, &mut y0);
+            b.product(&x, &mut y1);
+            let scale = y0.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+            for (p, q) in y0.iter().zip(&y1) {
+                assert!((p - q).abs() <= 1e-14 * scale, "{nodes} nodes: {p} against {q}");
+            }
+        }
+        let odd = from_triplets(3, &[Triplet::new(0, 0, 1.0)]).unwrap();
+        let e = SymBlocks2::new(&odd).unwrap_err().to_string();
+        assert!(e.contains("even"), "{e}");
+    }
+
+    #[test]
+    fn a_factor_in_its_own_order_solves_as_in_the_matrix_order() {
+        // Diagonally dominant: symmetric positive definite.
+        let a = random_blocks(40, 7);
+        let n = a.ncols();
+        let lower = lower_triangle(&a).unwrap();
+        let chol = Cholesky::factorize(analyse(&lower).unwrap(), &lower).unwrap();
+        let rows = chol.factor_rows().expect("analyse reorders");
+        assert!(rows.iter().enumerate().any(|(i, &r)| i != r), "a non-trivial order");
+        let b: Vec<f64> = (0..2 * n).map(|i| ((i * 13 % 17) as f64) - 8.0).collect();
+        let mut ws = SolveWorkspace::new(&chol, 2);
+        let mut x = b.clone();
+        chol.solve_many_in_place(&mut x, 2, &mut ws);
+        for c in 0..2 {
+            let mut ax = vec![0.0; n];
+            matvec(&a, &x[c * n..(c + 1) * n], &mut ax);
+            let err = ax.iter().zip(&b[c * n..]).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+            assert!(err < 1e-12, "residual {err}");
+        }
+        // The same solves in the factor's order: the same numbers.
+        let mut y: Vec<f64> = (0..2 * n).map(|k| b[(k / n) * n + rows[k % n]]).collect();
+        chol.solve_many_in_factor_order(&mut y, 2, &mut ws);
+        for k in 0..2 * n {
+            let (c, r) = (k / n, k % n);
+            assert_eq!(y[c * n + chol.factor_position(r)], x[k]);
+        }
     }
 }
