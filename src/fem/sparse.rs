@@ -543,9 +543,9 @@ mod tests {
         // The same solves in the factor's order: the same numbers.
         let mut y: Vec<f64> = (0..2 * n).map(|k| b[(k / n) * n + rows[k % n]]).collect();
         chol.solve_many_in_factor_order(&mut y, 2, &mut ws);
-        for k in 0..2 * n {
+        for (k, &xk) in x.iter().enumerate() {
             let (c, r) = (k / n, k % n);
-            assert_eq!(y[c * n + chol.factor_position(r)], x[k]);
+            assert_eq!(y[c * n + chol.factor_position(r)], xk);
         }
     }
 }
