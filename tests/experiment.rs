@@ -388,14 +388,15 @@ fn a_high_friction_packing_that_used_to_stall_completes() {
 /// `G` from the condensed (fast) path and from the direct reference path
 /// (the global sparse system factored every Newton iteration, every
 /// compliance product a solve) with otherwise equal parameters.
-fn both_paths(mut p: SimulationParams) -> (f64, f64) {
+/// `G` of the condensed and the direct path, and their Newton iterations.
+fn both_paths(mut p: SimulationParams) -> (f64, f64, usize, usize) {
     use metagrain::experiment::LinearSolver;
     p.newton.linear_solver = LinearSolver::Condensed;
     let fast = simulate(&p, &mut |_| {}).expect("condensed run");
     p.newton.linear_solver = LinearSolver::Direct;
     let direct = simulate(&p, &mut |_| {}).expect("direct run");
     assert!(fast.g_pa.is_finite() && fast.g_pa > 0.0, "G = {}", fast.g_pa);
-    (fast.g_pa, direct.g_pa)
+    (fast.g_pa, direct.g_pa, fast.newton_iterations, direct.newton_iterations)
 }
 
 fn peanuts(columns: usize, rows: usize, coarse: bool) -> SimulationParams {
@@ -420,11 +421,22 @@ fn the_condensed_and_the_direct_solver_give_the_same_g_on_one_and_five_grains() 
             p
         }),
     ] {
-        let (fast, direct) = both_paths(p);
+        let (fast, direct, its_fast, its_direct) = both_paths(p);
         let rel = (fast - direct).abs() / direct.abs();
         assert!(
             rel < 1e-6,
             "{name}: condensed G {fast} against direct {direct}: {rel:.2e}"
+        );
+        // The same tangent: the direct path factors the friction coupling
+        // of sliding contacts exactly (LU of the global system), the
+        // condensed one, below mu = 0.05, by C's Cholesky factorisation and
+        // one step of refinement. Measured: 642 against 637 iterations on
+        // one peanut, 870 against 871 on five; with the coupling left out
+        // the condensed path needs 860 on one peanut.
+        let dits = its_fast.abs_diff(its_direct) as f64 / its_direct as f64;
+        assert!(
+            dits < 0.02,
+            "{name}: condensed {its_fast} Newton iterations against direct {its_direct}"
         );
     }
     // Quasi-static: the rigid modes' lowered regularisation, a rank-3
@@ -440,7 +452,7 @@ fn the_condensed_and_the_direct_solver_give_the_same_g_on_one_and_five_grains() 
     let mut p = peanuts(1, 1, true);
     p.contact.friction = 0.5;
     p.mode = metagrain::experiment::Mode::quasi_static(24);
-    let (fast, direct) = both_paths(p);
+    let (fast, direct, _, _) = both_paths(p);
     let rel = (fast - direct).abs() / direct.abs();
     assert!(
         rel < 1e-4,
@@ -452,7 +464,7 @@ fn the_condensed_and_the_direct_solver_give_the_same_g_on_one_and_five_grains() 
 #[ignore = "heavy: the direct path on 39 grains takes about 140 s"]
 fn the_condensed_and_the_direct_solver_give_the_same_g_on_39_grains() {
     // Measured: 2.6e-8 (coarse mesh, 1.2 % shear; 6.4 s against 138 s).
-    let (fast, direct) = both_paths(peanuts(6, 7, true));
+    let (fast, direct, _, _) = both_paths(peanuts(6, 7, true));
     let rel = (fast - direct).abs() / direct.abs();
     assert!(rel < 1e-6, "condensed G {fast} against direct {direct}: {rel:.2e}");
 }

@@ -49,8 +49,12 @@ use std::time::Instant;
 /// 9: `K x` over the lower triangle of 2x2 node blocks, the grains' factor
 /// analysed on its pattern put in AMD order beforehand (its solves permute
 /// nothing), the hold's strain energy from the image `K u` (trajectories
-/// move by round-off: five peanuts' `G` by 8e-12 relative; Newton counts
-/// unchanged).
+/// move by round-off: five peanuts' `G` by 8e-12 relative); a sliding
+/// contact's friction coupling folded into its normal column, and in
+/// dynamic mode below mu = 0.05 in the tangent too (Cholesky of C's
+/// symmetric part and one step of refinement): Newton converges
+/// quadratically there (39 peanuts 3462 -> 2952 iterations), `G` unchanged
+/// to the printed digits on 1, 5, 39 peanuts and at mu 0.5 and 0.9.
 pub const MODEL_VERSION: u32 = 9;
 
 use crate::error::Result;

@@ -16,10 +16,13 @@
 //! before, see [`Candidate`]); the other rows follow from the converged
 //! forces, `z = b - S f`, and a detection over every node then checks that
 //! no contact was missed.
-//! The tangent omits the terms of order `g / l` from the rotation of segment
-//! normals and the coupling of sliding friction to the normal gap, which
-//! costs Newton a few iterations at high friction, never the answer (the
-//! residual is exact).
+//! The tangent includes the coupling of sliding friction to the normal gap
+//! (a non-symmetric term: `C` is factorised LU from `mu = 0.05`, below that
+//! by Cholesky of its symmetric part and one step of refinement; left out
+//! at low friction in quasi-static mode) and omits the terms of order
+//! `g / l` from the rotation of segment normals, which costs Newton a
+//! little of its quadratic convergence, never the answer (the residual is
+//! exact).
 
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -126,6 +129,12 @@ impl Col {
     /// `v = u`: the term is symmetric.
     fn symmetric(&self) -> bool {
         self.val[..self.len] == self.vval[..self.len]
+    }
+
+    /// The term with `u = v` (a sliding contact's normal term without its
+    /// friction coupling).
+    fn symmetric_part(&self) -> Col {
+        Col { val: self.vval, ..*self }
     }
 }
 
@@ -1053,17 +1062,17 @@ impl StepSolver {
                 if stick {
                     // d(tau T)/dx = eps T T^T.
                     cols.push(tcol);
-                } else if mu >= SLIP_COUPLING_MU {
-                    // Sliding: tau = mu lambda sgn (or a held stick force,
-                    // STICK_CAP mu lambda sgn), so d(tau T)/dx = -(tau / lambda) eps T N^T.
-                    // (Below SLIP_COUPLING_MU this term is left out: Newton
-                    // loses a factor mu per iteration, and C stays symmetric.)
-                    let mut slip = Col { weight: slope, ..tcol };
+                } else {
+                    // Sliding: tau = mu lambda sgn (or, at high friction, a
+                    // held stick force, STICK_CAP mu lambda sgn), so
+                    // d(tau T)/dx = -(tau / lambda) slope T N^T, and the
+                    // contact's term is slope (N - (tau / lambda) T) N^T:
+                    // one column, `u` and `v` apart (see
+                    // `tangent_increment` for how C is solved then).
                     let sg = -tau / lambda;
-                    for e in 0..slip.len {
-                        slip.vval[e] = sg * ncol.val[e];
+                    for e in 0..ncol.len {
+                        ncol.val[e] += sg * tcol.val[e];
                     }
-                    cols.push(slip);
                 }
             }
             cols.push(ncol);
@@ -1230,9 +1239,11 @@ struct Evaluation {
     detected: Vec<ContactId>,
 }
 
-/// Friction coefficient from which the tangent includes the coupling of a
-/// sliding contact's force to its normal gap (a non-symmetric term that makes
-/// `C` need an LU factorisation instead of a Cholesky one).
+/// Friction coefficient from which `C` (non-symmetric through the coupling
+/// of a sliding contact's force to its normal gap) is factorised LU; below
+/// it, the coupling is a perturbation of order `mu` of the symmetric `C`,
+/// solved by its Cholesky factorisation and one step of refinement. Also
+/// where frozen stick forces are capped ([`STICK_CAP`]).
 const SLIP_COUPLING_MU: f64 = 0.05;
 
 /// A Newton increment larger than this many residuals is taken along a
@@ -1596,19 +1607,28 @@ struct Part {
 /// The Newton increment `delta` of `(I + S U W V^T) delta = -r` over the
 /// tangent's terms `cols`.
 ///
-/// With the friction coupling (non-symmetric terms) the tangent can be
+/// Below `SLIP_COUPLING_MU` in quasi-static mode the friction coupling is
+/// left out (the symmetric tangent: Newton loses a factor of about mu per
+/// iteration): there the grains' rigid modes, nearly free, make the
+/// coupling no small perturbation of `C`, and its refinement
+/// ([`tangent_increment`]) cost five donuts 2.5 times their time.
+///
+/// With the friction coupling at high friction the tangent can be
 /// nearly singular: an increment far larger than the residual (with the
 /// symmetric tangent, whose eigenvalues are at least 1, it is no larger)
 /// points along that direction, and the line search only crawls. Such an
-/// increment is made again on the symmetric tangent (the coupling left
-/// out, as below `SLIP_COUPLING_MU`).
+/// increment is made again on the symmetric tangent.
 fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64], lu: &mut LuCache) -> Result<Vec<f64>> {
+    let symmetric = || -> Vec<Col> { cols.iter().map(Col::symmetric_part).collect() };
+    let low = fr.params.contact.friction < SLIP_COUPLING_MU;
+    if low && !matches!(fr.scene.design.factor.scheme, Scheme::Newmark { .. }) {
+        return tangent_increment(fr, s_platen, &symmetric(), r, lu);
+    }
     let delta = tangent_increment(fr, s_platen, cols, r, lu)?;
-    if cols.iter().all(Col::symmetric) || inf_norm(&delta) <= SINGULAR_STEP * inf_norm(r) {
+    if low || cols.iter().all(Col::symmetric) || inf_norm(&delta) <= SINGULAR_STEP * inf_norm(r) {
         return Ok(delta);
     }
-    let symmetric: Vec<Col> = cols.iter().filter(|c| c.symmetric()).copied().collect();
-    tangent_increment(fr, s_platen, &symmetric, r, lu)
+    tangent_increment(fr, s_platen, &symmetric(), r, lu)
 }
 
 /// The increment of [`newton_increment`] on the terms `cols` as they are.
@@ -1658,6 +1678,17 @@ fn tangent_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64], lu: &mu
             p.n += 1;
         }
     }
+    // Below SLIP_COUPLING_MU, C is assembled from `v` on both sides (the
+    // symmetric C0 = W^-1 + V^T S V) and the friction coupling `U - V`
+    // (order mu) enters by one step of refinement below.
+    let coupled = fr.params.contact.friction < SLIP_COUPLING_MU && !cols.iter().all(Col::symmetric);
+    if coupled {
+        for list in &mut parts {
+            for p in list.iter_mut() {
+                p.val = p.vval;
+            }
+        }
+    }
     let alpha = fr.alpha_rigid();
     if alpha != 0.0 {
         let phi_b = &fr.scene.design.rigid.phi_b;
@@ -1680,7 +1711,7 @@ fn tangent_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64], lu: &mu
     // Cholesky factorisation reads no more), and in its elimination order:
     // column `k` of the assembled matrix is constraint `order[k]`, so the
     // factorisation and its solve permute nothing.
-    let symmetric = cols.iter().all(Col::symmetric);
+    let symmetric = coupled || cols.iter().all(Col::symmetric);
     let order = if symmetric {
         c_ordering(&parts, &part_of, &n_part)?
     } else {
@@ -1792,6 +1823,29 @@ fn tangent_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64], lu: &mu
             .map_err(|e| Error::Numerical(format!("contact matrix C is not positive definite ({e})")))?;
         let mut ws = SolveWorkspace::new(&chol, 1);
         chol.solve_in_place(&mut w, &mut ws);
+        if coupled {
+            // C = C0 + V^T S (U - V): w -= C0^-1 V^T S (U - V) w, which
+            // leaves an error of order mu^2 in w (Newton then contracts by
+            // about mu^2 instead of mu per iteration near the solution).
+            let mut q = vec![0.0; r.len()];
+            for (qi, c) in cols.iter().enumerate() {
+                for e in 0..c.len {
+                    q[c.idx[e]] += (c.val[e] - c.vval[e]) * w[pos[qi]];
+                }
+            }
+            let sq = apply_s(fr, s_platen, &q, Rows::Near);
+            let mut dw: Vec<f64> = order
+                .iter()
+                .map(|&qi| {
+                    let c = &cols[qi];
+                    (0..c.len).map(|e| c.vval[e] * sq[c.idx[e]]).sum::<f64>()
+                })
+                .collect();
+            chol.solve_in_place(&mut dw, &mut ws);
+            for (wi, d) in w.iter_mut().zip(&dw) {
+                *wi -= d;
+            }
+        }
     } else {
         lu.solve(&cmat, &mut w)?;
     }
