@@ -195,18 +195,22 @@ impl Job {
 }
 
 /// Rough single-core cost of one job (s), from the benchmark (`metagrain
-/// bench --simulate`, model version 7, peanuts at the default mesh: 0.20 s
-/// for 1 grain, 0.79 s for 5, 14.8 s for 39, 118 s for 137), as the power
-/// law through 5 and 137 grains (19 % high at 39, 0.07 s at 1), scaled by
-/// the steps (time step, or increments), the friction, and the grain's
-/// size: a 39-grain step costs about `13 b + 0.0027 D` ms with `D` the DOFs
-/// of one grain (`dofs_per_grain`) and `b` the outer-boundary node count
-/// relative to the default (element order over mesh size), fitted to the
-/// 39-grain jobs of a campaign slice (2978 to 16500 DOFs, 21 to 58 ms a
-/// step; the peanut: 2562 DOFs, 19.9 ms).
+/// bench --simulate`, model version 9, peanuts at the default mesh: 0.17 s
+/// for 1 grain, 0.65 s for 5, 12.2 s for 39, 115 s for 137), interpolated
+/// as a power law between those sizes (and extended from the nearest
+/// pair), scaled by the steps (time step, or increments), the friction,
+/// and the grain's size: a 39-grain step costs about `7.7 b + 0.0014 D` ms
+/// with `D` the DOFs of one grain (`dofs_per_grain`) and `b` the
+/// outer-boundary node count relative to the default (element order over
+/// mesh size), fitted to the 31 low-friction 39-grain jobs of a campaign
+/// slice at version 9 (2518 to 11942 DOFs, 8.4 to 28 ms a step, within
+/// 30 %; the peanut: 2562 DOFs, 11.3 ms).
 pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     let n = p.layout().map(|l| l.n_grains()).unwrap_or(1) as f64;
-    let base = 0.0694 * n.powf(1.512);
+    const BENCH: [(f64, f64); 4] = [(1.0, 0.17), (5.0, 0.65), (39.0, 12.2), (137.0, 115.0)];
+    let k = BENCH.windows(2).position(|w| n <= w[1].0).unwrap_or(BENCH.len() - 2);
+    let ((n0, t0), (n1, t1)) = (BENCH[k], BENCH[k + 1]);
+    let base = t0 * (n / n0).powf((t1 / t0).ln() / (n1 / n0).ln());
     let steps = match p.mode {
         Mode::Dynamic { dt_s } => 4e-5 / dt_s,
         // Quasi-static against a dynamic run of the same cell (version 6,
@@ -219,10 +223,11 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
         ElementOrder::Quadratic => 2.0,
     };
     let boundary = order * crate::mesh::DEFAULT_SIZE_M / p.mesh.size_m;
-    let size = (13.0 * boundary + 0.0027 * dofs_per_grain as f64) / (13.0 + 0.0027 * 2562.0);
-    // Friction from 0.05 on (slip coupling, more Newton iterations and
-    // rounds): 39 grains at mu = 0.5 take 2.5 to 3.2 times as long.
-    let friction = if p.contact.friction >= 0.05 { 2.8 } else { 1.0 };
+    let size = (7.7 * boundary + 0.0014 * dofs_per_grain as f64) / (7.7 + 0.0014 * 2562.0);
+    // Friction from 0.05 on (LU of C, more Newton iterations and rounds):
+    // the slice's five 39-grain jobs at mu = 0.5 and 0.9 took 1.9 to 3.0
+    // times the low-friction fit's time.
+    let friction = if p.contact.friction >= 0.05 { 2.35 } else { 1.0 };
     base * steps * size * friction
 }
 
