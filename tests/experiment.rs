@@ -461,10 +461,22 @@ fn the_condensed_and_the_direct_solver_give_the_same_g_on_one_and_five_grains() 
 }
 
 #[test]
-#[ignore = "heavy: the direct path on 39 grains takes about 140 s"]
+#[ignore = "heavy: the direct path on 39 grains takes about 9 minutes"]
 fn the_condensed_and_the_direct_solver_give_the_same_g_on_39_grains() {
-    // Measured: 2.6e-8 (coarse mesh, 1.2 % shear; 6.4 s against 138 s).
-    let (fast, direct, _, _) = both_paths(peanuts(6, 7, true));
+    // Coarse mesh, 1.2 % shear. Since MODEL_VERSION 9 the two paths' Newton
+    // iterates differ by more than round-off: the friction coupling of
+    // sliding contacts is in the tangent, factored exactly on the direct
+    // path (LU of the global system) and by C's Cholesky factorisation and
+    // one step of refinement (an error of order mu^2) on the condensed one.
+    // At the default tolerance (1e-7 h) each step then converges to
+    // another point within it, and friction's path dependence carries that
+    // along: G 1.9e-6 apart (version 8, identical iterates: 2.6e-8).
+    // Converged to 1e-9 h the two solve the same discrete model within
+    // 1e-6 (passes; 520 s for the two runs on this 2-core machine).
+    let mut p = peanuts(6, 7, true);
+    p.newton.tolerance_rel = 1e-9;
+    let (fast, direct, _, _) = both_paths(p);
     let rel = (fast - direct).abs() / direct.abs();
+    println!("39 peanuts at 1e-9 h: condensed G {fast} against direct {direct}: {rel:.2e}");
     assert!(rel < 1e-6, "condensed G {fast} against direct {direct}: {rel:.2e}");
 }

@@ -1810,13 +1810,17 @@ fn tangent_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64], lu: &mu
         col_ptr.push(row_idx.len());
     }
     let cmat = SparseColMat::<usize, f64>::new(SymbolicSparseColMat::new_checked(m, m, col_ptr, None, row_idx), values);
-    let mut w: Vec<f64> = order
-        .iter()
-        .map(|&q| {
-            let c = &cols[q];
-            (0..c.len).map(|e| c.vval[e] * r[c.idx[e]]).sum::<f64>()
-        })
-        .collect();
+    // V^T x, in C's elimination order.
+    let v_t = |x: &[f64]| -> Vec<f64> {
+        order
+            .iter()
+            .map(|&q| {
+                let c = &cols[q];
+                (0..c.len).map(|e| c.vval[e] * x[c.idx[e]]).sum::<f64>()
+            })
+            .collect()
+    };
+    let mut w = v_t(r);
     if symmetric {
         let chol = crate::fem::sparse::analyse_in_order(&cmat)
             .and_then(|sym| Cholesky::factorize(sym, &cmat))
@@ -1833,14 +1837,7 @@ fn tangent_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64], lu: &mu
                     q[c.idx[e]] += (c.val[e] - c.vval[e]) * w[pos[qi]];
                 }
             }
-            let sq = apply_s(fr, s_platen, &q, Rows::Near);
-            let mut dw: Vec<f64> = order
-                .iter()
-                .map(|&qi| {
-                    let c = &cols[qi];
-                    (0..c.len).map(|e| c.vval[e] * sq[c.idx[e]]).sum::<f64>()
-                })
-                .collect();
+            let mut dw = v_t(&apply_s(fr, s_platen, &q, Rows::Near));
             chol.solve_in_place(&mut dw, &mut ws);
             for (wi, d) in w.iter_mut().zip(&dw) {
                 *wi -= d;
