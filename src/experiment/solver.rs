@@ -134,7 +134,10 @@ impl Col {
     /// The term with `u = v` (a sliding contact's normal term without its
     /// friction coupling).
     fn symmetric_part(&self) -> Col {
-        Col { val: self.vval, ..*self }
+        Col {
+            val: self.vval,
+            ..*self
+        }
     }
 }
 
@@ -477,11 +480,7 @@ impl StepSolver {
                     Some(p) => p.rhs.as_slice(),
                     None => stepper.effective_rhs(&grain.state, &zero),
                 };
-                let col = &mut batch[g * n..(g + 1) * n];
-                match factor.cholesky.factor_rows() {
-                    Some(rows) => col.iter_mut().zip(rows).for_each(|(c, &r)| *c = rhs[r]),
-                    None => col.copy_from_slice(rhs),
-                }
+                factor.cholesky.to_factor_order(rhs, &mut batch[g * n..(g + 1) * n]);
             }
             self.batch.solve(&factor.cholesky, n_grains);
         }
@@ -1118,16 +1117,18 @@ impl StepSolver {
         let loaded = self.loads.solve_boundary_loads(&factor.cholesky, &dofs, f, n_grains);
         let mut du = vec![0.0; n];
         let mut next = 0;
-        let positions = factor.cholesky.factor_positions();
         for (g, grain) in scene.grains.iter_mut().enumerate() {
-            // du = du_free - K_eff^-1 B^T f, back in the grain's own order.
-            let du_free = &self.batch.x[g * n..(g + 1) * n];
-            let response = (loaded.get(next) == Some(&g)).then(|| &self.loads.x[next * n..(next + 1) * n]);
-            for (i, a) in du.iter_mut().enumerate() {
-                let p = positions.map_or(i, |v| v[i]);
-                *a = du_free[p] - response.map_or(0.0, |r| r[p]);
+            // du = du_free - K_eff^-1 B^T f, in the factor's order (the
+            // contact-free increment is not needed after), then back in the
+            // grain's own.
+            let du_free = &mut self.batch.x[g * n..(g + 1) * n];
+            if loaded.get(next) == Some(&g) {
+                for (a, r) in du_free.iter_mut().zip(&self.loads.x[next * n..(next + 1) * n]) {
+                    *a -= r;
+                }
+                next += 1;
             }
-            next += usize::from(response.is_some());
+            factor.cholesky.from_factor_order(du_free, &mut du);
             if let Scheme::QuasiStatic {
                 regularisation_per_s2: c0,
             } = factor.scheme

@@ -67,10 +67,14 @@ impl SymBlocks2 {
     pub fn new(a: &Csc) -> Result<Self> {
         let n = a.ncols();
         if n % 2 != 0 || a.nrows() != n {
-            return Err(Error::Numerical(format!("a node-block matrix needs an even square order, not {}x{n}", a.nrows())));
+            return Err(Error::Numerical(format!(
+                "a node-block matrix needs an even square order, not {}x{n}",
+                a.nrows()
+            )));
         }
         let nodes = n / 2;
-        let small = |v: usize| u32::try_from(v).map_err(|_| Error::Numerical(format!("grain matrix too large ({v} blocks)")));
+        let small =
+            |v: usize| u32::try_from(v).map_err(|_| Error::Numerical(format!("grain matrix too large ({v} blocks)")));
         let sym = a.symbolic();
         let (cp, ri, v) = (sym.col_ptr(), sym.row_idx(), a.val());
         let mut col_ptr = Vec::with_capacity(nodes + 1);
@@ -109,11 +113,6 @@ impl SymBlocks2 {
         2 * (self.col_ptr.len() - 1)
     }
 
-    /// Stored 2x2 blocks.
-    pub fn n_blocks(&self) -> usize {
-        self.blocks.len()
-    }
-
     /// `y = A x`: each block below the diagonal adds its product to its
     /// row's entries and its transpose's to its column's.
     pub fn product(&self, x: &[f64], y: &mut [f64]) {
@@ -126,7 +125,10 @@ impl SymBlocks2 {
             let d = self.blocks[range.start];
             // The diagonal block (symmetric: a_yx = a_xy).
             let (mut yj0, mut yj1) = (d[0] * xj0 + d[2] * xj1, d[1] * xj0 + d[3] * xj1);
-            for (&i, b) in self.rows[range.start + 1..range.end].iter().zip(&self.blocks[range.start + 1..range.end]) {
+            for (&i, b) in self.rows[range.start + 1..range.end]
+                .iter()
+                .zip(&self.blocks[range.start + 1..range.end])
+            {
                 let i = 2 * i as usize;
                 let (xi0, xi1) = (x[i], x[i + 1]);
                 y[i] += b[0] * xj0 + b[2] * xj1;
@@ -260,12 +262,7 @@ pub fn analyse_variant(a_lower: &Csc, variant: Variant) -> Result<Symbolic> {
         col_ptr[c + 1] += col_ptr[c];
     }
     let pattern = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
-    let upper = pattern
-        .transpose()
-        .to_col_major()
-        .map_err(|e| Error::Numerical(format!("transposing a pattern: {e:?}")))?;
-    let chol = factorize_symbolic_cholesky(upper.as_ref(), Side::Upper, SymmetricOrdering::Identity, params)
-        .map_err(|e| Error::Numerical(format!("symbolic Cholesky analysis: {e:?}")))?;
+    let chol = analyse_lower_as_given(pattern.as_ref(), params)?;
     Ok(Arc::new(Analysis {
         chol,
         order: Some(Preorder {
@@ -283,20 +280,27 @@ pub fn analyse_variant(a_lower: &Csc, variant: Variant) -> Result<Symbolic> {
 /// e.g. assembled in an order made by [`amd_order`] on a smaller graph with
 /// the same structure.
 pub fn analyse_in_order(a_lower: &Csc) -> Result<Symbolic> {
-    // faer analyses an unpermuted pattern as given, as the upper triangle
-    // (the permuting paths make that triangle themselves): the lower
-    // pattern's transpose.
-    let upper = a_lower
-        .symbolic()
-        .transpose()
-        .to_col_major()
-        .map_err(|e| Error::Numerical(format!("transposing a pattern: {e:?}")))?;
     let params = CholeskySymbolicParams {
         supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
         ..Default::default()
     };
+    let chol = analyse_lower_as_given(a_lower.symbolic(), params)?;
+    Ok(Arc::new(Analysis { chol, order: None }))
+}
+
+/// faer's analysis of the lower-triangle pattern `lower` in its own order.
+/// faer analyses an unpermuted pattern as given, as the upper triangle (the
+/// permuting paths make that triangle themselves): the lower pattern's
+/// transpose.
+fn analyse_lower_as_given(
+    lower: faer::sparse::SymbolicSparseColMatRef<'_, usize>,
+    params: CholeskySymbolicParams<'_>,
+) -> Result<SymbolicCholesky<usize>> {
+    let upper = lower
+        .transpose()
+        .to_col_major()
+        .map_err(|e| Error::Numerical(format!("transposing a pattern: {e:?}")))?;
     factorize_symbolic_cholesky(upper.as_ref(), Side::Upper, SymmetricOrdering::Identity, params)
-        .map(|chol| Arc::new(Analysis { chol, order: None }))
         .map_err(|e| Error::Numerical(format!("symbolic Cholesky analysis: {e:?}")))
 }
 
@@ -384,7 +388,7 @@ impl Cholesky {
     /// Where row `r` of the matrix is in the factor's order (the order of
     /// [`Cholesky::solve_many_in_factor_order`]'s vectors).
     pub fn factor_position(&self, r: usize) -> usize {
-        self.factor_positions().map_or(r, |inv| inv[r])
+        self.symbolic.order.as_ref().map_or(r, |o| o.inv[r])
     }
 
     /// The matrix's row at each position of the factor's order (`None`:
@@ -393,10 +397,20 @@ impl Cholesky {
         self.symbolic.order.as_ref().map(|o| o.fwd.as_slice())
     }
 
-    /// Each matrix row's position in the factor's order (`None`: the
-    /// matrix's own order).
-    pub fn factor_positions(&self) -> Option<&[usize]> {
-        self.symbolic.order.as_ref().map(|o| o.inv.as_slice())
+    /// `out = x` in the factor's order (`x` one vector in the matrix's).
+    pub fn to_factor_order(&self, x: &[f64], out: &mut [f64]) {
+        match self.factor_rows() {
+            Some(rows) => out.iter_mut().zip(rows).for_each(|(o, &r)| *o = x[r]),
+            None => out.copy_from_slice(x),
+        }
+    }
+
+    /// `out = y` in the matrix's order (`y` one vector in the factor's).
+    pub fn from_factor_order(&self, y: &[f64], out: &mut [f64]) {
+        match self.factor_rows() {
+            Some(rows) => y.iter().zip(rows).for_each(|(&v, &r)| out[r] = v),
+            None => out.copy_from_slice(y),
+        }
     }
 
     /// Solves `A x = b` in place (`x` holds `b` on entry), allocating nothing.
@@ -408,21 +422,17 @@ impl Cholesky {
     /// Solves for several right-hand sides stored column-major in `x` (`n x k`).
     pub fn solve_many_in_place(&self, x: &mut [f64], k: usize, ws: &mut SolveWorkspace) {
         let n = self.n();
-        let Some(o) = &self.symbolic.order else {
+        if self.symbolic.order.is_none() {
             return self.solve_many_in_factor_order(x, k, ws);
-        };
+        }
         let mut tmp = std::mem::take(&mut ws.1);
         tmp.resize(n * k, 0.0);
         for (t, xc) in tmp.chunks_exact_mut(n).zip(x.chunks_exact(n)) {
-            for (ti, &r) in t.iter_mut().zip(&o.fwd) {
-                *ti = xc[r];
-            }
+            self.to_factor_order(xc, t);
         }
         self.solve_many_in_factor_order(&mut tmp, k, ws);
         for (t, xc) in tmp.chunks_exact(n).zip(x.chunks_exact_mut(n)) {
-            for (&ti, &r) in t.iter().zip(&o.fwd) {
-                xc[r] = ti;
-            }
+            self.from_factor_order(t, xc);
         }
         ws.1 = tmp;
     }
@@ -433,7 +443,8 @@ impl Cholesky {
     pub fn solve_many_in_factor_order(&self, x: &mut [f64], k: usize, ws: &mut SolveWorkspace) {
         let n = self.n();
         let rhs = MatMut::from_column_major_slice_mut(&mut x[..n * k], n, k);
-        self.llt().solve_in_place_with_conj(Conj::No, rhs, Par::Seq, MemStack::new(&mut ws.0));
+        self.llt()
+            .solve_in_place_with_conj(Conj::No, rhs, Par::Seq, MemStack::new(&mut ws.0));
     }
 
     /// Number of stored values of the factor `L`.
@@ -463,7 +474,9 @@ mod tests {
     fn random_blocks(nodes: usize, seed: u64) -> Csc {
         let mut state = seed;
         let mut next = || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((state >> 11) as f64) / ((1u64 << 53) as f64) - 0.5
         };
         let n = 2 * nodes;
@@ -537,7 +550,11 @@ mod tests {
         for c in 0..2 {
             let mut ax = vec![0.0; n];
             matvec(&a, &x[c * n..(c + 1) * n], &mut ax);
-            let err = ax.iter().zip(&b[c * n..]).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+            let err = ax
+                .iter()
+                .zip(&b[c * n..])
+                .map(|(p, q)| (p - q).abs())
+                .fold(0.0, f64::max);
             assert!(err < 1e-12, "residual {err}");
         }
         // The same solves in the factor's order: the same numbers.
