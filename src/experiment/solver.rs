@@ -35,7 +35,7 @@ use crate::contact::{
     ContactId, Enforcement, FrictionState, Master, STICK_CAP,
 };
 use crate::error::{Error, Result};
-use crate::fem::sparse::{Cholesky, SolveWorkspace};
+use crate::fem::sparse::{Cholesky, FactorMemory, SolveWorkspace};
 use crate::fem::{GrainStepper, Scheme};
 use crate::geometry::{rotate, rotate_sc, Point};
 
@@ -172,8 +172,55 @@ pub struct StepSolver {
     /// The candidate contacts of the next step, found at the end of the
     /// last one (empty: found at the next step's predictor).
     candidates: Vec<Candidate>,
-    /// The LU factorisation of the last non-symmetric C, for reuse.
+    /// What the factorisations of C keep from one to the next.
+    c_memory: CMemory,
+    /// The Newton loop's vectors, kept from step to step.
+    work: Work,
+}
+
+/// The vectors of a step's Newton loop (over `z` and over the contacts),
+/// kept so that an iteration allocates none: the current iterate's
+/// evaluation and residual, the trial's, the trial iterate and the
+/// increment. An accepted trial swaps places with the current iterate.
+#[derive(Default)]
+struct Work {
+    evaluation: Evaluation,
+    ev: Evaluation,
+    trial: Vec<f64>,
+    r: Vec<f64>,
+    rt: Vec<f64>,
+    delta: Vec<f64>,
+}
+
+/// What the Newton increments keep from one iteration to the next: the
+/// last LU analysis of C, the memory of C's Cholesky factors and their
+/// solves, and two vectors over `z` (no allocation per iteration).
+#[derive(Default)]
+struct CMemory {
     lu: LuCache,
+    factor: FactorMemory,
+    ws: SolveWorkspace,
+    /// `U w` (or `(U - V) w`) over `z`, and its `S` product.
+    u_w: Vec<f64>,
+    s_u_w: Vec<f64>,
+    assembly: CAssembly,
+}
+
+/// The assembly of C's scratch (see [`tangent_increment`]).
+#[derive(Default)]
+struct CAssembly {
+    /// The blocks each column touches.
+    keys: Vec<[usize; 3]>,
+    /// Each column's position in the elimination order.
+    pos: Vec<usize>,
+    /// Each block's parts of columns, in elimination order.
+    parts: Vec<Vec<Part>>,
+    /// Each column's parts: (block, index in its list), and how many.
+    part_of: Vec<([(usize, usize); 3], usize)>,
+    /// A column's entries from each of its blocks.
+    runs: [Vec<(usize, f64)>; 3],
+    /// C's compressed columns (column pointers, row indices, values).
+    csc: (Vec<usize>, Vec<usize>, Vec<f64>),
 }
 
 /// The LU factorisation of a non-symmetric C (friction at or above
@@ -417,7 +464,8 @@ impl StepSolver {
             batch: Batch::default(),
             loads: Batch::default(),
             candidates: Vec::new(),
-            lu: LuCache::default(),
+            c_memory: CMemory::default(),
+            work: Work::default(),
         }
     }
 
@@ -598,13 +646,17 @@ impl StepSolver {
             Enforcement::Penalty => 0,
             Enforcement::AugmentedLagrangian { .. } => 20,
         };
-        let mut evaluation;
-        let mut states: BTreeMap<ContactId, FrictionState> = BTreeMap::new();
+        let Work {
+            mut evaluation,
+            mut ev,
+            mut trial,
+            mut r,
+            mut rt,
+            mut delta,
+        } = std::mem::take(&mut self.work);
+        let mut held = Held::default();
         let mut flips: BTreeMap<ContactId, usize> = BTreeMap::new();
         let mut normal_flips: BTreeMap<ContactId, usize> = BTreeMap::new();
-        let mut normal: BTreeMap<ContactId, bool> = BTreeMap::new();
-        // The master segment of every grain-grain contact, kept within the step.
-        let mut segments: BTreeMap<ContactId, usize> = BTreeMap::new();
         let mut rounds = 0;
         // A developer's trace of the line search: MG_DEBUG=TEXT prints every
         // trial of the steps whose label contains TEXT (read once a step).
@@ -639,10 +691,10 @@ impl StepSolver {
         loop {
             let mut seen: Vec<(ActiveSet, f64)> = Vec::new();
             let mut last_set: Option<ActiveSet> = None;
-            evaluation = self.evaluate(&frame, &z, &states, &normal, &segments, warm.then_some(&warm_set));
+            self.evaluate(&frame, &z, &held, warm.then_some(&warm_set), &mut evaluation);
             let mut toggles: BTreeMap<ContactId, usize> = BTreeMap::new();
             let mut closed: BTreeSet<ContactId> = evaluation.forces.iter().map(|c| c.contact.id).collect();
-            let mut r = residual(&frame, s_platen, &z, &b, &evaluation.f);
+            residual(&frame, s_platen, &z, &b, &evaluation.f, &mut r);
             let mut rnorm = inf_norm(&r);
             for it in 0.. {
                 history.push(rnorm);
@@ -684,7 +736,7 @@ impl StepSolver {
                 // Keep the master segment of every grain-grain contact met so far.
                 for c in &evaluation.forces {
                     if let (Master::Grain(_), BodyNode::Grain { pos, .. }) = (c.contact.id.master, c.contact.nodes[1]) {
-                        segments.entry(c.contact.id).or_insert(pos as usize);
+                        held.segments.entry(c.contact.id).or_insert(pos as usize);
                     }
                 }
                 // Freeze the stick/slip state of every contact met so far,
@@ -693,11 +745,11 @@ impl StepSolver {
                 // would need a round of correction each.
                 if rnorm <= FREEZE_RESIDUAL * tol || it >= FREEZE_ITERATIONS {
                     for c in &evaluation.forces {
-                        states.entry(c.contact.id).or_insert(c.friction_state());
+                        held.friction.entry(c.contact.id).or_insert(c.friction_state());
                     }
                 }
                 // Newton increment by Woodbury.
-                let mut delta = newton_increment(&frame, s_platen, &evaluation.cols, &r, &mut self.lu)?;
+                newton_increment(&frame, s_platen, &evaluation.cols, &r, &mut self.c_memory, &mut delta)?;
                 let mut dnorm = inf_norm(&delta);
                 // Quasi-static: a body held by contacts alone is nearly free
                 // under the small regularisation, and a linearisation that
@@ -713,9 +765,10 @@ impl StepSolver {
                 let mut alpha = 1.0;
                 let mut stalled = false;
                 loop {
-                    let trial: Vec<f64> = z.iter().zip(&delta).map(|(a, d)| a + alpha * d).collect();
-                    let ev = self.evaluate(&frame, &trial, &states, &normal, &segments, None);
-                    let rt = residual(&frame, s_platen, &trial, &b, &ev.f);
+                    trial.clear();
+                    trial.extend(z.iter().zip(&delta).map(|(a, d)| a + alpha * d));
+                    self.evaluate(&frame, &trial, &held, None, &mut ev);
+                    residual(&frame, s_platen, &trial, &b, &ev.f, &mut rt);
                     let rtn = inf_norm(&rt);
                     // Stalled within STALL_FACTOR of the tolerance (the
                     // tangent omits small friction and rotation terms, so
@@ -762,9 +815,9 @@ impl StepSolver {
                             && rtn.is_finite()
                             && ev.forces.len() != evaluation.forces.len();
                     if free || rtn <= (1.0 - 1e-4 * alpha) * rnorm || alpha < 1.0 / 16.0 || rtn <= tol {
-                        z = trial;
-                        evaluation = ev;
-                        r = rt;
+                        std::mem::swap(&mut z, &mut trial);
+                        std::mem::swap(&mut evaluation, &mut ev);
+                        std::mem::swap(&mut r, &mut rt);
                         rnorm = rtn;
                         break;
                     }
@@ -780,8 +833,8 @@ impl StepSolver {
                 for id in now.symmetric_difference(&closed) {
                     let t = toggles.entry(*id).or_insert(0);
                     *t += 1;
-                    if *t >= NORMAL_TOGGLES && !normal.contains_key(id) {
-                        normal.insert(*id, true);
+                    if *t >= NORMAL_TOGGLES && !held.normal.contains_key(id) {
+                        held.normal.insert(*id, true);
                     }
                 }
                 closed = now;
@@ -797,18 +850,18 @@ impl StepSolver {
             let mut normal_changed = false;
             let slack = 10.0 * frame_eps(params) * params.newton.tolerance_rel * h * h;
             for c in &evaluation.forces {
-                if normal.get(&c.contact.id) == Some(&true)
+                if held.normal.get(&c.contact.id) == Some(&true)
                     && c.lambda < -slack * c.contact.tributary_m / h
                     && normal_flips.get(&c.contact.id).copied().unwrap_or(0) < NORMAL_STATE_FLIPS
                 {
-                    normal.insert(c.contact.id, false);
+                    held.normal.insert(c.contact.id, false);
                     *normal_flips.entry(c.contact.id).or_insert(0) += 1;
                     normal_changed = true;
                 }
             }
             for &(id, gap) in &evaluation.inactive {
                 if gap < -params.newton.tolerance_rel * h * 10.0 {
-                    normal.insert(id, true);
+                    held.normal.insert(id, true);
                     *normal_flips.entry(id).or_insert(0) += 1;
                     normal_changed = true;
                 }
@@ -817,7 +870,11 @@ impl StepSolver {
             let mut friction_changed = false;
             if params.contact.friction > 0.0 {
                 for c in &evaluation.forces {
-                    let st = states.get(&c.contact.id).copied().unwrap_or(FrictionState::Stick);
+                    let st = held
+                        .friction
+                        .get(&c.contact.id)
+                        .copied()
+                        .unwrap_or(FrictionState::Stick);
                     if matches!(st, FrictionState::Locked(_)) {
                         continue;
                     }
@@ -831,7 +888,7 @@ impl StepSolver {
                         } else {
                             fix
                         };
-                        states.insert(c.contact.id, next);
+                        held.friction.insert(c.contact.id, next);
                         friction_changed = true;
                     }
                 }
@@ -890,8 +947,9 @@ impl StepSolver {
             self.candidates = next.iter().map(Candidate::of).collect();
             break;
         }
-        let ev = evaluation;
         drop(frame);
+        // The trial's buffers are spent: the converged evaluation in `ev`.
+        std::mem::swap(&mut ev, &mut evaluation);
         // Correct: recover each grain's interior and advance.
         let (force, moment) = self.correct(scene, n_outer, &z, &ev.f, drive, &factor);
         report.regularisation_force = force;
@@ -925,8 +983,16 @@ impl StepSolver {
                 *acc = z.clone();
             }
         }
-        self.last_f = ev.f;
-        self.contacts = ev.forces;
+        self.last_f.clone_from(&ev.f);
+        self.contacts.clone_from(&ev.forces);
+        self.work = Work {
+            evaluation,
+            ev,
+            trial,
+            r,
+            rt,
+            delta,
+        };
         Ok(report)
     }
 
@@ -944,14 +1010,20 @@ impl StepSolver {
         &self,
         fr: &Frame,
         z: &[f64],
-        states: &BTreeMap<ContactId, FrictionState>,
-        normal: &BTreeMap<ContactId, bool>,
-        segments: &BTreeMap<ContactId, usize>,
+        held: &Held,
         warm: Option<&BTreeMap<ContactId, FrictionState>>,
-    ) -> Evaluation {
+        out: &mut Evaluation,
+    ) {
+        let Held {
+            friction: states,
+            normal,
+            segments,
+        } = held;
         let max_gap = DETECT_GAP_REL * fr.params.mesh.size_m;
-        let contacts = detect_candidates(fr, z, segments, max_gap);
-        let detected = contacts.iter().map(|c| c.id).collect();
+        let mut contacts = std::mem::take(&mut out.contacts);
+        detect_candidates(fr, z, segments, max_gap, &mut out.positions, &mut contacts);
+        out.detected.clear();
+        out.detected.extend(contacts.iter().map(|c| c.id));
         let mu = fr.params.contact.friction;
         // A frozen stick force is held within STICK_CAP mu lambda at high friction only.
         let stick_cap = if mu >= SLIP_COUPLING_MU {
@@ -959,11 +1031,13 @@ impl StepSolver {
         } else {
             f64::INFINITY
         };
-        let mut f = vec![0.0; z.len()];
-        let mut forces = Vec::with_capacity(contacts.len());
-        let mut cols = Vec::with_capacity(contacts.len() * if mu > 0.0 { 2 } else { 1 });
-        let mut inactive = Vec::new();
-        for c in contacts {
+        out.f.clear();
+        out.f.resize(z.len(), 0.0);
+        out.forces.clear();
+        out.cols.clear();
+        out.inactive.clear();
+        let (f, forces, cols, inactive) = (&mut out.f, &mut out.forces, &mut out.cols, &mut out.inactive);
+        for c in contacts.drain(..) {
             let eps = fr.eps_n * c.tributary_m;
             let linear = self.multipliers.get(&c.id).copied().unwrap_or(0.0) - eps * c.gap;
             // The penalty law, C1-smoothed over a force band of
@@ -1083,13 +1157,7 @@ impl StepSolver {
                 trial,
             });
         }
-        Evaluation {
-            f,
-            forces,
-            cols,
-            inactive,
-            detected,
-        }
+        out.contacts = contacts;
     }
 
     fn correct(
@@ -1230,6 +1298,20 @@ impl ActiveSet {
     }
 }
 
+/// What a step holds of its contacts while it solves, by contact.
+#[derive(Default)]
+struct Held {
+    /// Frozen stick/slip states.
+    friction: BTreeMap<ContactId, FrictionState>,
+    /// Frozen open (`false`) or closed (`true`) normal states.
+    normal: BTreeMap<ContactId, bool>,
+    /// The master segment of every grain-grain contact met so far.
+    segments: BTreeMap<ContactId, usize>,
+}
+
+/// The contact forces at one iterate, with the tangent's terms. Its
+/// vectors are reused by the next evaluation made into it.
+#[derive(Default)]
 struct Evaluation {
     f: Vec<f64>,
     forces: Vec<ContactForce>,
@@ -1238,6 +1320,9 @@ struct Evaluation {
     inactive: Vec<(ContactId, f64)>,
     /// Every contact the detection found (by id), with a force or not.
     detected: Vec<ContactId>,
+    /// The detection's scratch: the near nodes' positions, the contacts found.
+    positions: Vec<Point>,
+    contacts: Vec<Contact>,
 }
 
 /// Friction coefficient from which `C` (non-symmetric through the coupling
@@ -1336,24 +1421,31 @@ enum Rows {
 /// `S x` over z (block diagonal: each grain's compliance, and the
 /// platen's) on the rows `rows`.
 fn apply_s(fr: &Frame, s_platen: f64, x: &[f64], rows: Rows) -> Vec<f64> {
+    let mut y = Vec::new();
+    apply_s_into(fr, s_platen, x, rows, &mut y);
+    y
+}
+
+/// [`apply_s`] into `y` (its memory reused).
+fn apply_s_into(fr: &Frame, s_platen: f64, x: &[f64], rows: Rows, y: &mut Vec<f64>) {
+    y.clear();
     if fr.direct {
-        let mut y = apply_s_by_solves(fr, s_platen, x);
+        y.extend(apply_s_by_solves(fr, s_platen, x));
         if rows == Rows::Near {
-            keep_near(fr, &mut y);
+            keep_near(fr, y);
         }
-        return y;
+        return;
     }
     let cmp = &fr.scene.design.compliance;
     let nb = 2 * fr.n_outer;
-    let mut y = vec![0.0; x.len()];
+    y.resize(x.len(), 0.0);
     for g in 0..fr.n_grains {
         cmp.apply_sparse_runs_add(&x[nb * g..nb * (g + 1)], fr.runs(g, rows), &mut y[nb * g..nb * (g + 1)]);
     }
-    add_rigid(fr, x, &mut y, rows);
+    add_rigid(fr, x, y, rows);
     if fr.platen_free {
         y[fr.zp()] = s_platen * x[fr.zp()];
     }
-    y
 }
 
 /// Zeroes the rows of the grains' nodes that are not near.
@@ -1529,9 +1621,9 @@ fn newton_increment_direct(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -
     Ok(delta)
 }
 
-/// The residual `z - b + S f` on the near rows (0 on the others).
-fn residual(fr: &Frame, s_platen: f64, z: &[f64], b: &[f64], f: &[f64]) -> Vec<f64> {
-    let mut r = apply_s(fr, s_platen, f, Rows::Near);
+/// The residual `z - b + S f` on the near rows (0 on the others), into `r`.
+fn residual(fr: &Frame, s_platen: f64, z: &[f64], b: &[f64], f: &[f64], r: &mut Vec<f64>) {
+    apply_s_into(fr, s_platen, f, Rows::Near, r);
     let nb = 2 * fr.n_outer;
     for (g, rows) in fr.near_rows.iter().enumerate() {
         for i in rows.iter().flat_map(|r| r.clone()) {
@@ -1543,7 +1635,6 @@ fn residual(fr: &Frame, s_platen: f64, z: &[f64], b: &[f64], f: &[f64]) -> Vec<f
         let o = fr.zp();
         r[o] += z[o] - b[o];
     }
-    r
 }
 
 /// `z` on the near rows, `b - S f` on the others: the boundary increments
@@ -1594,7 +1685,8 @@ fn escaped(fr: &Frame, next: &[Contact], ev: &Evaluation) -> (Vec<Candidate>, Ve
 /// A column's entries within one block, with block-local indices.
 #[derive(Clone, Copy)]
 struct Part {
-    q: usize,
+    /// The column's position in C's elimination order.
+    k: usize,
     n: usize,
     local: [usize; 7],
     val: [f64; 7],
@@ -1619,51 +1711,113 @@ struct Part {
 /// symmetric tangent, whose eigenvalues are at least 1, it is no larger)
 /// points along that direction, and the line search only crawls. Such an
 /// increment is made again on the symmetric tangent.
-fn newton_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64], lu: &mut LuCache) -> Result<Vec<f64>> {
+fn newton_increment(
+    fr: &Frame,
+    s_platen: f64,
+    cols: &[Col],
+    r: &[f64],
+    cm: &mut CMemory,
+    delta: &mut Vec<f64>,
+) -> Result<()> {
     let symmetric = || -> Vec<Col> { cols.iter().map(Col::symmetric_part).collect() };
     let low = fr.params.contact.friction < SLIP_COUPLING_MU;
     if low && !matches!(fr.scene.design.factor.scheme, Scheme::Newmark { .. }) {
-        return tangent_increment(fr, s_platen, &symmetric(), r, lu);
+        return tangent_increment(fr, s_platen, &symmetric(), r, cm, delta);
     }
-    let delta = tangent_increment(fr, s_platen, cols, r, lu)?;
-    if low || cols.iter().all(Col::symmetric) || inf_norm(&delta) <= SINGULAR_STEP * inf_norm(r) {
-        return Ok(delta);
+    tangent_increment(fr, s_platen, cols, r, cm, delta)?;
+    if low || cols.iter().all(Col::symmetric) || inf_norm(delta) <= SINGULAR_STEP * inf_norm(r) {
+        return Ok(());
     }
-    tangent_increment(fr, s_platen, &symmetric(), r, lu)
+    tangent_increment(fr, s_platen, &symmetric(), r, cm, delta)
 }
 
-/// The increment of [`newton_increment`] on the terms `cols` as they are.
-fn tangent_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64], lu: &mut LuCache) -> Result<Vec<f64>> {
+/// The increment of [`newton_increment`] on the terms `cols` as they are,
+/// into `delta`.
+fn tangent_increment(
+    fr: &Frame,
+    s_platen: f64,
+    cols: &[Col],
+    r: &[f64],
+    cm: &mut CMemory,
+    delta: &mut Vec<f64>,
+) -> Result<()> {
+    delta.clear();
     if fr.direct {
-        return newton_increment_direct(fr, s_platen, cols, r);
+        delta.extend(newton_increment_direct(fr, s_platen, cols, r)?);
+        return Ok(());
     }
     let m = cols.len();
-    let mut delta: Vec<f64> = r.iter().map(|v| -v).collect();
+    delta.extend(r.iter().map(|v| -v));
     if m == 0 {
-        return Ok(delta);
+        return Ok(());
     }
     let nb = 2 * fr.n_outer;
     let cmp = &fr.scene.design.compliance;
-    // Each column's entries grouped by the block (grain, or the platen) they
-    // touch, with block-local indices: a column has at most 7 entries over
-    // at most 3 blocks, and columns are visited in order, so a column is
-    // already in a block's list exactly when it is that list's last.
     let n_blocks = fr.n_grains + 1;
     let zp = fr.zp();
-    let mut parts: Vec<Vec<Part>> = vec![Vec::new(); n_blocks];
-    // The blocks each column touches (at most 3), with its part's position there.
-    let mut part_of: Vec<[(usize, usize); 7]> = vec![[(0, 0); 7]; m];
-    let mut n_part: Vec<usize> = vec![0; m];
-    for (q, c) in cols.iter().enumerate() {
+    // The block (grain, or the platen) of an entry, and its index there.
+    let block = |i: usize| if i >= zp { (fr.n_grains, 0) } else { (i / nb, i % nb) };
+    let asm = &mut cm.assembly;
+    // The blocks each column touches (at most 3), in the order its entries
+    // meet them.
+    asm.keys.clear();
+    asm.keys.extend(cols.iter().map(|c| {
+        let mut key = [usize::MAX; 3];
+        let mut n = 0;
         for e in 0..c.len {
-            let i = c.idx[e];
-            let (bl, local) = if i >= zp { (fr.n_grains, 0) } else { (i / nb, i % nb) };
+            let bl = block(c.idx[e]).0;
+            if !key[..n].contains(&bl) {
+                key[n] = bl;
+                n += 1;
+            }
+        }
+        key
+    }));
+    // Below SLIP_COUPLING_MU, C is assembled from `v` on both sides (the
+    // symmetric C0 = W^-1 + V^T S V) and the friction coupling `U - V`
+    // (order mu) enters by one step of refinement below.
+    let coupled = fr.params.contact.friction < SLIP_COUPLING_MU && !cols.iter().all(Col::symmetric);
+    // C is sparse: two columns couple only through a grain (or the platen)
+    // they both touch. It is assembled column by column straight into
+    // compressed-column form. When symmetric, only its lower triangle (the
+    // Cholesky factorisation reads no more), and in its elimination order:
+    // column `k` of the assembled matrix is constraint `order[k]`, so the
+    // factorisation and its solve permute nothing.
+    let symmetric = coupled || cols.iter().all(Col::symmetric);
+    let order = if symmetric {
+        c_ordering(&asm.keys, n_blocks)?
+    } else {
+        (0..m).collect()
+    };
+    let pos = &mut asm.pos;
+    pos.clear();
+    pos.resize(m, 0);
+    for (k, &q) in order.iter().enumerate() {
+        pos[q] = k;
+    }
+    // Each column's entries grouped by the block they touch, with
+    // block-local indices; the columns visited in elimination order, so
+    // each block's parts come in the order of their columns' positions (a
+    // column's entries over one block come out sorted and, symmetric,
+    // those below the diagonal start at its own part), and the column is
+    // a merge of at most three sorted runs.
+    let parts = &mut asm.parts;
+    parts.iter_mut().for_each(Vec::clear);
+    parts.resize_with(n_blocks, Vec::new);
+    let part_of = &mut asm.part_of;
+    part_of.clear();
+    part_of.resize(m, ([(0, 0); 3], 0));
+    for (k, &q) in order.iter().enumerate() {
+        let c = &cols[q];
+        for e in 0..c.len {
+            let (bl, local) = block(c.idx[e]);
             let list = &mut parts[bl];
-            if list.last().is_none_or(|p| p.q != q) {
-                part_of[q][n_part[q]] = (bl, list.len());
-                n_part[q] += 1;
+            if list.last().is_none_or(|p| p.k != k) {
+                let (slots, n) = &mut part_of[q];
+                slots[*n] = (bl, list.len());
+                *n += 1;
                 list.push(Part {
-                    q,
+                    k,
                     n: 0,
                     local: [0; 7],
                     val: [0.0; 7],
@@ -1674,20 +1828,9 @@ fn tangent_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64], lu: &mu
             }
             let p = list.last_mut().expect("just pushed");
             p.local[p.n] = local;
-            p.val[p.n] = c.val[e];
+            p.val[p.n] = if coupled { c.vval[e] } else { c.val[e] };
             p.vval[p.n] = c.vval[e];
             p.n += 1;
-        }
-    }
-    // Below SLIP_COUPLING_MU, C is assembled from `v` on both sides (the
-    // symmetric C0 = W^-1 + V^T S V) and the friction coupling `U - V`
-    // (order mu) enters by one step of refinement below.
-    let coupled = fr.params.contact.friction < SLIP_COUPLING_MU && !cols.iter().all(Col::symmetric);
-    if coupled {
-        for list in &mut parts {
-            for p in list.iter_mut() {
-                p.val = p.vval;
-            }
         }
     }
     let alpha = fr.alpha_rigid();
@@ -1706,45 +1849,16 @@ fn tangent_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64], lu: &mu
         }
     }
     let rigid = &fr.scene.design.rigid;
-    // C is sparse: two columns couple only through a grain (or the platen)
-    // they both touch. It is assembled column by column straight into
-    // compressed-column form. When symmetric, only its lower triangle (the
-    // Cholesky factorisation reads no more), and in its elimination order:
-    // column `k` of the assembled matrix is constraint `order[k]`, so the
-    // factorisation and its solve permute nothing.
-    let symmetric = coupled || cols.iter().all(Col::symmetric);
-    let order = if symmetric {
-        c_ordering(&parts, &part_of, &n_part)?
-    } else {
-        (0..m).collect()
-    };
-    let mut pos = vec![0usize; m];
-    for (k, &q) in order.iter().enumerate() {
-        pos[q] = k;
-    }
-    // Each block's parts in the order of their columns' positions, so that
-    // a column's entries over one block come out sorted (and, symmetric,
-    // those below the diagonal start at a binary search), and the column
-    // is a merge of at most three sorted runs.
-    for (bl, list) in parts.iter_mut().enumerate() {
-        list.sort_unstable_by_key(|p| pos[p.q]);
-        for (k, p) in list.iter().enumerate() {
-            let slot = part_of[p.q][..n_part[p.q]]
-                .iter_mut()
-                .find(|s| s.0 == bl)
-                .expect("a part's column touches its block");
-            slot.1 = k;
-        }
-    }
-    let mut col_ptr = Vec::with_capacity(m + 1);
-    let mut row_idx: Vec<usize> = Vec::with_capacity(m * 24);
-    let mut values: Vec<f64> = Vec::with_capacity(m * 24);
-    let mut runs: [Vec<(usize, f64)>; 3] = std::array::from_fn(|_| Vec::with_capacity(64));
+    let (mut col_ptr, mut row_idx, mut values) = std::mem::take(&mut asm.csc);
+    col_ptr.clear();
+    row_idx.clear();
+    values.clear();
+    let runs = &mut asm.runs;
     col_ptr.push(0);
     for (k, &q) in order.iter().enumerate() {
         let c = &cols[q];
-        let n_runs = n_part[q];
-        for (run, &(bl, kk)) in runs.iter_mut().zip(&part_of[q][..n_runs]) {
+        let (slots, n_runs) = part_of[q];
+        for (run, &(bl, kk)) in runs.iter_mut().zip(&slots[..n_runs]) {
             run.clear();
             let b = &parts[bl][kk];
             // alpha m^-1 Phi_b^T u_q: the rigid modes' extra compliance.
@@ -1755,25 +1869,22 @@ fn tangent_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64], lu: &mu
             };
             let list = &parts[bl];
             let first = if symmetric { kk } else { 0 };
-            for a in &list[first..] {
-                let v = if bl == fr.n_grains {
+            if bl == fr.n_grains {
+                let vb: f64 = b.val[..b.n].iter().sum();
+                for a in &list[first..] {
                     let va: f64 = a.vval[..a.n].iter().sum();
-                    let vb: f64 = b.val[..b.n].iter().sum();
-                    va * s_platen * vb
-                } else {
-                    // (V^T S U)_aq over this grain: a few entries of S.
-                    let mut acc = 0.0;
-                    for e in 0..a.n {
-                        let srow = &cmp.s[a.local[e] * nb..(a.local[e] + 1) * nb];
-                        let mut inner = 0.0;
-                        for f in 0..b.n {
-                            inner += srow[b.local[f]] * b.val[f];
-                        }
-                        acc += a.vval[e] * inner;
-                    }
-                    acc + a.pv[0] * mq[0] + a.pv[1] * mq[1] + a.pv[2] * mq[2]
-                };
-                run.push((pos[a.q], v));
+                    run.push((a.k, va * s_platen * vb));
+                }
+            } else {
+                // (V^T S U)_aq over this grain: a few entries of S (a
+                // part has 2, 4 or 6 of them: one to three nodes).
+                let above = &list[first..];
+                match b.n {
+                    2 => grain_terms::<2>(&cmp.s, nb, b, above, mq, run),
+                    4 => grain_terms::<4>(&cmp.s, nb, b, above, mq, run),
+                    6 => grain_terms::<6>(&cmp.s, nb, b, above, mq, run),
+                    _ => grain_terms::<0>(&cmp.s, nb, b, above, mq, run),
+                }
             }
         }
         // The diagonal's W^-1, then the merge (a row met in two blocks, a
@@ -1810,6 +1921,7 @@ fn tangent_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64], lu: &mu
         debug_assert!(!symmetric || row_idx.get(start) == Some(&k));
         col_ptr.push(row_idx.len());
     }
+    let pos = &asm.pos;
     let cmat = SparseColMat::<usize, f64>::new(SymbolicSparseColMat::new_checked(m, m, col_ptr, None, row_idx), values);
     // V^T x, in C's elimination order.
     let v_t = |x: &[f64]| -> Vec<f64> {
@@ -1824,40 +1936,88 @@ fn tangent_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64], lu: &mu
     let mut w = v_t(r);
     if symmetric {
         let chol = crate::fem::sparse::analyse_in_order(&cmat)
-            .and_then(|sym| Cholesky::factorize(sym, &cmat))
+            .and_then(|sym| Cholesky::factorize_in(sym, &cmat, &mut cm.factor))
             .map_err(|e| Error::Numerical(format!("contact matrix C is not positive definite ({e})")))?;
-        let mut ws = SolveWorkspace::new(&chol, 1);
-        chol.solve_in_place(&mut w, &mut ws);
+        chol.solve_in_place(&mut w, &mut cm.ws);
         if coupled {
             // C = C0 + V^T S (U - V): w -= C0^-1 V^T S (U - V) w, which
             // leaves an error of order mu^2 in w (Newton then contracts by
             // about mu^2 instead of mu per iteration near the solution).
-            let mut q = vec![0.0; r.len()];
+            let q = &mut cm.u_w;
+            q.clear();
+            q.resize(r.len(), 0.0);
             for (qi, c) in cols.iter().enumerate() {
                 for e in 0..c.len {
                     q[c.idx[e]] += (c.val[e] - c.vval[e]) * w[pos[qi]];
                 }
             }
-            let mut dw = v_t(&apply_s(fr, s_platen, &q, Rows::Near));
-            chol.solve_in_place(&mut dw, &mut ws);
+            apply_s_into(fr, s_platen, q, Rows::Near, &mut cm.s_u_w);
+            let mut dw = v_t(&cm.s_u_w);
+            chol.solve_in_place(&mut dw, &mut cm.ws);
             for (wi, d) in w.iter_mut().zip(&dw) {
                 *wi -= d;
             }
         }
+        chol.recycle(&mut cm.factor);
     } else {
-        lu.solve(&cmat, &mut w)?;
+        cm.lu.solve(&cmat, &mut w)?;
     }
-    let mut g = vec![0.0; r.len()];
+    let g = &mut cm.u_w;
+    g.clear();
+    g.resize(r.len(), 0.0);
     for (q, c) in cols.iter().enumerate() {
         for e in 0..c.len {
             g[c.idx[e]] += c.val[e] * w[pos[q]];
         }
     }
-    let sg = apply_s(fr, s_platen, &g, Rows::Near);
-    for (d, s) in delta.iter_mut().zip(&sg) {
+    apply_s_into(fr, s_platen, g, Rows::Near, &mut cm.s_u_w);
+    for (d, s) in delta.iter_mut().zip(&cm.s_u_w) {
         *d += s;
     }
-    Ok(delta)
+    let (pattern, values) = cmat.into_parts();
+    let (_, _, col_ptr, _, row_idx) = pattern.into_parts();
+    cm.assembly.csc = (col_ptr, row_idx, values);
+    Ok(())
+}
+
+/// The entries `(V^T S U)_ab + pv_a . mq` of C's column of the part `b`
+/// over one grain (compliance `s`, row-major of order `nb`), for the parts
+/// `above` of that grain, pushed to `run` as `(row, value)`. `N` is the
+/// number of `b`'s entries (0: any), known at compile time for the
+/// common parts, the sums in the same order either way.
+fn grain_terms<const N: usize>(
+    s: &[f64],
+    nb: usize,
+    b: &Part,
+    above: &[Part],
+    mq: [f64; 3],
+    run: &mut Vec<(usize, f64)>,
+) {
+    let n = if N == 0 { b.n } else { N };
+    // `S` is symmetric (exactly: it is stored symmetrised), so `S_ij` is
+    // read from `b`'s rows, the same few for every part: they stay in
+    // cache, where the rows of the other parts' entries are scattered
+    // over the whole matrix.
+    let rows: [&[f64]; 7] = std::array::from_fn(|f| {
+        if f < n {
+            &s[b.local[f] * nb..(b.local[f] + 1) * nb]
+        } else {
+            &[]
+        }
+    });
+    let (rows, bv) = (&rows[..n], &b.val[..n]);
+    for a in above {
+        let mut acc = 0.0;
+        for e in 0..a.n {
+            let i = a.local[e];
+            let mut inner = 0.0;
+            for (row, &v) in rows.iter().zip(bv) {
+                inner += row[i] * v;
+            }
+            acc += a.vval[e] * inner;
+        }
+        run.push((a.k, acc + a.pv[0] * mq[0] + a.pv[1] * mq[1] + a.pv[2] * mq[2]));
+    }
 }
 
 /// A fill-reducing elimination order of C. Its columns that touch the same
@@ -1866,24 +2026,21 @@ fn tangent_increment(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64], lu: &mu
 /// 800 columns and 30000 entries), and each group's columns follow each
 /// other in that order: what AMD on C itself finds, through its
 /// supervariables, at a fraction of the cost.
-fn c_ordering(parts: &[Vec<Part>], part_of: &[[(usize, usize); 7]], n_part: &[usize]) -> Result<Vec<usize>> {
-    let m = part_of.len();
+fn c_ordering(keys: &[[usize; 3]], n_blocks: usize) -> Result<Vec<usize>> {
+    let m = keys.len();
     let mut group_of = vec![0usize; m];
-    let mut keys: std::collections::HashMap<[usize; 3], usize> = std::collections::HashMap::new();
+    let mut groups: std::collections::HashMap<[usize; 3], usize> = std::collections::HashMap::new();
     let mut group_blocks: Vec<[usize; 3]> = Vec::new();
-    for q in 0..m {
-        let mut key = [usize::MAX; 3];
-        for (slot, &(bl, _)) in key.iter_mut().zip(&part_of[q][..n_part[q]]) {
-            *slot = bl;
-        }
+    for (q, key) in keys.iter().enumerate() {
+        let mut key = *key;
         key.sort_unstable();
-        group_of[q] = *keys.entry(key).or_insert_with(|| {
+        group_of[q] = *groups.entry(key).or_insert_with(|| {
             group_blocks.push(key);
             group_blocks.len() - 1
         });
     }
     // Groups on each block, then groups adjacent through a block.
-    let mut on_block: Vec<Vec<usize>> = vec![Vec::new(); parts.len()];
+    let mut on_block: Vec<Vec<usize>> = vec![Vec::new(); n_blocks];
     for (g, key) in group_blocks.iter().enumerate() {
         for &bl in key.iter().filter(|&&b| b != usize::MAX) {
             on_block[bl].push(g);
@@ -2110,15 +2267,25 @@ fn segment_guess(fr: &Frame, geom: &[Geometry], master: usize, xs: Point) -> usi
 /// the node contacts with a gap below `max_gap`, in the candidates' order.
 /// A grain-grain contact met earlier in the step keeps its master segment
 /// (`segments`), else the five segments around the candidate's are searched.
-fn detect_candidates(fr: &Frame, z: &[f64], segments: &BTreeMap<ContactId, usize>, max_gap: f64) -> Vec<Contact> {
+/// The candidates' contacts at boundary increments `z`, into `out`
+/// (`pos`: scratch).
+fn detect_candidates(
+    fr: &Frame,
+    z: &[f64],
+    segments: &BTreeMap<ContactId, usize>,
+    max_gap: f64,
+    pos: &mut Vec<Point>,
+    out: &mut Vec<Contact>,
+) {
     let scene = fr.scene;
     let d = &scene.design;
     let n = fr.n_outer;
     let lx = scene.layout.width_m();
-    let mut out = Vec::with_capacity(fr.candidates.len());
+    out.clear();
     // The near nodes' positions, once (a candidate's slave node is near,
-    // and so are most of the master nodes its segment search visits).
-    let mut pos = vec![[0.0; 2]; fr.near.len()];
+    // and so are most of the master nodes its segment search visits);
+    // only those are read.
+    pos.resize(fr.near.len(), [0.0; 2]);
     for (i, _) in fr.near.iter().enumerate().filter(|(_, near)| **near) {
         pos[i] = fr.node_pos(z, i / n, i % n);
     }
@@ -2149,7 +2316,6 @@ fn detect_candidates(fr: &Frame, z: &[f64], segments: &BTreeMap<ContactId, usize
         };
         out.extend(found);
     }
-    out
 }
 
 /// Every outer node's position at boundary increments `z` (grain-major).

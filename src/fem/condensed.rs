@@ -64,16 +64,41 @@ impl BoundaryCompliance {
     /// `y_i += (S x)_i` for the condensed DOFs `i` in the ranges `runs`
     /// alone, visiting only the non-zero entries of `x` (contact forces live
     /// on a few nodes): each costs a few contiguous pieces of one row of
-    /// `S`, which is symmetric.
+    /// `S`, which is symmetric. The non-zero entries go four at a time
+    /// through each piece (one load and store of `y` per four rows of `S`),
+    /// each `y_i` summed in the order of a one-at-a-time pass (the same
+    /// rounding).
     pub fn apply_sparse_runs_add(&self, x: &[f64], runs: &[std::ops::Range<usize>], y: &mut [f64]) {
         let nb = self.dofs.len();
+        let row = |j: usize| &self.s[j * nb..(j + 1) * nb];
+        let mut group = [0usize; 4];
+        let mut k = 0;
         for (j, &xj) in x.iter().enumerate().take(nb) {
-            if xj != 0.0 {
-                let col = &self.s[j * nb..(j + 1) * nb];
-                for r in runs {
-                    for (yi, sij) in y[r.clone()].iter_mut().zip(&col[r.clone()]) {
-                        *yi += sij * xj;
-                    }
+            if xj == 0.0 {
+                continue;
+            }
+            group[k] = j;
+            k += 1;
+            if k < 4 {
+                continue;
+            }
+            k = 0;
+            let [j0, j1, j2, j3] = group;
+            let (x0, x1, x2, x3) = (x[j0], x[j1], x[j2], x[j3]);
+            let (s0, s1, s2, s3) = (row(j0), row(j1), row(j2), row(j3));
+            for r in runs {
+                let r = r.clone();
+                let (s0, s1, s2, s3) = (&s0[r.clone()], &s1[r.clone()], &s2[r.clone()], &s3[r.clone()]);
+                for (i, yi) in y[r].iter_mut().enumerate() {
+                    *yi = *yi + s0[i] * x0 + s1[i] * x1 + s2[i] * x2 + s3[i] * x3;
+                }
+            }
+        }
+        for &j in &group[..k] {
+            let (xj, sj) = (x[j], row(j));
+            for r in runs {
+                for (yi, sij) in y[r.clone()].iter_mut().zip(&sj[r.clone()]) {
+                    *yi += sij * xj;
                 }
             }
         }

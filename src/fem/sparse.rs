@@ -339,14 +339,59 @@ pub struct Cholesky {
     values: Vec<f64>,
 }
 
+/// Memory kept across numeric factorisations of changing patterns: the
+/// factor's values (handed back by [`Cholesky::recycle`]) and faer's
+/// scratch, grown when a factorisation needs more, never shrunk. The
+/// contact matrix `C` is factorised once per Newton iteration with a
+/// pattern that changes with the active set: made afresh each time, its
+/// factor (megabytes at 137 grains) and scratch were allocated, zeroed and
+/// page-faulted every iteration. faer overwrites every value itself.
+#[derive(Default)]
+pub struct FactorMemory {
+    values: Vec<f64>,
+    scratch: Scratch,
+}
+
+/// faer scratch memory that grows to fit each request, never shrunk.
+#[derive(Default)]
+struct Scratch(Option<(StackReq, MemBuffer)>);
+
+impl Scratch {
+    fn with(req: StackReq) -> Self {
+        Scratch(Some((req, MemBuffer::new(req))))
+    }
+
+    /// A stack of at least `req`.
+    fn stack(&mut self, req: StackReq) -> &mut MemStack {
+        let fits = self
+            .0
+            .as_ref()
+            .is_some_and(|(have, _)| have.size_bytes() >= req.size_bytes() && have.align_bytes() >= req.align_bytes());
+        if !fits {
+            let req = match &self.0 {
+                Some((have, _)) => have.or(req),
+                None => req,
+            };
+            *self = Scratch::with(req);
+        }
+        MemStack::new(&mut self.0.as_mut().expect("made above").1)
+    }
+}
+
 impl Cholesky {
     /// Factorises the symmetric positive definite matrix whose lower triangle
     /// is `a_lower`, with the pattern's symbolic analysis `symbolic`.
     pub fn factorize(symbolic: Symbolic, a_lower: &Csc) -> Result<Self> {
+        Self::factorize_in(symbolic, a_lower, &mut FactorMemory::default())
+    }
+
+    /// [`Cholesky::factorize`] in the memory `mem` (its values taken; give
+    /// them back with [`Cholesky::recycle`]).
+    pub fn factorize_in(symbolic: Symbolic, a_lower: &Csc, mem: &mut FactorMemory) -> Result<Self> {
         let chol = &symbolic.chol;
-        let mut values = vec![0.0; chol.len_val()];
+        let mut values = std::mem::take(&mut mem.values);
+        values.resize(chol.len_val(), 0.0);
         let req = chol.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default());
-        let mut buf = MemBuffer::new(req);
         let mut reordered = Vec::new();
         let a = match &symbolic.order {
             Some(o) => {
@@ -358,17 +403,29 @@ impl Cholesky {
             }
             None => a_lower.as_ref(),
         };
-        chol.factorize_numeric_llt(
+        let done = chol.factorize_numeric_llt(
             &mut values,
             a,
             Side::Lower,
             Default::default(),
             Par::Seq,
-            MemStack::new(&mut buf),
+            mem.scratch.stack(req),
             Default::default(),
-        )
-        .map_err(|e| Error::Numerical(format!("Cholesky factorisation: matrix not positive definite ({e:?})")))?;
-        Ok(Cholesky { symbolic, values })
+        );
+        match done {
+            Ok(_) => Ok(Cholesky { symbolic, values }),
+            Err(e) => {
+                mem.values = values;
+                Err(Error::Numerical(format!(
+                    "Cholesky factorisation: matrix not positive definite ({e:?})"
+                )))
+            }
+        }
+    }
+
+    /// Gives the factor's values back to `mem` for the next factorisation.
+    pub fn recycle(self, mem: &mut FactorMemory) {
+        mem.values = self.values;
     }
 
     /// Matrix size.
@@ -444,7 +501,7 @@ impl Cholesky {
         let n = self.n();
         let rhs = MatMut::from_column_major_slice_mut(&mut x[..n * k], n, k);
         self.llt()
-            .solve_in_place_with_conj(Conj::No, rhs, Par::Seq, MemStack::new(&mut ws.0));
+            .solve_in_place_with_conj(Conj::No, rhs, Par::Seq, ws.0.stack(self.solve_scratch(k)));
     }
 
     /// Number of stored values of the factor `L`.
@@ -455,13 +512,15 @@ impl Cholesky {
 
 /// Caller-owned scratch memory for solves: make one per thread, reuse it
 /// for every solve, and the solves allocate nothing (after the first
-/// through a factor's own order).
-pub struct SolveWorkspace(MemBuffer, Vec<f64>);
+/// through a factor's own order). It grows to fit a larger solve: one kept
+/// across factors of changing patterns (`Default`, empty) serves them all.
+#[derive(Default)]
+pub struct SolveWorkspace(Scratch, Vec<f64>);
 
 impl SolveWorkspace {
     /// Scratch for solves with up to `ncols` right-hand sides with `factor`.
     pub fn new(factor: &Cholesky, ncols: usize) -> Self {
-        SolveWorkspace(MemBuffer::new(factor.solve_scratch(ncols)), Vec::new())
+        SolveWorkspace(Scratch::with(factor.solve_scratch(ncols)), Vec::new())
     }
 }
 
