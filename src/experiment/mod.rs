@@ -55,7 +55,12 @@ use std::time::Instant;
 /// symmetric part and one step of refinement): Newton converges
 /// quadratically there (39 peanuts 3462 -> 2952 iterations), `G` unchanged
 /// to the printed digits on 1, 5, 39 peanuts and at mu 0.5 and 0.9.
-pub const MODEL_VERSION: u32 = 9;
+/// 10: at friction of 0.05 and above, C's LU factorisation eliminates its
+/// columns in the order of AMD on the column groups' graph of `C^T C`
+/// instead of faer's COLAMD (round-off: `G` of five N=4 grains at mu 0.5
+/// and 0.9 and of 39 at mu 0.5 within 4e-11 relative, Newton counts
+/// unchanged; below mu 0.05 nothing changed, bit for bit).
+pub const MODEL_VERSION: u32 = 10;
 
 use crate::error::Result;
 

@@ -224,67 +224,137 @@ struct CAssembly {
 }
 
 /// The LU factorisation of a non-symmetric C (friction at or above
-/// `SLIP_COUPLING_MU`): its symbolic part with the pattern it was made for,
-/// reused while C keeps that pattern (a contact's tangential column has the
-/// same entries whether it sticks or slides, so the pattern changes only
-/// with the contacts; COLAMD and the symbolic analysis were a quarter of a
-/// high-friction run), with the numeric part's storage and the scratch
-/// (their allocations were another 6 %). A cache only: faer
-/// orders and analyses a pattern the same way each time, so the factors
-/// are those made afresh.
+/// `SLIP_COUPLING_MU`), assembled in the elimination order of
+/// [`c_ordering`] (C's pattern is structurally symmetric: two columns
+/// couple where they share a grain, whatever the friction), factorised
+/// supernodal with partial pivoting in that column order (faer's COLAMD
+/// ordering, made afresh for each pattern, was 11 % of a 39-grain run at
+/// `mu_p = 0.5`). Its symbolic part is kept with the pattern it was made
+/// for and reused while C keeps that pattern (a contact's tangential
+/// column has the same entries whether it sticks or slides), with the
+/// numeric part's storage and the scratch. A cache only: the same
+/// pattern gets the same analysis.
 #[derive(Default)]
 struct LuCache(Option<LuAnalysis>);
 
-/// A symbolic LU factorisation, the pattern it was made for, and the
-/// numeric storage and scratch that go with it.
+/// A symbolic supernodal LU factorisation, the pattern it was made for,
+/// and the numeric storage and scratch that go with it.
 struct LuAnalysis {
     col_ptr: Vec<usize>,
     row_idx: Vec<usize>,
-    symbolic: faer::sparse::linalg::lu::SymbolicLu<usize>,
-    // Made for this analysis: faer's simplicial LU does not resize storage
-    // made for another size.
-    numeric: faer::sparse::linalg::lu::NumericLu<usize, f64>,
+    symbolic: faer::sparse::linalg::lu::supernodal::SymbolicSupernodalLu<usize>,
+    numeric: faer::sparse::linalg::lu::supernodal::SupernodalLu<usize, f64>,
+    /// The identity column order (forward and inverse), and the row
+    /// pivoting's order.
+    identity: Vec<usize>,
+    row_perm: (Vec<usize>, Vec<usize>),
+    /// The transpose's values (faer's numeric LU reads both), on the
+    /// same pattern (C's is structurally symmetric), and where each of
+    /// the matrix's values goes in them.
+    t_val: Vec<f64>,
+    t_pos: Vec<usize>,
     scratch: faer::dyn_stack::MemBuffer,
 }
 
 impl LuCache {
-    /// Solves `a x = b` in place (`x` holds `b`) by partial-pivoting LU.
+    /// Solves `a x = b` in place (`x` holds `b`) by partial-pivoting LU,
+    /// `a`'s columns eliminated in their own order.
     fn solve(&mut self, a: &SparseColMat<usize, f64>, x: &mut [f64]) -> Result<()> {
-        use faer::sparse::linalg::lu;
+        use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+        use faer::perm::PermRef;
+        use faer::sparse::linalg::{lu::supernodal, qr};
         let sym = a.symbolic();
+        let n = a.ncols();
         let same = |c: &LuAnalysis| c.col_ptr == sym.col_ptr() && c.row_idx == sym.row_idx();
         if !self.0.as_ref().is_some_and(same) {
-            let symbolic = lu::factorize_symbolic_lu(sym, Default::default())
-                .map_err(|e| Error::Numerical(format!("symbolic LU of the contact matrix C ({e:?})")))?;
-            let req = faer::dyn_stack::StackReq::any_of(&[
-                symbolic.factorize_numeric_lu_scratch::<f64>(faer::Par::Seq, Default::default()),
-                symbolic.solve_in_place_scratch::<f64>(1, faer::Par::Seq),
+            let identity: Vec<usize> = (0..n).collect();
+            let perm = PermRef::new_checked(&identity, &identity, n);
+            let nnz = sym.row_idx().len();
+            let mut buf = MemBuffer::new(StackReq::any_of(&[
+                qr::col_etree_scratch::<usize>(n, n),
+                qr::postorder_scratch::<usize>(n),
+                StackReq::new::<usize>(5 * n + n),
+                supernodal::factorize_supernodal_symbolic_lu_scratch::<usize>(n, n),
+            ]));
+            let stack = MemStack::new(&mut buf);
+            let (cp, ri) = (sym.col_ptr(), sym.row_idx());
+            // Entry (i, j) of the transpose is (j, i), met in column i's
+            // list in the order of j: one cursor per column.
+            let mut t_pos = vec![0usize; nnz];
+            let mut next = cp[..n].to_vec();
+            for j in 0..n {
+                for p in cp[j]..cp[j + 1] {
+                    let i = ri[p];
+                    if next[i] >= cp[i + 1] || ri[next[i]] != j {
+                        return Err(Error::Numerical(format!(
+                            "the contact matrix C is not structurally symmetric (entry ({i}, {j}) without ({j}, {i}))"
+                        )));
+                    }
+                    t_pos[p] = next[i];
+                    next[i] += 1;
+                }
+            }
+            let mut etree = vec![0usize; n];
+            let mut post = vec![0usize; n];
+            let mut col_counts = vec![0usize; n];
+            let mut min_col = vec![0usize; n];
+            let etree = qr::col_etree(sym, Some(perm), &mut etree, stack);
+            qr::postorder(&mut post, etree, stack);
+            qr::column_counts_ata(&mut col_counts, &mut min_col, sym, Some(perm), etree, &post, stack);
+            let symbolic = supernodal::factorize_supernodal_symbolic_lu(
+                sym,
+                Some(perm),
+                &min_col,
+                etree,
+                &col_counts,
+                stack,
+                Default::default(),
+            )
+            .map_err(|e| Error::Numerical(format!("symbolic LU of the contact matrix C ({e:?})")))?;
+            let req = StackReq::any_of(&[
+                StackReq::new::<usize>(n),
+                supernodal::factorize_supernodal_numeric_lu_scratch::<usize, f64>(&symbolic, Default::default()),
+                supernodal::solve_in_place_scratch::<usize, f64>(n, 1, faer::Par::Seq),
             ]);
             self.0 = Some(LuAnalysis {
                 col_ptr: sym.col_ptr().to_vec(),
                 row_idx: sym.row_idx().to_vec(),
                 symbolic,
-                numeric: lu::NumericLu::new(),
-                scratch: faer::dyn_stack::MemBuffer::new(req),
+                numeric: supernodal::SupernodalLu::new(),
+                identity,
+                row_perm: (vec![0; n], vec![0; n]),
+                t_val: vec![0.0; nnz],
+                t_pos,
+                scratch: MemBuffer::new(req),
             });
         }
         let c = self.0.as_mut().expect("made above");
-        let n = x.len();
-        c.symbolic
-            .factorize_numeric_lu(
-                &mut c.numeric,
-                a.as_ref(),
-                faer::Par::Seq,
-                faer::dyn_stack::MemStack::new(&mut c.scratch),
-                Default::default(),
-            )
-            .map_err(|e| Error::Numerical(format!("contact matrix C is singular ({e:?})")))?
-            .solve_in_place_with_conj(
-                faer::Conj::No,
-                MatMut::from_column_major_slice_mut(x, n, 1),
-                faer::Par::Seq,
-                faer::dyn_stack::MemStack::new(&mut c.scratch),
-            );
+        let perm = PermRef::new_checked(&c.identity, &c.identity, n);
+        for (&p, &v) in c.t_pos.iter().zip(a.val()) {
+            c.t_val[p] = v;
+        }
+        let at = faer::sparse::SparseColMatRef::new(sym, &c.t_val);
+        supernodal::factorize_supernodal_numeric_lu(
+            &mut c.row_perm.0,
+            &mut c.row_perm.1,
+            &mut c.numeric,
+            a.as_ref(),
+            at,
+            perm,
+            &c.symbolic,
+            faer::Par::Seq,
+            MemStack::new(&mut c.scratch),
+            Default::default(),
+        )
+        .map_err(|e| Error::Numerical(format!("contact matrix C is singular ({e:?})")))?;
+        c.numeric.solve_in_place_with_conj(
+            PermRef::new_checked(&c.row_perm.0, &c.row_perm.1, n),
+            perm,
+            faer::Conj::No,
+            MatMut::from_column_major_slice_mut(x, n, 1),
+            faer::Par::Seq,
+            MemStack::new(&mut c.scratch),
+        );
         Ok(())
     }
 }
@@ -1784,11 +1854,7 @@ fn tangent_increment(
     // column `k` of the assembled matrix is constraint `order[k]`, so the
     // factorisation and its solve permute nothing.
     let symmetric = coupled || cols.iter().all(Col::symmetric);
-    let order = if symmetric {
-        c_ordering(&asm.keys, n_blocks)?
-    } else {
-        (0..m).collect()
-    };
+    let order = c_ordering(&asm.keys, n_blocks, !symmetric)?;
     let pos = &mut asm.pos;
     pos.clear();
     pos.resize(m, 0);
@@ -2026,7 +2092,7 @@ fn grain_terms<const N: usize>(
 /// 800 columns and 30000 entries), and each group's columns follow each
 /// other in that order: what AMD on C itself finds, through its
 /// supervariables, at a fraction of the cost.
-fn c_ordering(keys: &[[usize; 3]], n_blocks: usize) -> Result<Vec<usize>> {
+fn c_ordering(keys: &[[usize; 3]], n_blocks: usize, squared: bool) -> Result<Vec<usize>> {
     let m = keys.len();
     let mut group_of = vec![0usize; m];
     let mut groups: std::collections::HashMap<[usize; 3], usize> = std::collections::HashMap::new();
@@ -2061,6 +2127,27 @@ fn c_ordering(keys: &[[usize; 3]], n_blocks: usize) -> Result<Vec<usize>> {
             a
         })
         .collect();
+    // For LU the pattern of C^T C (groups two apart), whose Cholesky
+    // structure bounds the factors under any row pivoting.
+    let adjacent = if squared {
+        adjacent
+            .iter()
+            .enumerate()
+            .map(|(g, a)| {
+                let mut a2: Vec<usize> = a
+                    .iter()
+                    .flat_map(|&h| adjacent[h].iter().copied())
+                    .chain(a.iter().copied())
+                    .filter(|&h| h != g)
+                    .collect();
+                a2.sort_unstable();
+                a2.dedup();
+                a2
+            })
+            .collect()
+    } else {
+        adjacent
+    };
     let group_order = crate::fem::sparse::amd_order(&adjacent)?;
     let mut members: Vec<Vec<usize>> = vec![Vec::new(); group_blocks.len()];
     for (q, &g) in group_of.iter().enumerate() {
@@ -2455,8 +2542,9 @@ mod tests {
 
     /// The LU cache gives the solution of a fresh factorisation to the last
     /// bit through repeated patterns (reused analysis and storage), changed
-    /// ones and changed sizes (where faer's simplicial numeric storage must
-    /// not be reused), for both of faer's LU variants (small and large).
+    /// ones and changed sizes, and that solution is faer's own LU's (COLAMD
+    /// order) to round-off; a pattern that is not structurally symmetric is
+    /// refused, naming an entry without its mirror.
     #[test]
     fn the_lu_cache_solves_as_a_fresh_factorisation() {
         let mut cache = LuCache::default();
@@ -2464,6 +2552,7 @@ mod tests {
             (3, 0.1),
             (3, 0.2),
             (2, 0.3),
+            (1, 0.3),
             (40, 0.1),
             (40, 0.4),
             (300, 0.2),
@@ -2474,16 +2563,38 @@ mod tests {
             let a = matrix(n, s);
             let b: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin() + 1.0).collect();
             let mut fresh = b.clone();
-            a.sp_lu()
-                .unwrap()
-                .solve_in_place(MatMut::from_column_major_slice_mut(&mut fresh, n, 1));
+            LuCache::default().solve(&a, &mut fresh).unwrap();
             let mut cached = b.clone();
             cache.solve(&a, &mut cached).unwrap();
             assert_eq!(cached, fresh, "n = {n}, s = {s}");
+            let mut faer_lu = b.clone();
+            a.sp_lu()
+                .unwrap()
+                .solve_in_place(MatMut::from_column_major_slice_mut(&mut faer_lu, n, 1));
+            let diff = cached
+                .iter()
+                .zip(&faer_lu)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0, f64::max);
+            assert!(
+                diff < 1e-13 * inf_norm(&faer_lu),
+                "n = {n}, s = {s}: {diff:e} from faer's LU"
+            );
             // And it solves: the residual is round-off.
             let mut r = b.clone();
             crate::fem::sparse::matvec_add(&a, -1.0, &cached, &mut r);
             assert!(inf_norm(&r) < 1e-12, "n = {n}, s = {s}: residual {:e}", inf_norm(&r));
         }
+        let t = [
+            faer::sparse::Triplet::new(0, 0, 2.0),
+            faer::sparse::Triplet::new(1, 1, 2.0),
+            faer::sparse::Triplet::new(1, 0, 1.0),
+        ];
+        let a = SparseColMat::try_new_from_triplets(2, 2, &t).unwrap();
+        let err = cache.solve(&a, &mut [1.0, 1.0]).unwrap_err().to_string();
+        assert!(
+            err.contains("not structurally symmetric") && err.contains("(1, 0)"),
+            "{err}"
+        );
     }
 }
