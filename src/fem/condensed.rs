@@ -238,3 +238,52 @@ impl RigidModes {
         (max, c * p[2])
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The product over runs of rows, its non-zero entries taken four at a
+    /// time, equals bit for bit the one-at-a-time sum in the order of the
+    /// entries, rows outside the runs untouched, for every remainder of
+    /// the groups of four.
+    #[test]
+    fn the_sparse_run_product_sums_as_one_entry_at_a_time() {
+        let nb = 24;
+        let mut state = 7u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 11) as f64) / ((1u64 << 53) as f64) - 0.5
+        };
+        let mut s = vec![0.0; nb * nb];
+        for i in 0..nb {
+            for j in 0..=i {
+                let v = next();
+                s[i * nb + j] = v;
+                s[j * nb + i] = v;
+            }
+        }
+        let cmp = BoundaryCompliance {
+            dofs: (0..nb).collect(),
+            s,
+        };
+        let runs = [1..4, 7..12, 20..24];
+        for k in 0..=9 {
+            let mut x = vec![0.0; nb];
+            for e in 0..k {
+                x[(5 * e + 2) % nb] = next();
+            }
+            let mut y = vec![0.25; nb];
+            cmp.apply_sparse_runs_add(&x, &runs, &mut y);
+            let mut want = vec![0.25; nb];
+            for (j, &xj) in x.iter().enumerate().filter(|(_, v)| **v != 0.0) {
+                for i in runs.iter().flat_map(|r| r.clone()) {
+                    want[i] += cmp.s[j * nb + i] * xj;
+                }
+            }
+            assert_eq!(y, want, "{k} non-zero entries");
+        }
+    }
+}

@@ -624,4 +624,37 @@ mod tests {
             assert_eq!(y[c * n + chol.factor_position(r)], xk);
         }
     }
+
+    /// Factors made one after another in one `FactorMemory`, of growing,
+    /// shrinking and changing patterns, equal bit for bit those made
+    /// afresh, and one growing `SolveWorkspace` (from empty) serves all of
+    /// their solves; a matrix that is not positive definite fails cleanly
+    /// and leaves the memory usable.
+    #[test]
+    fn factors_in_kept_memory_equal_fresh_ones() {
+        let mut mem = FactorMemory::default();
+        let mut ws = SolveWorkspace::default();
+        for (nodes, seed) in [(5, 11), (40, 12), (3, 13), (40, 14), (60, 15), (5, 11)] {
+            let lower = lower_triangle(&random_blocks(nodes, seed)).unwrap();
+            let sym = analyse(&lower).unwrap();
+            let fresh = Cholesky::factorize(sym.clone(), &lower).unwrap();
+            let kept = Cholesky::factorize_in(sym, &lower, &mut mem).unwrap();
+            assert_eq!(kept.values, fresh.values, "{nodes} nodes, seed {seed}");
+            let b: Vec<f64> = (0..2 * nodes).map(|i| ((i * 7 % 5) as f64) - 2.0).collect();
+            let (mut x, mut y) = (b.clone(), b.clone());
+            kept.solve_in_place(&mut x, &mut ws);
+            fresh.solve_in_place(&mut y, &mut SolveWorkspace::new(&fresh, 1));
+            assert_eq!(x, y, "{nodes} nodes, seed {seed}");
+            kept.recycle(&mut mem);
+        }
+        let bad = from_triplets(2, &[Triplet::new(0, 0, 1.0), Triplet::new(1, 1, -1.0)]).unwrap();
+        let e = Cholesky::factorize_in(analyse(&bad).unwrap(), &bad, &mut mem)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("not positive definite"), "{e}");
+        let lower = lower_triangle(&random_blocks(40, 12)).unwrap();
+        let again = Cholesky::factorize_in(analyse(&lower).unwrap(), &lower, &mut mem).unwrap();
+        let fresh = Cholesky::factorize(analyse(&lower).unwrap(), &lower).unwrap();
+        assert_eq!(again.values, fresh.values);
+    }
 }
