@@ -221,6 +221,8 @@ struct CAssembly {
     runs: [Vec<(usize, f64)>; 3],
     /// C's compressed columns (column pointers, row indices, values).
     csc: (Vec<usize>, Vec<usize>, Vec<f64>),
+    /// The last order of the column groups (see [`c_ordering`]).
+    group_order: Option<(bool, Vec<[usize; 3]>, Vec<usize>)>,
 }
 
 /// The LU factorisation of a non-symmetric C (friction at or above
@@ -1854,7 +1856,7 @@ fn tangent_increment(
     // column `k` of the assembled matrix is constraint `order[k]`, so the
     // factorisation and its solve permute nothing.
     let symmetric = coupled || cols.iter().all(Col::symmetric);
-    let order = c_ordering(&asm.keys, n_blocks, !symmetric)?;
+    let order = c_ordering(&asm.keys, n_blocks, !symmetric, &mut asm.group_order)?;
     let pos = &mut asm.pos;
     pos.clear();
     pos.resize(m, 0);
@@ -2092,7 +2094,18 @@ fn grain_terms<const N: usize>(
 /// 800 columns and 30000 entries), and each group's columns follow each
 /// other in that order: what AMD on C itself finds, through its
 /// supervariables, at a fraction of the cost.
-fn c_ordering(keys: &[[usize; 3]], n_blocks: usize, squared: bool) -> Result<Vec<usize>> {
+///
+/// The groups' order depends on the groups alone (their blocks, in the
+/// order their first columns come, and `squared`), which hold through most
+/// iterations when contacts come and go within a grain pair: it is kept
+/// in `kept` and reused for the same groups (the same AMD input, so the
+/// same order).
+fn c_ordering(
+    keys: &[[usize; 3]],
+    n_blocks: usize,
+    squared: bool,
+    kept: &mut Option<(bool, Vec<[usize; 3]>, Vec<usize>)>,
+) -> Result<Vec<usize>> {
     let m = keys.len();
     let mut group_of = vec![0usize; m];
     let mut groups: std::collections::HashMap<[usize; 3], usize> = std::collections::HashMap::new();
@@ -2105,6 +2118,27 @@ fn c_ordering(keys: &[[usize; 3]], n_blocks: usize, squared: bool) -> Result<Vec
             group_blocks.len() - 1
         });
     }
+    let mut members: Vec<Vec<usize>> = vec![Vec::new(); group_blocks.len()];
+    for (q, &g) in group_of.iter().enumerate() {
+        members[g].push(q);
+    }
+    let group_order = match kept {
+        Some((sq, blocks, order)) if *sq == squared && *blocks == group_blocks => order.clone(),
+        _ => {
+            let order = group_ordering(&group_blocks, n_blocks, squared)?;
+            *kept = Some((squared, group_blocks, order.clone()));
+            order
+        }
+    };
+    Ok(group_order
+        .into_iter()
+        .flat_map(|g| std::mem::take(&mut members[g]))
+        .collect())
+}
+
+/// AMD on the graph of the column groups `group_blocks` (adjacent through
+/// a block they share; `squared`: or through a group adjacent to both).
+fn group_ordering(group_blocks: &[[usize; 3]], n_blocks: usize, squared: bool) -> Result<Vec<usize>> {
     // Groups on each block, then groups adjacent through a block.
     let mut on_block: Vec<Vec<usize>> = vec![Vec::new(); n_blocks];
     for (g, key) in group_blocks.iter().enumerate() {
@@ -2148,15 +2182,7 @@ fn c_ordering(keys: &[[usize; 3]], n_blocks: usize, squared: bool) -> Result<Vec
     } else {
         adjacent
     };
-    let group_order = crate::fem::sparse::amd_order(&adjacent)?;
-    let mut members: Vec<Vec<usize>> = vec![Vec::new(); group_blocks.len()];
-    for (q, &g) in group_of.iter().enumerate() {
-        members[g].push(q);
-    }
-    Ok(group_order
-        .into_iter()
-        .flat_map(|g| std::mem::take(&mut members[g]))
-        .collect())
+    crate::fem::sparse::amd_order(&adjacent)
 }
 
 /// Solves `a x = b` in place (`x` holds `b`): supernodal Cholesky of the
