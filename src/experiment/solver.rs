@@ -222,7 +222,17 @@ struct CAssembly {
     /// C's compressed columns (column pointers, row indices, values).
     csc: (Vec<usize>, Vec<usize>, Vec<f64>),
     /// The last order of the column groups (see [`c_ordering`]).
-    group_order: Option<(bool, Vec<[usize; 3]>, Vec<usize>)>,
+    group_order: Option<GroupOrder>,
+}
+
+/// An elimination order of C's column groups and what it was made for.
+struct GroupOrder {
+    /// Made on the squared graph (for LU).
+    squared: bool,
+    /// The groups' blocks, in the order their first columns came.
+    groups: Vec<[usize; 3]>,
+    /// The groups in elimination order.
+    order: Vec<usize>,
 }
 
 /// The LU factorisation of a non-symmetric C (friction at or above
@@ -2104,7 +2114,7 @@ fn c_ordering(
     keys: &[[usize; 3]],
     n_blocks: usize,
     squared: bool,
-    kept: &mut Option<(bool, Vec<[usize; 3]>, Vec<usize>)>,
+    kept: &mut Option<GroupOrder>,
 ) -> Result<Vec<usize>> {
     let m = keys.len();
     let mut group_of = vec![0usize; m];
@@ -2123,10 +2133,14 @@ fn c_ordering(
         members[g].push(q);
     }
     let group_order = match kept {
-        Some((sq, blocks, order)) if *sq == squared && *blocks == group_blocks => order.clone(),
+        Some(k) if k.squared == squared && k.groups == group_blocks => k.order.clone(),
         _ => {
             let order = group_ordering(&group_blocks, n_blocks, squared)?;
-            *kept = Some((squared, group_blocks, order.clone()));
+            *kept = Some(GroupOrder {
+                squared,
+                groups: group_blocks,
+                order: order.clone(),
+            });
             order
         }
     };
