@@ -296,12 +296,35 @@ fn analyse_lower_as_given(
     lower: faer::sparse::SymbolicSparseColMatRef<'_, usize>,
     params: CholeskySymbolicParams<'_>,
 ) -> Result<SymbolicCholesky<usize>> {
-    let upper = lower
-        .transpose()
-        .to_col_major()
-        .map_err(|e| Error::Numerical(format!("transposing a pattern: {e:?}")))?;
+    let upper = transpose_pattern(lower);
     factorize_symbolic_cholesky(upper.as_ref(), Side::Upper, SymmetricOrdering::Identity, params)
         .map_err(|e| Error::Numerical(format!("symbolic Cholesky analysis: {e:?}")))
+}
+
+/// The transpose of a square pattern with sorted, distinct rows in each
+/// column (one counting pass; its columns come out sorted too). faer's
+/// general `to_col_major` also deduplicates: 1.2 % of a 39-grain run, where
+/// C is analysed in every Newton iteration.
+fn transpose_pattern(a: faer::sparse::SymbolicSparseColMatRef<'_, usize>) -> SymbolicSparseColMat<usize> {
+    assert!(a.col_nnz().is_none(), "a compact pattern");
+    let n = a.ncols();
+    let (cp, ri) = (a.col_ptr(), a.row_idx());
+    let mut col_ptr = vec![0usize; n + 1];
+    for &r in &ri[..cp[n]] {
+        col_ptr[r + 1] += 1;
+    }
+    for c in 0..n {
+        col_ptr[c + 1] += col_ptr[c];
+    }
+    let mut next = col_ptr[..n].to_vec();
+    let mut row_idx = vec![0usize; cp[n]];
+    for c in 0..n {
+        for &r in &ri[cp[c]..cp[c + 1]] {
+            row_idx[next[r]] = c;
+            next[r] += 1;
+        }
+    }
+    SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx)
 }
 
 /// The approximate minimum degree ordering (faer's AMD) of the symmetric
