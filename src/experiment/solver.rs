@@ -1106,6 +1106,14 @@ impl StepSolver {
         detect_candidates(fr, z, segments, max_gap, &mut out.positions, &mut contacts);
         out.detected.clear();
         out.detected.extend(contacts.iter().map(|c| c.id));
+        // The contacts come in id order (the candidates' order): each map
+        // is walked once instead of searched per contact.
+        debug_assert!(contacts.windows(2).all(|w| w[0].id < w[1].id));
+        let mut multipliers = Cursor::new(&self.multipliers);
+        let mut committed = Cursor::new(&self.friction);
+        let mut normal = Cursor::new(normal);
+        let mut states = Cursor::new(states);
+        let mut warm = warm.map(Cursor::new);
         let mu = fr.params.contact.friction;
         // A frozen stick force is held within STICK_CAP mu lambda at high friction only.
         let stick_cap = if mu >= SLIP_COUPLING_MU {
@@ -1121,17 +1129,19 @@ impl StepSolver {
         let (f, forces, cols, inactive) = (&mut out.f, &mut out.forces, &mut out.cols, &mut out.inactive);
         for c in contacts.drain(..) {
             let eps = fr.eps_n * c.tributary_m;
-            let linear = self.multipliers.get(&c.id).copied().unwrap_or(0.0) - eps * c.gap;
+            let linear = multipliers.get(&c.id).copied().unwrap_or(0.0) - eps * c.gap;
             // The penalty law, C1-smoothed over a force band of
             // `eps NORMAL_SMOOTHING_REL h` around its kink, and its slope.
             let band = eps * NORMAL_SMOOTHING_REL * fr.params.mesh.size_m;
-            let (lambda, slope) = match normal.get(&c.id) {
+            let frozen_normal = normal.get(&c.id).copied();
+            let warm_state = warm.as_mut().and_then(|w| w.get(&c.id)).copied();
+            let (lambda, slope) = match frozen_normal {
                 Some(true) => (linear, eps),
                 Some(false) => {
                     inactive.push((c.id, c.gap));
                     continue;
                 }
-                None if linear >= band || warm.is_some_and(|w| w.contains_key(&c.id)) => (linear, eps),
+                None if linear >= band || warm_state.is_some() => (linear, eps),
                 None if linear <= -band => (0.0, 0.0),
                 None => (
                     (linear + band).powi(2) / (4.0 * band),
@@ -1144,7 +1154,7 @@ impl StepSolver {
             let mut trial = 0.0;
             // A contact frozen closed hovers at zero gap, where the cone
             // `mu lambda` is nil: it carries no friction.
-            let hovering = normal.get(&c.id) == Some(&true);
+            let hovering = frozen_normal == Some(true);
             let (tau, stick) = if mu > 0.0 && lambda > 0.0 && !hovering {
                 let mut ds = 0.0;
                 for k in 0..c.n_nodes {
@@ -1161,10 +1171,10 @@ impl StepSolver {
                     };
                     ds += c.weights[k] * (c.tangent[0] * (x[0] - x0[0]) + c.tangent[1] * (x[1] - x0[1]));
                 }
-                let tau_n = self.friction.get(&c.id).copied().unwrap_or(0.0);
+                let tau_n = committed.get(&c.id).copied().unwrap_or(0.0);
                 let eps_t = fr.params.contact.tangential_ratio * eps;
-                let fo = match states.get(&c.id).or_else(|| warm.and_then(|w| w.get(&c.id))) {
-                    Some(&st) => frozen(st, tau_n + eps_t * ds, mu, lambda, stick_cap),
+                let fo = match states.get(&c.id).copied().or(warm_state) {
+                    Some(st) => frozen(st, tau_n + eps_t * ds, mu, lambda, stick_cap),
                     None => return_map(tau_n, eps_t, ds, mu, lambda),
                 };
                 trial = tau_n + eps_t * ds;
@@ -1377,6 +1387,25 @@ impl ActiveSet {
             eat(master << 1 | u64::from(c.stick));
         }
         ActiveSet(forces.len(), h)
+    }
+}
+
+/// Lookups in a map by contact, the ids asked in increasing order: the map
+/// is walked once, not searched for each.
+struct Cursor<'a, V>(std::iter::Peekable<std::collections::btree_map::Iter<'a, ContactId, V>>);
+
+impl<'a, V> Cursor<'a, V> {
+    fn new(map: &'a BTreeMap<ContactId, V>) -> Self {
+        Cursor(map.iter().peekable())
+    }
+
+    /// The value at `id`, which is no lower than any id asked before.
+    fn get(&mut self, id: &ContactId) -> Option<&'a V> {
+        while self.0.next_if(|(k, _)| *k < id).is_some() {}
+        match self.0.peek() {
+            Some((k, v)) if *k == id => Some(*v),
+            _ => None,
+        }
     }
 }
 
