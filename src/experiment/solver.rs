@@ -285,7 +285,8 @@ impl LuCache {
             let mut buf = MemBuffer::new(StackReq::any_of(&[
                 qr::col_etree_scratch::<usize>(n, n),
                 qr::postorder_scratch::<usize>(n),
-                StackReq::new::<usize>(5 * n + n),
+                // column_counts_ata's (5 n + n rows).
+                StackReq::new::<usize>(6 * n),
                 supernodal::factorize_supernodal_symbolic_lu_scratch::<usize>(n, n),
             ]));
             let stack = MemStack::new(&mut buf);
@@ -1030,14 +1031,12 @@ impl StepSolver {
             break;
         }
         drop(frame);
-        // The trial's buffers are spent: the converged evaluation in `ev`.
-        std::mem::swap(&mut ev, &mut evaluation);
         // Correct: recover each grain's interior and advance.
-        let (force, moment) = self.correct(scene, n_outer, &z, &ev.f, drive, &factor);
+        let (force, moment) = self.correct(scene, n_outer, &z, &evaluation.f, drive, &factor);
         report.regularisation_force = force;
         report.regularisation_moment = moment;
         // Record.
-        for c in &ev.forces {
+        for c in &evaluation.forces {
             for k in 0..c.contact.n_nodes {
                 if c.contact.nodes[k] == BodyNode::TopPlaten {
                     let w = c.contact.weights[k];
@@ -1049,14 +1048,14 @@ impl StepSolver {
             }
             report.max_penetration_rel = report.max_penetration_rel.max(-c.contact.gap / h);
         }
-        report.active_contacts = ev.forces.len();
+        report.active_contacts = evaluation.forces.len();
         self.friction = if params.contact.friction > 0.0 {
-            ev.forces.iter().map(|c| (c.contact.id, c.tau)).collect()
+            evaluation.forces.iter().map(|c| (c.contact.id, c.tau)).collect()
         } else {
             BTreeMap::new()
         };
         if let Enforcement::AugmentedLagrangian { .. } = params.contact.enforcement {
-            self.multipliers = ev.forces.iter().map(|c| (c.contact.id, c.lambda)).collect();
+            self.multipliers = evaluation.forces.iter().map(|c| (c.contact.id, c.lambda)).collect();
         }
         if let Some(acc) = self.qs_increment.as_mut() {
             if acc.len() == z.len() {
@@ -1065,8 +1064,10 @@ impl StepSolver {
                 *acc = z.clone();
             }
         }
-        self.last_f.clone_from(&ev.f);
-        self.contacts.clone_from(&ev.forces);
+        // The converged forces become the next step's predictor and warm
+        // start; the vectors they replace are the next evaluation's to fill.
+        std::mem::swap(&mut self.last_f, &mut evaluation.f);
+        std::mem::swap(&mut self.contacts, &mut evaluation.forces);
         self.work = Work {
             evaluation,
             ev,
@@ -1890,10 +1891,10 @@ fn tangent_increment(
     let coupled = fr.params.contact.friction < SLIP_COUPLING_MU && !cols.iter().all(Col::symmetric);
     // C is sparse: two columns couple only through a grain (or the platen)
     // they both touch. It is assembled column by column straight into
-    // compressed-column form. When symmetric, only its lower triangle (the
-    // Cholesky factorisation reads no more), and in its elimination order:
-    // column `k` of the assembled matrix is constraint `order[k]`, so the
-    // factorisation and its solve permute nothing.
+    // compressed-column form in its elimination order (column `k` of the
+    // assembled matrix is constraint `order[k]`, so the factorisation and
+    // its solve permute nothing); when symmetric, only its lower triangle
+    // (the Cholesky factorisation reads no more).
     let symmetric = coupled || cols.iter().all(Col::symmetric);
     let order = c_ordering(&asm.keys, n_blocks, !symmetric, &mut asm.group_order)?;
     let pos = &mut asm.pos;
@@ -2091,7 +2092,9 @@ fn tangent_increment(
 /// over one grain (compliance `s`, row-major of order `nb`), for the parts
 /// `above` of that grain, pushed to `run` as `(row, value)`. `N` is the
 /// number of `b`'s entries (0: any), known at compile time for the
-/// common parts, the sums in the same order either way.
+/// common parts (the inner loop then unrolls over `b`'s rows: without it
+/// 39 peanuts took 11.04 to 11.38 s against 10.69 to 11.01 s side by
+/// side), the sums in the same order either way.
 fn grain_terms<const N: usize>(
     s: &[f64],
     nb: usize,
