@@ -389,12 +389,24 @@ fn the_rigid_mode_update_of_the_quasi_static_factor_is_exact() {
     // A = K + c0 M (I - P) + c M P has the inverse A0^-1 + (1/c - 1/c0) Phi
     // m^-1 Phi^T (A0 = K + c0 M): solve with the one factorisation and the
     // rank-3 update, then apply A by matrix products; the residual is
-    // round-off, for c above and below c0, on an off-centre one-lobe grain
-    // (its rigid-mode mass matrix has couplings) and the peanut.
+    // round-off, for c above and below c0 over the whole range the
+    // proximal iteration uses (10 to 1e10 1/s^2), at the default c0 and
+    // at 1e7, on an off-centre one-lobe grain (its rigid-mode mass matrix
+    // has couplings) and the peanut.
+    use metagrain::experiment::Mode;
     use metagrain::fem::condensed::{BoundaryCompliance, RigidModes};
-    for (n, a) in [(1, 0.2), (2, 0.16)] {
+    let Mode::QuasiStatic {
+        regularisation_per_s2: default_c0,
+        ..
+    } = Mode::QUASI_STATIC
+    else {
+        unreachable!()
+    };
+    for ((n, a), c0) in [(1, 0.2), (2, 0.16)]
+        .into_iter()
+        .flat_map(|d| [(d, default_c0), (d, 1e7)])
+    {
         let model = GrainModel::new(&mesh(n, a, 1.0e-3), ElementOrder::Quadratic, &Material::default()).unwrap();
-        let c0 = 1e7;
         let factor = model
             .step_factor(Scheme::QuasiStatic {
                 regularisation_per_s2: c0,
@@ -423,7 +435,7 @@ fn the_rigid_mode_update_of_the_quasi_static_factor_is_exact() {
         }
         let fb: Vec<f64> = dofs.iter().map(|&d| f[d]).collect();
         let s = BoundaryCompliance::new(&factor, dofs.clone());
-        for c in [1e3, 1e5, 1e9] {
+        for c in [10.0, 1e3, 1e5, 1e8, 1e10] {
             let mut x = f.clone();
             let mut ws = SolveWorkspace::new(&factor.cholesky, 1);
             factor.cholesky.solve_in_place(&mut x, &mut ws);
@@ -438,13 +450,16 @@ fn the_rigid_mode_update_of_the_quasi_static_factor_is_exact() {
             let mut reg = mx.clone();
             rigid.regularisation_force(c0, c, &mut reg);
             let res: f64 = (0..nd).map(|i| (kx[i] + reg[i] - f[i]).abs()).fold(0.0, f64::max);
-            // Against the terms' own size (at c = 1e3 the grain moves by
-            // about a metre under its net force, and `K x` carries the
-            // round-off of that).
+            // Against the terms' own size (at c = 10 the grain moves by
+            // metres under its net force, and `K x` carries the round-off
+            // of that); far above c0 the update cancels all but c0 / c of
+            // the factor's rigid response, and its round-off grows by c / c0
+            // (measured 2.4e-7 at c0 = 1e5, c = 1e10).
             let terms = (0..nd).map(|i| kx[i].abs() + c0 * mx[i].abs()).fold(0.0, f64::max);
+            let tol = 1e-8 + 1e-11 * (c / c0);
             assert!(
-                res < 1e-9 * terms,
-                "c = {c}: residual {res} N/m against terms of {terms} N/m"
+                res < tol * terms,
+                "c0 = {c0}, c = {c}: residual {res} N/m against terms of {terms} N/m"
             );
             // The condensed compliance with the same update gives the boundary of x.
             let mut y = vec![0.0; dofs.len()];
@@ -452,7 +467,7 @@ fn the_rigid_mode_update_of_the_quasi_static_factor_is_exact() {
             rigid.add_boundary(alpha, &fb, &mut y);
             let err = dofs.iter().zip(&y).map(|(&d, v)| (x[d] - v).abs()).fold(0.0, f64::max);
             let size = y.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            assert!(err < 1e-9 * size, "c = {c}: boundary {err} of {size}");
+            assert!(err < tol * size, "c0 = {c0}, c = {c}: boundary {err} of {size}");
         }
     }
 }

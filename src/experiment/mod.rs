@@ -60,7 +60,12 @@ use std::time::Instant;
 /// instead of faer's COLAMD (round-off: `G` of five N=4 grains at mu 0.5
 /// and 0.9 and of 39 at mu 0.5 within 4e-11 relative, Newton counts
 /// unchanged; below mu 0.05 nothing changed, bit for bit).
-pub const MODEL_VERSION: u32 = 10;
+/// 11: quasi-static mode: the grains' deformation regularised by
+/// `c0 = 1e5` instead of 1e7 (the rigid modes' schedule unchanged in
+/// 1/s^2), the proximal repetitions far from equilibrium solved to 100
+/// times the Newton tolerance (quasi-static `G` within the proximal
+/// tolerance; dynamic mode unchanged, bit for bit).
+pub const MODEL_VERSION: u32 = 11;
 
 use crate::error::Result;
 
@@ -394,23 +399,33 @@ const MAX_CUTS: usize = 4;
 /// One step (dynamic) or one load or strain increment (quasi-static).
 ///
 /// Quasi-static: the increment's solve carries the regularisation force
-/// `c0 M du` (the factorised `c0`); it is repeated from the state reached,
-/// with the platen held (same force, no further displacement), until that
-/// force, the residual of the unregularised equilibrium, is below the
-/// proximal tolerance: the state is then the unregularised equilibrium to
-/// that tolerance, and the moment the force still applies at the last solve
-/// is kept in the report. The grains' elastic modes converge in a few
-/// repetitions (their stiffness is at least of the order of `c0 M`); their
-/// rigid modes, held by contact stiffness alone, converge at the rate
-/// `c / (c + k_contact / m)`, slowly where `k_contact` is small (a grain
-/// rolling, or held by slipping contacts: five donuts crept at 0.998 per
-/// solve and failed after 400). So the rigid modes' regularisation `c` is
-/// set apart from `c0` by the exact rank-3 update of the factorisation
-/// ([`crate::fem::condensed::RigidModes`]): `RIGID_START c0` for the
+/// `c0 M (I - P) du + c M P du` (`P` the projector onto the grains' rigid
+/// modes, see [`crate::fem::condensed::RigidModes`]); it is repeated from
+/// the state reached, with the platen held (same force, no further
+/// displacement), until that force, the residual of the unregularised
+/// equilibrium, is below the proximal tolerance: the state is then the
+/// unregularised equilibrium to that tolerance, and the moment the force
+/// still applies at the last solve is kept in the report.
+///
+/// The grains' elastic modes, regularised by the factorised `c0`, converge
+/// at the rate `c0 / (c0 + omega^2)` per repetition (`omega` their
+/// frequencies, above about 1e6 1/s^2 for these grains), so in one or two
+/// at the default `c0`. Their rigid modes, held by contact stiffness
+/// alone, converge at the rate `c / (c + k_contact / m)`, slowly where
+/// `k_contact` is small (a grain rolling, or held by slipping contacts:
+/// five donuts crept at 0.998 per solve and failed after 400), so their
+/// regularisation `c` follows its own schedule, set apart from `c0` by the
+/// exact rank-3 update of the one factorisation: `RIGID_START` for the
 /// increment's first solve, tenfold lower at each repetition down to
-/// `RIGID_FLOOR c0`; a solve that fails is retried at a hundredfold `c`
-/// (a failed solve changes nothing). The report's Newton iterations count
-/// every solve of the increment.
+/// `RIGID_FLOOR`; a solve that fails is retried at a hundredfold `c` (a
+/// failed solve changes nothing).
+///
+/// A repetition whose last regularisation force is above `LOOSE_ABOVE`
+/// times the proximal tolerance is solved to `LOOSE_NEWTON` times the
+/// Newton tolerance: the next repetitions move the state by more than
+/// the difference. The increment ends on a repetition solved to the full
+/// tolerance. The report's Newton iterations count every solve of the
+/// increment.
 fn advance(
     solver: &mut StepSolver,
     scene: &mut Scene,
@@ -419,7 +434,6 @@ fn advance(
     label: &str,
 ) -> Result<StepReport> {
     let Mode::QuasiStatic {
-        regularisation_per_s2: c0,
         proximal_tolerance_rel,
         max_proximal_iterations,
         ..
@@ -434,19 +448,26 @@ fn advance(
         PlatenDrive::Force { .. } => drive,
         PlatenDrive::Prescribed { .. } => PlatenDrive::Prescribed { dx: 0.0 },
     };
-    // One solve at the rigid regularisation `c`, retried at a hundredfold
-    // `c` while it fails, up to `RIGID_CEILING c0` (a failed solve changes
-    // nothing); returns the report and the `c` it took.
-    let solve = |solver: &mut StepSolver, scene: &mut Scene, mut c: f64, drive: PlatenDrive, label: &str| loop {
-        solver.rigid_regularisation = Some(c);
-        match solver.step(scene, params, drive, label) {
-            Ok(r) => return Ok((r, c)),
-            Err(e) if c >= RIGID_CEILING * c0 => return Err(e),
-            Err(_) => {
-                c = (c * RIGID_RETRY).min(RIGID_CEILING * c0);
-            }
-        }
-    };
+    // One solve at the rigid regularisation `c` and the Newton tolerance
+    // `scale` times the parameters', retried at a hundredfold `c` while it
+    // fails, up to `RIGID_CEILING` (a failed solve changes nothing);
+    // returns the report and the `c` it took.
+    let solve =
+        |solver: &mut StepSolver, scene: &mut Scene, mut c: f64, scale: f64, drive: PlatenDrive, label: &str| {
+            solver.newton_tolerance_scale = Some(scale);
+            let out = loop {
+                solver.rigid_regularisation = Some(c);
+                match solver.step(scene, params, drive, label) {
+                    Ok(r) => break Ok((r, c)),
+                    Err(e) if c >= RIGID_CEILING => break Err(e),
+                    Err(_) => {
+                        c = (c * RIGID_RETRY).min(RIGID_CEILING);
+                    }
+                }
+            };
+            solver.newton_tolerance_scale = None;
+            out
+        };
     // The increment starts from the last one's boundary increments (a
     // secant predictor: consecutive strain increments deform the packing
     // alike), not from the platen's new penetration alone, where a first
@@ -456,11 +477,13 @@ fn advance(
         solver.qs_predictor = last_increment;
     }
     solver.qs_increment = Some(Vec::new());
-    let (mut rep, mut c) = solve(solver, scene, RIGID_START * c0, drive, label)?;
+    let (mut rep, mut c) = solve(solver, scene, RIGID_START, LOOSE_NEWTON, drive, label)?;
+    let mut tight = false;
     let mut newton = rep.newton_iterations;
     let mut history = vec![rep.regularisation_force];
     for it in 1.. {
-        if rep.regularisation_force <= tol && rep.regularisation_moment <= tol_moment {
+        let settled = rep.regularisation_force <= tol && rep.regularisation_moment <= tol_moment;
+        if settled && tight {
             break;
         }
         if it > max_proximal_iterations {
@@ -472,8 +495,17 @@ fn advance(
                 rep.regularisation_moment
             )));
         }
-        let c_next = (c * RIGID_REDUCTION).max(RIGID_FLOOR * c0);
-        (rep, c) = solve(solver, scene, c_next, hold, &format!("{label}, proximal solve {it}"))?;
+        tight = rep.regularisation_force <= LOOSE_ABOVE * tol && rep.regularisation_moment <= LOOSE_ABOVE * tol_moment;
+        let scale = if tight { 1.0 } else { LOOSE_NEWTON };
+        let c_next = (c * RIGID_REDUCTION).max(RIGID_FLOOR);
+        (rep, c) = solve(
+            solver,
+            scene,
+            c_next,
+            scale,
+            hold,
+            &format!("{label}, proximal solve {it}"),
+        )?;
         newton += rep.newton_iterations;
         history.push(rep.regularisation_force);
         rep.proximal_iterations = it;
@@ -482,20 +514,26 @@ fn advance(
     Ok(rep)
 }
 
-/// The first solve of a quasi-static increment regularises the rigid modes
-/// with this multiple of the factorised `c0` ([`advance`]): it moves the
-/// platen (or the load) from the last equilibrium, and at `c0` a grain
-/// pushed by the platen's new penetration moved millimetres in Newton's
-/// first linearisation (five donuts failed on their eighth shear increment).
-const RIGID_START: f64 = 10.0;
+/// The rigid modes' regularisation `c` (1/s^2) of a quasi-static
+/// increment's first solve ([`advance`]): it moves the platen (or the
+/// load) from the last equilibrium, and at 1e7 a grain pushed by the
+/// platen's new penetration moved millimetres in Newton's first
+/// linearisation (five donuts failed on their eighth shear increment).
+const RIGID_START: f64 = 1e8;
 /// Each repetition lowers the rigid modes' regularisation by this factor...
 const RIGID_REDUCTION: f64 = 0.1;
-/// ... down to this fraction of `c0`.
-const RIGID_FLOOR: f64 = 1e-6;
+/// ... down to this (1/s^2).
+const RIGID_FLOOR: f64 = 10.0;
 /// A solve that fails is retried at this multiple of its regularisation...
 const RIGID_RETRY: f64 = 100.0;
-/// ... up to this multiple of `c0`, where its failure is the run's.
-const RIGID_CEILING: f64 = 1e3;
+/// ... up to this (1/s^2), where its failure is the run's.
+const RIGID_CEILING: f64 = 1e10;
+/// A quasi-static repetition is solved loosely while the last
+/// regularisation force (or moment) is above this multiple of the
+/// proximal tolerance ...
+const LOOSE_ABOVE: f64 = 100.0;
+/// ... to this multiple of the Newton tolerance.
+const LOOSE_NEWTON: f64 = 100.0;
 
 /// A cell compressed to `P` and not sheared, with its solver (contacts and
 /// their forces): for looking at the packing, and for tests.

@@ -22,13 +22,20 @@ pub enum Mode {
         compression_increments: usize,
         /// Strain increments of the shear to `gamma_max`. Default 60.
         shear_increments: usize,
-        /// Pseudo-inertia `c` (1/s^2) that regularises rigid-body modes:
-        /// each solve adds `c M du` to a grain. The solves of an increment
-        /// are repeated from the state reached (a proximal point iteration)
-        /// until `du` vanishes, and with it the regularisation force: the
-        /// converged increment is the unregularised equilibrium. Default
-        /// 1e7: below about 1e6 a Newton solve of a grain held by contacts
-        /// alone cycles; above, the proximal iteration needs more solves.
+        /// Pseudo-inertia `c0` (1/s^2) that regularises the grains'
+        /// deformation: each solve adds `c0 M du` to a grain (its rigid-body
+        /// modes get their own regularisation, lowered from solve to solve
+        /// by a rank-3 update of the one factorisation of `K + c0 M`). The
+        /// solves of an increment are repeated from the state reached (a
+        /// proximal point iteration) until `du` vanishes, and with it the
+        /// regularisation force: the converged increment is the
+        /// unregularised equilibrium. Default 1e5, well below the grains'
+        /// elastic `omega^2` (above about 1e6 1/s^2), so their deformation
+        /// settles in a solve or two (at version 10's 1e7 it took several:
+        /// 39 peanuts needed 14 % more Newton iterations); the rank-3
+        /// update to a rigid `c` far above `c0`
+        /// loses about `c / c0` times the round-off (2e-7 relative at
+        /// `c = 1e10`, the schedule's ceiling, tested).
         regularisation_per_s2: f64,
         /// The proximal iteration has converged when the regularisation
         /// force left at the last solve (the equilibrium residual of the
@@ -69,7 +76,7 @@ impl Mode {
     pub const QUASI_STATIC: Mode = Mode::QuasiStatic {
         compression_increments: 20,
         shear_increments: 60,
-        regularisation_per_s2: 1e7,
+        regularisation_per_s2: 1e5,
         proximal_tolerance_rel: 1e-5,
         max_proximal_iterations: 400,
     };

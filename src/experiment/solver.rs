@@ -163,6 +163,11 @@ pub struct StepSolver {
     /// Quasi-static mode: the sum of the converged `z` of the solves since
     /// it was set to `Some` (an increment's whole boundary increment).
     pub qs_increment: Option<Vec<f64>>,
+    /// Quasi-static mode: the next solve's Newton tolerance as a multiple
+    /// of the parameters' (`None`: 1). The proximal iteration solves its
+    /// repetitions far from equilibrium loosely (see
+    /// [`super::advance`]). Ignored in dynamic mode.
+    pub newton_tolerance_scale: Option<f64>,
     /// The grains' contact-free increments `du_free` of the step, one
     /// column per grain (solved in place from their right-hand sides).
     batch: Batch,
@@ -544,6 +549,7 @@ impl StepSolver {
             rigid_regularisation: None,
             qs_predictor: None,
             qs_increment: None,
+            newton_tolerance_scale: None,
             batch: Batch::default(),
             loads: Batch::default(),
             candidates: Vec::new(),
@@ -621,8 +627,13 @@ impl StepSolver {
             PlatenDrive::Prescribed { dx } => (false, dx),
         };
         let h = params.mesh.size_m;
-        // Quasi-static: the rigid modes' regularisation of this solve.
+        // Quasi-static: the rigid modes' regularisation of this solve, and
+        // its Newton tolerance (a fraction of the element size).
         let (c0, c_rigid) = self.rigid_c(factor.scheme);
+        let tolerance_rel = match factor.scheme {
+            Scheme::QuasiStatic { .. } => params.newton.tolerance_rel * self.newton_tolerance_scale.unwrap_or(1.0),
+            Scheme::Newmark { .. } => params.newton.tolerance_rel,
+        };
         let mut frame = Frame {
             scene: scene_ref,
             params,
@@ -722,7 +733,7 @@ impl StepSolver {
         };
         let compliance = s_platen.max(rigid_compliance);
         let floor = 100.0 * f64::EPSILON * frame_eps(params) * h * params.radius_m * compliance;
-        let tol = (params.newton.tolerance_rel * h).max(floor);
+        let tol = (tolerance_rel * h).max(floor);
         let mut report = StepReport::default();
         let mut history: Vec<f64> = Vec::new();
         let max_aug = match params.contact.enforcement {
@@ -746,11 +757,7 @@ impl StepSolver {
         let trace = std::env::var("MG_DEBUG").is_ok_and(|t| label.contains(t.as_str()));
         // What the Newton tolerance resolves of a trial tangential force.
         let precision = |c: &ContactForce| {
-            10.0 * params.contact.tangential_ratio
-                * frame_eps(params)
-                * c.contact.tributary_m
-                * params.newton.tolerance_rel
-                * h
+            10.0 * params.contact.tangential_ratio * frame_eps(params) * c.contact.tributary_m * tolerance_rel * h
         };
         // The first linearisation of a step keeps the last step's contacts
         // closed (their penalty law taken linear, in tension where the
@@ -931,7 +938,7 @@ impl StepSolver {
             // instead of cycling between the two until the step fails
             // (one 39-grain run at mu = 0.9 did, on its last step).
             let mut normal_changed = false;
-            let slack = 10.0 * frame_eps(params) * params.newton.tolerance_rel * h * h;
+            let slack = 10.0 * frame_eps(params) * tolerance_rel * h * h;
             for c in &evaluation.forces {
                 if held.normal.get(&c.contact.id) == Some(&true)
                     && c.lambda < -slack * c.contact.tributary_m / h
@@ -943,7 +950,7 @@ impl StepSolver {
                 }
             }
             for &(id, gap) in &evaluation.inactive {
-                if gap < -params.newton.tolerance_rel * h * 10.0 {
+                if gap < -tolerance_rel * h * 10.0 {
                     held.normal.insert(id, true);
                     *normal_flips.entry(id).or_insert(0) += 1;
                     normal_changed = true;
