@@ -216,10 +216,10 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     let base = t0 * (n / n0).powf((t1 / t0).ln() / (n1 / n0).ln());
     let steps = match p.mode {
         Mode::Dynamic { dt_s } => 4e-5 / dt_s,
-        // Quasi-static against a dynamic run of the same cell (version 6,
-        // peanuts, 60 increments): 1.35 on one grain (0.27 s), 10.7 on five
-        // (9.6 s), 35 on 39 (622 s); `1.35 n^0.9` is within a factor 2.
-        Mode::QuasiStatic { .. } => 1.35 * n.powf(0.9),
+        // Quasi-static against a dynamic run of the same cell (version 11,
+        // peanuts, 60 increments): 1.32 on one grain (0.33 s), 5.7 on five
+        // (3.61 s), 25 on 39 (263 s); `1.35 n^0.8` is within 15 %.
+        Mode::QuasiStatic { .. } => 1.35 * n.powf(0.8),
     };
     let order = match p.order {
         ElementOrder::Linear => 1.0,
