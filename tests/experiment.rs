@@ -232,6 +232,35 @@ fn the_donuts_quasi_static_g_matches_its_slow_dynamic_g() {
 }
 
 #[test]
+fn a_quasi_static_peanut_at_high_friction_matches_its_slow_dynamic_g() {
+    // One peanut at mu = 0.5, coarse, sheared to 1.2 %: the slow dynamic
+    // run (beta = 1e-4 s, Vx = 0.01 m/s; 0.6545 MPa, and 0.6556 at ten
+    // times slower still) is the quasi-static limit. Quasi-statically each
+    // increment's proximal repetitions are one backward-Euler step of the
+    // friction law (they commit trial forces): measured 0.6487 MPa, 0.9 %
+    // below. With each repetition committing its return-mapped forces, a
+    // friction step of its own (versions 6 to 10), 0.6240 (4.7 % below;
+    // five N_lobe=2 grains at mu 0.5: 42 % below).
+    use metagrain::experiment::Mode;
+    let mut p = peanuts(1, 1, true);
+    p.contact.friction = 0.5;
+    let mut slow = p.clone();
+    slow.damping.beta_s = 1e-4;
+    slow.protocol.shear_speed_m_s = 0.01;
+    let d = simulate(&slow, &mut |_| {}).expect("slow dynamic run");
+    p.mode = Mode::quasi_static(24);
+    let q = simulate(&p, &mut |_| {}).expect("quasi-static run");
+    let rel = (q.g_pa - d.g_pa).abs() / d.g_pa;
+    assert!(
+        rel < 0.02,
+        "quasi-static G {} Pa against slow dynamic {} Pa: {rel:.3}",
+        q.g_pa,
+        d.g_pa
+    );
+    assert!(q.fit_r2 > 0.99, "R^2 {}", q.fit_r2);
+}
+
+#[test]
 fn a_failed_quasi_static_increment_is_cut_back_and_equals_two_half_increments() {
     // Five donuts, coarse, sheared in 2 strain increments with a Newton
     // limit of 15 iterations, which the first increment's solve exceeds and
@@ -442,16 +471,24 @@ fn the_condensed_and_the_direct_solver_give_the_same_g_on_one_and_five_grains() 
     // Quasi-static: the rigid modes' lowered regularisation, a rank-3
     // update of the condensed compliance on one path and Woodbury on the
     // direct path's global system. Each increment's proximal iteration
-    // stops once the regularisation force is within 1e-5 of the load, so
-    // the equilibrium is settled to that, not to round-off: at mu = 0.5
-    // the two paths' G differ by 1.1e-5 (2e-5 and 1.6e-5 at theta = 3 and
-    // 7 degrees, at MODEL_VERSION 6 as well). At mu = 0.001 a peanut rolls
-    // almost freely between the platens and its compression ends in
-    // another rolled position on either path (G 5e-4 apart): not a
-    // comparison of the linear algebra.
+    // stops once the regularisation force is within a fraction of the
+    // load, so the equilibrium is settled to that, not to round-off: at
+    // mu = 0.5 the two paths' G differ by 1.05e-4 at the default 1e-5
+    // (version 11; 1.1e-5 to 2e-5 at versions 6 to 10, whose repetitions
+    // each committed their friction forces) and by 3.6e-5 at 1e-6, the
+    // tolerance taken here. At mu = 0.001 a peanut rolls almost freely
+    // between the platens and its compression ends in another rolled
+    // position on either path (G 5e-4 apart): not a comparison of the
+    // linear algebra.
     let mut p = peanuts(1, 1, true);
     p.contact.friction = 0.5;
     p.mode = metagrain::experiment::Mode::quasi_static(24);
+    if let metagrain::experiment::Mode::QuasiStatic {
+        proximal_tolerance_rel, ..
+    } = &mut p.mode
+    {
+        *proximal_tolerance_rel = 1e-6;
+    }
     let (fast, direct, _, _) = both_paths(p);
     let rel = (fast - direct).abs() / direct.abs();
     assert!(

@@ -63,8 +63,12 @@ use std::time::Instant;
 /// 11: quasi-static mode: the grains' deformation regularised by
 /// `c0 = 1e5` instead of 1e7 (the rigid modes' schedule unchanged in
 /// 1/s^2), the proximal repetitions far from equilibrium solved to 100
-/// times the Newton tolerance (quasi-static `G` within the proximal
-/// tolerance; dynamic mode unchanged, bit for bit).
+/// times the Newton tolerance (quasi-static `G` within 6e-4 at low
+/// friction); at friction of 0.05 and above the repetitions of an
+/// increment commit trial tangential forces, one backward-Euler step of
+/// the friction law (quasi-static `G` of five grains at mu 0.5 and 0.9
+/// moved by up to a factor 3, towards the slow dynamic runs' values);
+/// dynamic mode unchanged, bit for bit.
 pub const MODEL_VERSION: u32 = 11;
 
 use crate::error::Result;
@@ -420,6 +424,24 @@ const MAX_CUTS: usize = 4;
 /// `RIGID_FLOOR`; a solve that fails is retried at a hundredfold `c` (a
 /// failed solve changes nothing).
 ///
+/// Friction of 0.05 and above: every solve of the increment commits its
+/// contacts' elastic trial tangential forces, not the return-mapped ones
+/// (below, where friction forces are small, committing trial forces moved
+/// five peanuts' and five donuts' `G` by 4.3e-3 and 3.4e-3 and made a
+/// half increment of the cut-back test cycle without settling), so each
+/// solve's trial force is the one of the increment's whole slip (the last
+/// committed trial plus this solve's slip), and the repetitions converge
+/// to one backward-Euler step of the friction law over the increment; the
+/// last solve's return-mapped forces are committed at the end. Until
+/// version 11 each repetition committed its return-mapped forces, a step
+/// of the friction law of its own, so the artificial path of the
+/// repetitions entered the friction history: five N_lobe=2 grains at
+/// mu 0.5 gave `G` 0.497 MPa (`R^2` 0.69) at version 10, 0.727 with the
+/// fewer repetitions of version 11, 0.842 with this, against 0.851 from a
+/// slow dynamic run (`beta = 1e-4 s`, `Vx = 0.01 m/s`); five N_lobe=8 at
+/// mu 0.9: 0.233, 0.689, 0.691 against 0.694 (README: five donuts at
+/// mu 0.5 the exception).
+///
 /// A repetition whose last regularisation force is above `LOOSE_ABOVE`
 /// times the proximal tolerance is solved to `LOOSE_NEWTON` times the
 /// Newton tolerance: the next repetitions move the state by more than
@@ -455,6 +477,7 @@ fn advance(
     let solve =
         |solver: &mut StepSolver, scene: &mut Scene, mut c: f64, scale: f64, drive: PlatenDrive, label: &str| {
             solver.newton_tolerance_scale = Some(scale);
+            solver.commit_trial = true;
             let out = loop {
                 solver.rigid_regularisation = Some(c);
                 match solver.step(scene, params, drive, label) {
@@ -466,6 +489,7 @@ fn advance(
                 }
             };
             solver.newton_tolerance_scale = None;
+            solver.commit_trial = false;
             out
         };
     // The increment starts from the last one's boundary increments (a
@@ -511,6 +535,10 @@ fn advance(
         rep.proximal_iterations = it;
     }
     rep.newton_iterations = newton;
+    // The increment's tangential forces are the last solve's return-mapped ones.
+    if params.contact.friction > 0.0 {
+        solver.commit_friction_forces();
+    }
     Ok(rep)
 }
 

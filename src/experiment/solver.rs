@@ -168,6 +168,13 @@ pub struct StepSolver {
     /// repetitions far from equilibrium loosely (see
     /// [`super::advance`]). Ignored in dynamic mode.
     pub newton_tolerance_scale: Option<f64>,
+    /// Quasi-static mode at friction of `SLIP_COUPLING_MU` and above: the
+    /// solve commits each contact's elastic trial tangential force instead
+    /// of its return-mapped one, so that the next solve's trial is the
+    /// increment's whole slip's (the proximal repetitions of one increment
+    /// are one backward-Euler step of the friction law, see
+    /// [`super::advance`]). Ignored in dynamic mode.
+    pub commit_trial: bool,
     /// The grains' contact-free increments `du_free` of the step, one
     /// column per grain (solved in place from their right-hand sides).
     batch: Batch,
@@ -550,6 +557,7 @@ impl StepSolver {
             qs_predictor: None,
             qs_increment: None,
             newton_tolerance_scale: None,
+            commit_trial: false,
             batch: Batch::default(),
             loads: Batch::default(),
             candidates: Vec::new(),
@@ -567,6 +575,12 @@ impl StepSolver {
             } => (c0, self.rigid_regularisation.unwrap_or(c0)),
             Scheme::Newmark { .. } => (0.0, 0.0),
         }
+    }
+
+    /// Commits the last solve's return-mapped tangential forces (the end
+    /// of a quasi-static increment whose solves committed trial forces).
+    pub fn commit_friction_forces(&mut self) {
+        self.friction = self.contacts.iter().map(|c| (c.contact.id, c.tau)).collect();
     }
 
     /// The history the next steps will change.
@@ -1057,7 +1071,10 @@ impl StepSolver {
         }
         report.active_contacts = evaluation.forces.len();
         self.friction = if params.contact.friction > 0.0 {
-            evaluation.forces.iter().map(|c| (c.contact.id, c.tau)).collect()
+            let commit_trial = self.commit_trial && !dynamic && params.contact.friction >= SLIP_COUPLING_MU;
+            (evaluation.forces.iter())
+                .map(|c| (c.contact.id, if commit_trial { c.trial } else { c.tau }))
+                .collect()
         } else {
             BTreeMap::new()
         };
