@@ -439,8 +439,9 @@ const MAX_CUTS: usize = 4;
 /// mu 0.5 gave `G` 0.497 MPa (`R^2` 0.69) at version 10, 0.727 with the
 /// fewer repetitions of version 11, 0.842 with this, against 0.851 from a
 /// slow dynamic run (`beta = 1e-4 s`, `Vx = 0.01 m/s`); five N_lobe=8 at
-/// mu 0.9: 0.233, 0.689, 0.691 against 0.694 (README: five donuts at
-/// mu 0.5 the exception).
+/// mu 0.9: 0.233, 0.689, 0.691 against 0.694; one donut at mu 0.5:
+/// 0.661, 0.671 against 0.672 (five donuts at mu 0.5 differ by their
+/// compressions' paths, see the README).
 ///
 /// A repetition whose last regularisation force is above `LOOSE_ABOVE`
 /// times the proximal tolerance is solved to `LOOSE_NEWTON` times the
