@@ -156,9 +156,19 @@ fn contact_half_width_on_a_platen_disk_follows_hertz() {
 fn the_extreme_design_ends_with_a_result_or_a_flagged_reason() {
     // A = 0.30, N_lobe = 42: on one grain a (flagged) G; on five grains the
     // packing collapses at 10 kPa (strains above 50 %) and the run is stopped
-    // before shear with the reason, never a Newton failure or a silent NaN.
-    for (c, r) in [(1, 1), (2, 3)] {
-        let p = SimulationParams::new(Design::new(42, 0.30).unwrap(), c, r);
+    // before shear with the reason, never a Newton failure or a silent NaN;
+    // quasi-statically too (version 11 at first failed to settle its
+    // tenth load increment, before the collapse check of every tenth step:
+    // now every increment is checked, and a failed step on a collapsed
+    // packing is the collapse).
+    use metagrain::experiment::Mode;
+    for (c, r, mode) in [
+        (1, 1, Mode::DYNAMIC),
+        (2, 3, Mode::DYNAMIC),
+        (2, 3, Mode::quasi_static(30)),
+    ] {
+        let mut p = SimulationParams::new(Design::new(42, 0.30).unwrap(), c, r);
+        p.mode = mode;
         let o = simulate(&p, &mut |_| {}).expect("the run ends with an outcome");
         assert!(o.compression_strain.is_finite() && o.max_strain.is_finite() && o.anisotropy.is_finite());
         if o.valid {

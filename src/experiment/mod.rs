@@ -68,7 +68,10 @@ use std::time::Instant;
 /// increment commit trial tangential forces, one backward-Euler step of
 /// the friction law (quasi-static `G` of five grains at mu 0.5 and 0.9
 /// moved by up to a factor 3, towards the slow dynamic runs' values);
-/// dynamic mode unchanged, bit for bit.
+/// quasi-static compressions check for a collapse at every increment, and
+/// in either mode a compression step that fails on a collapsed packing
+/// ends the run flagged `Collapsed` instead of failing it; dynamic runs
+/// that do not collapse unchanged, bit for bit.
 pub const MODEL_VERSION: u32 = 11;
 
 use crate::error::Result;
@@ -284,7 +287,7 @@ pub fn compress(
             }
         };
         let force_y = -load * load_fraction;
-        let rep = advance_cut(
+        let rep = match advance_cut(
             solver,
             scene,
             params,
@@ -292,7 +295,18 @@ pub fn compress(
             last_force,
             &label,
             0,
-        )?;
+        ) {
+            Ok(rep) => rep,
+            // A step that fails on a packing already collapsed (the check
+            // below runs every tenth step) is the collapse, not a
+            // numerical failure: five grains of the extreme design failed
+            // so in their tenth quasi-static load increment.
+            Err(_) if collapsed(scene) => {
+                flags.push(Flag::Collapsed);
+                return Ok((t, steps));
+            }
+            Err(e) => return Err(e),
+        };
         last_force = force_y;
         steps += 1;
         let ke = if dt.is_some() { kinetic(scene) } else { 0.0 };
@@ -309,7 +323,9 @@ pub fn compress(
         });
         // A packing that leaves the small-strain model by far (or inverts an
         // element) is stopped and flagged, not pushed on until Newton gives up.
-        if k % 10 == 0 && collapsed(scene) {
+        // Every tenth dynamic step; every quasi-static increment (each costs
+        // hundreds of Newton iterations, the check one pass over the grains).
+        if (k % 10 == 0 || dt.is_none()) && collapsed(scene) {
             flags.push(Flag::Collapsed);
             return Ok((t, steps));
         }
