@@ -456,8 +456,8 @@ const MAX_CUTS: usize = 4;
 /// fewer repetitions of version 11, 0.842 with this, against 0.851 from a
 /// slow dynamic run (`beta = 1e-4 s`, `Vx = 0.01 m/s`); five N_lobe=8 at
 /// mu 0.9: 0.233, 0.689, 0.691 against 0.694; one donut at mu 0.5:
-/// 0.661 at version 10, 0.671 now, against 0.672 (five donuts at mu 0.5 differ by their
-/// compressions' paths, see the README).
+/// 0.661 at version 10, 0.671 now, against 0.672 (five donuts at mu 0.5
+/// differ by their compressions' paths, see the README).
 ///
 /// A repetition whose last regularisation force is above `LOOSE_ABOVE`
 /// times the proximal tolerance is solved to `LOOSE_NEWTON` times the
