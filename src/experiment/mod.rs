@@ -13,6 +13,7 @@ pub use params::{LinearSolver, Mode, NewtonParams, NumericalSettings, Preset, Pr
 pub use scene::{scheme, DesignData, Scene};
 pub use solver::{ContactForce, PlatenDrive, StepReport, StepSolver};
 
+use solver::SLIP_COUPLING_MU;
 use std::time::Instant;
 
 /// The version of the model's numbers: bumped by every change that alters
@@ -298,9 +299,10 @@ pub fn compress(
         ) {
             Ok(rep) => rep,
             // A step that fails on a packing already collapsed (the check
-            // below runs every tenth step) is the collapse, not a
-            // numerical failure: five grains of the extreme design failed
-            // so in their tenth quasi-static load increment.
+            // below runs every tenth dynamic step) is the collapse, not a
+            // numerical failure (five grains of the extreme design failed
+            // so in their tenth quasi-static load increment when those too
+            // were checked every tenth).
             Err(_) if collapsed(scene) => {
                 flags.push(Flag::Collapsed);
                 return Ok((t, steps));
@@ -483,6 +485,9 @@ fn advance(
     let p = params.protocol.pressure_pa;
     let tol = proximal_tolerance_rel * p * params.mesh.size_m;
     let tol_moment = proximal_tolerance_rel * p * scene.layout.width_m() * params.radius_m;
+    // At friction of 0.05 and above the increment is one backward-Euler
+    // step of the friction law (the solves commit trial forces, see above).
+    let backward_euler = params.contact.friction >= SLIP_COUPLING_MU;
     let hold = match drive {
         PlatenDrive::Force { .. } => drive,
         PlatenDrive::Prescribed { .. } => PlatenDrive::Prescribed { dx: 0.0 },
@@ -493,8 +498,8 @@ fn advance(
     // returns the report and the `c` it took.
     let solve =
         |solver: &mut StepSolver, scene: &mut Scene, mut c: f64, scale: f64, drive: PlatenDrive, label: &str| {
-            solver.newton_tolerance_scale = Some(scale);
-            solver.commit_trial = true;
+            solver.newton_tolerance_scale = scale;
+            solver.commit_trial = backward_euler;
             let out = loop {
                 solver.rigid_regularisation = Some(c);
                 match solver.step(scene, params, drive, label) {
@@ -505,7 +510,7 @@ fn advance(
                     }
                 }
             };
-            solver.newton_tolerance_scale = None;
+            solver.newton_tolerance_scale = 1.0;
             solver.commit_trial = false;
             out
         };
@@ -553,7 +558,7 @@ fn advance(
     }
     rep.newton_iterations = newton;
     // The increment's tangential forces are the last solve's return-mapped ones.
-    if params.contact.friction > 0.0 {
+    if backward_euler {
         solver.commit_friction_forces();
     }
     Ok(rep)

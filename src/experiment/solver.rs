@@ -164,16 +164,16 @@ pub struct StepSolver {
     /// it was set to `Some` (an increment's whole boundary increment).
     pub qs_increment: Option<Vec<f64>>,
     /// Quasi-static mode: the next solve's Newton tolerance as a multiple
-    /// of the parameters' (`None`: 1). The proximal iteration solves its
-    /// repetitions far from equilibrium loosely (see
-    /// [`super::advance`]). Ignored in dynamic mode.
-    pub newton_tolerance_scale: Option<f64>,
-    /// Quasi-static mode at friction of `SLIP_COUPLING_MU` and above: the
-    /// solve commits each contact's elastic trial tangential force instead
-    /// of its return-mapped one, so that the next solve's trial is the
-    /// increment's whole slip's (the proximal repetitions of one increment
-    /// are one backward-Euler step of the friction law, see
-    /// [`super::advance`]). Ignored in dynamic mode.
+    /// of the parameters' (1 but while the proximal iteration solves its
+    /// repetitions far from equilibrium loosely, see [`super::advance`]).
+    /// Ignored in dynamic mode.
+    pub newton_tolerance_scale: f64,
+    /// Quasi-static mode: the solve commits each contact's elastic trial
+    /// tangential force instead of its return-mapped one, so that the next
+    /// solve's trial is the increment's whole slip's (the proximal
+    /// repetitions of one increment are one backward-Euler step of the
+    /// friction law; [`super::advance`] sets it at friction of
+    /// `SLIP_COUPLING_MU` and above). Ignored in dynamic mode.
     pub commit_trial: bool,
     /// The grains' contact-free increments `du_free` of the step, one
     /// column per grain (solved in place from their right-hand sides).
@@ -556,7 +556,7 @@ impl StepSolver {
             rigid_regularisation: None,
             qs_predictor: None,
             qs_increment: None,
-            newton_tolerance_scale: None,
+            newton_tolerance_scale: 1.0,
             commit_trial: false,
             batch: Batch::default(),
             loads: Batch::default(),
@@ -645,7 +645,7 @@ impl StepSolver {
         // its Newton tolerance (a fraction of the element size).
         let (c0, c_rigid) = self.rigid_c(factor.scheme);
         let tolerance_rel = match factor.scheme {
-            Scheme::QuasiStatic { .. } => params.newton.tolerance_rel * self.newton_tolerance_scale.unwrap_or(1.0),
+            Scheme::QuasiStatic { .. } => params.newton.tolerance_rel * self.newton_tolerance_scale,
             Scheme::Newmark { .. } => params.newton.tolerance_rel,
         };
         let mut frame = Frame {
@@ -1071,7 +1071,7 @@ impl StepSolver {
         }
         report.active_contacts = evaluation.forces.len();
         self.friction = if params.contact.friction > 0.0 {
-            let commit_trial = self.commit_trial && !dynamic && params.contact.friction >= SLIP_COUPLING_MU;
+            let commit_trial = self.commit_trial && !dynamic;
             (evaluation.forces.iter())
                 .map(|c| (c.contact.id, if commit_trial { c.trial } else { c.tau }))
                 .collect()
@@ -1466,7 +1466,7 @@ struct Evaluation {
 /// it, the coupling is a perturbation of order `mu` of the symmetric `C`,
 /// solved by its Cholesky factorisation and one step of refinement. Also
 /// where frozen stick forces are capped ([`STICK_CAP`]).
-const SLIP_COUPLING_MU: f64 = 0.05;
+pub(super) const SLIP_COUPLING_MU: f64 = 0.05;
 
 /// A Newton increment larger than this many residuals is taken along a
 /// nearly singular direction of the non-symmetric tangent (healthy
