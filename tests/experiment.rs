@@ -449,11 +449,20 @@ fn peanuts(columns: usize, rows: usize, coarse: bool) -> SimulationParams {
 
 #[test]
 fn the_condensed_and_the_direct_solver_give_the_same_g_on_one_and_five_grains() {
-    // Measured: 8e-13 (one peanut), 2e-11 (five, coarse), 4e-11 (one at
-    // mu = 0.5, the non-symmetric system through LU).
+    // Measured: 8e-13 (one peanut), 1.1e-7 (five, coarse, at the Newton
+    // tolerance 1e-8 h), 4e-11 (one at mu = 0.5, the non-symmetric system
+    // through LU). Five grains are compared at 1e-8 h: at the default 1e-7 h
+    // the two paths' iterates differ within the tolerance (since version 9)
+    // and the compression of version 12 amplifies that to 1.6e-6 in `G`
+    // (2e-11 at version 11), a path difference, not the linear algebra's:
+    // at 1e-8 h 1.1e-7 with the same 844 Newton iterations, at 1e-9 h 2.9e-8.
     for (name, p) in [
         ("one peanut", peanuts(1, 1, false)),
-        ("five peanuts, coarse", peanuts(2, 3, true)),
+        ("five peanuts, coarse", {
+            let mut p = peanuts(2, 3, true);
+            p.newton.tolerance_rel = 1e-8;
+            p
+        }),
         ("one peanut at mu = 0.5", {
             let mut p = peanuts(1, 1, true);
             p.contact.friction = 0.5;
@@ -470,7 +479,8 @@ fn the_condensed_and_the_direct_solver_give_the_same_g_on_one_and_five_grains() 
         // of sliding contacts exactly (LU of the global system), the
         // condensed one, below mu = 0.05, by C's Cholesky factorisation and
         // one step of refinement. Measured: 642 against 637 iterations on
-        // one peanut, 870 against 871 on five; with the coupling left out
+        // one peanut, 844 against 844 on five (870 against 871 at version
+        // 11, at 1e-7 h); with the coupling left out
         // the condensed path needs 860 on one peanut.
         let dits = its_fast.abs_diff(its_direct) as f64 / its_direct as f64;
         assert!(
@@ -526,4 +536,68 @@ fn the_condensed_and_the_direct_solver_give_the_same_g_on_39_grains() {
     let rel = (fast - direct).abs() / direct.abs();
     println!("39 peanuts at 1e-9 h: condensed G {fast} against direct {direct}: {rel:.2e}");
     assert!(rel < 1e-6, "condensed G {fast} against direct {direct}: {rel:.2e}");
+}
+
+/// Compression steps, the platen's lowest position during the compression
+/// and its position at the end of it, of a dynamic run of `p`.
+fn compression_path(p: &SimulationParams) -> (usize, f64, f64, metagrain::experiment::Outcome) {
+    let (mut steps, mut lowest, mut last) = (0, 0.0f64, 0.0);
+    let o = simulate(p, &mut |pr| {
+        if pr.stage == "compression" {
+            steps += 1;
+            lowest = lowest.min(pr.scene.platen.y);
+            last = pr.scene.platen.y;
+        }
+    })
+    .expect("the run completes");
+    (steps, lowest, last, o)
+}
+
+#[test]
+fn the_platen_dashpot_damps_the_packings_vertical_mode_and_moves_no_equilibrium() {
+    // The dashpot is a fraction of critical damping of the packing's
+    // fundamental vertical mode, whose mass is the platen's plus half the
+    // grains' (39 grains: 7 disks of platen, 25 of grains). At the critical
+    // ratio the platen comes down without overshoot (it did overshoot by 5 %
+    // of its travel on 137 peanuts at version 11, which took the platen's
+    // mass alone); at the default half of critical it overshoots little and
+    // the hold ends sooner than with version 11's dashpot, emulated here by
+    // the ratio 0.5 sqrt(m_p / (m_p + m_g / 2)). Measured (coarse mesh):
+    // overshoot 0 (critical), 0.56 % (default, 515 compression steps) and
+    // 6.8 % (version 11, 585 steps) of the travel; compression strains
+    // within 0.23 % of each other.
+    let mut p = peanuts(6, 7, true);
+    p.protocol.gamma_max = 0.0051;
+    let (m_p, m_g): (f64, f64) = (7.0, 39.0 * 0.64);
+    let mut runs = Vec::new();
+    for ratio in [0.5, 1.0, 0.5 * (m_p / (m_p + 0.5 * m_g)).sqrt()] {
+        p.protocol.platen_damping_ratio = ratio;
+        let (steps, lowest, last, o) = compression_path(&p);
+        assert!(!o.flags.contains(&Flag::NotEquilibrated), "{:?}", o.flags);
+        let overshoot = (last - lowest) / -last;
+        eprintln!(
+            "ratio {ratio:.3}: {steps} compression steps, overshoot {overshoot:.2e}, strain {:.5e}",
+            o.compression_strain
+        );
+        runs.push((steps, overshoot, o.compression_strain));
+    }
+    let [default, critical, v11] = [runs[0], runs[1], runs[2]];
+    assert!(critical.1 < 1e-3, "critical damping overshoots by {:e}", critical.1);
+    assert!(
+        default.1 < 0.02 && v11.1 > 0.04,
+        "overshoots {:e} (default), {:e} (version 11)",
+        default.1,
+        v11.1
+    );
+    assert!(
+        default.0 < v11.0,
+        "{} compression steps against version 11's {}",
+        default.0,
+        v11.0
+    );
+    let strains: Vec<f64> = runs.iter().map(|r| r.2).collect();
+    let (lo, hi) = strains
+        .iter()
+        .fold((f64::MAX, 0.0f64), |(l, h), &s| (l.min(s), h.max(s)));
+    assert!(hi - lo < 5e-3 * lo, "compression strains {strains:?}");
 }

@@ -78,7 +78,7 @@ pub struct SimulateArgs {
     /// Horizontal speed Vx of the top platen during shear, in m/s (dynamic mode).
     #[arg(long, value_name = "M_PER_S", default_value_t = 0.1)]
     shear_speed: f64,
-    /// Dashpot on the force-driven top platen during a dynamic compression, as a fraction of critical (0: none).
+    /// Dashpot on the force-driven top platen during a dynamic compression, as a fraction of critical damping of the packing's vertical mode (the platen's mass and half the grains'; 0: none).
     #[arg(long, value_name = "RATIO", default_value_t = 0.5)]
     platen_damping: f64,
     /// Newton tolerance on the boundary residual, as a fraction of the element size.

@@ -73,7 +73,14 @@ use std::time::Instant;
 /// in either mode a compression step that fails on a collapsed packing
 /// ends the run flagged `Collapsed` instead of failing it; dynamic runs
 /// that do not collapse unchanged, bit for bit.
-pub const MODEL_VERSION: u32 = 11;
+/// 12: the dynamic compression's platen dashpot is a fraction of critical
+/// damping on the platen's mass plus half the grains' (the packing's
+/// fundamental vertical mode) instead of the platen's alone: fewer hold
+/// steps on tall packings (39 peanuts 595 -> 520 compression steps, 137
+/// 1040 -> 685), and each packing settles in its equilibrium by another
+/// path (`G` moved by 0.2 to 0.5 % on 39 and 137 grains, 1.8 % on five
+/// peanuts, 4e-6 on one donut); quasi-static runs unchanged.
+pub const MODEL_VERSION: u32 = 12;
 
 use crate::error::Result;
 
@@ -265,6 +272,7 @@ pub fn compress(
     let k_ref = params.material.youngs_pa * scene.layout.width_m() / scene.layout.height_m();
     let mut last_fy: f64 = 0.0;
     let mut last_force = 0.0;
+    let modal_mass = platen_modal_mass(scene);
     for k in 1..=n {
         // The platen's dashpot follows the packing's secant stiffness
         // |F_y| / |dy| after the last step (at most E Lx / H, the cell as
@@ -275,7 +283,7 @@ pub fn compress(
         } else {
             k_ref
         };
-        scene.platen.damping_n_s_m2 = p.platen_damping_ratio * 2.0 * (k_sec * scene.platen.mass_kg_m).sqrt();
+        scene.platen.damping_n_s_m2 = p.platen_damping_ratio * 2.0 * (k_sec * modal_mass).sqrt();
         let (load_fraction, fraction, label) = match dt {
             Some(dt) => {
                 t = k as f64 * dt;
@@ -603,6 +611,17 @@ fn collapsed(scene: &Scene) -> bool {
         let (ratio, strain) = m.deformation_extremes(&g.state.u);
         ratio <= 0.0 || strain.is_nan() || strain > outcome::COLLAPSE_STRAIN
     })
+}
+
+/// The mass (kg/m) of the packing's fundamental vertical mode as the top
+/// platen sees it: the platen's own mass plus half the grains' (a uniform
+/// column on a fixed base, in its first mode `sin(pi y / 2H)`, has the
+/// modal mass `m / 2` at its free end). The platen's dashpot is a fraction
+/// of critical damping on it; up to version 11 it took the platen's mass
+/// alone, which left the mode of a tall packing, whose mass is mostly the
+/// grains' (39 grains: 3.6 times the platen's, 137: 7.3), underdamped.
+fn platen_modal_mass(scene: &Scene) -> f64 {
+    scene.platen.mass_kg_m + 0.5 * scene.design.mass_kg_m * scene.grains.len() as f64
 }
 
 /// Kinetic energy of all grains (J/m).

@@ -110,12 +110,16 @@ pub struct Protocol {
     /// (default) takes its `c + 1` disks as solid rubber of the grains' density.
     pub platen_mass_kg_m: Option<f64>,
     /// Dynamic compression: a vertical dashpot on the force-driven top
-    /// platen, as a fraction of the critical damping of the platen's mass
-    /// on a spring `E Lx / H` (the cell as solid rubber). It damps the
-    /// platen's ringing on the packing, which otherwise decays slowly and
-    /// makes most of a run's steps, and it changes no equilibrium (it acts
-    /// on the platen's velocity only, which is zero at rest, and not at all
-    /// during shear, when the platen's height is frozen). Default 0.5.
+    /// platen, as a fraction of the critical damping of the packing's
+    /// fundamental vertical mode: the platen's mass plus half the grains'
+    /// (a column's modal mass at its top) on the packing's secant stiffness
+    /// `|F_y| / |dy|` (at most `E Lx / H`, the cell as solid rubber). It
+    /// damps the platen's ringing on the packing, which otherwise decays
+    /// slowly and makes most of a run's steps, and it changes no
+    /// equilibrium (it acts on the platen's velocity only, which is zero at
+    /// rest, and not at all during shear, when the platen's height is
+    /// frozen). Default 0.5. Up to model version 11 the mass was the
+    /// platen's alone.
     pub platen_damping_ratio: f64,
 }
 
