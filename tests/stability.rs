@@ -120,11 +120,38 @@ fn a_high_friction_packing_at_a_nearly_singular_tangent_runs_through() {
     p.orientation = metagrain::geometry::OrientationProtocol::Random { seed: 3 };
     let o = simulate(&p, &mut |_| {}).unwrap();
     sound_or_flagged(&o, "39 grains, N = 6, A = 0.16, mu 0.9, seed 3");
-    // Flagged beyond small strain at the contacts (as at version 7), with a G.
+    // Flagged beyond small strain at the contacts (as at version 7), with a
+    // G: 0.908204 MPa at versions 8 to 11, 0.906883 since version 12's
+    // compression (the packing's own equilibrium, reached by another path).
     assert!(
-        (o.g_pa / 0.908204e6 - 1.0).abs() < 1e-4,
+        (o.g_pa / 0.906883e6 - 1.0).abs() < 1e-4,
         "G = {} Pa, flags {:?}",
         o.g_pa,
         o.flags
+    );
+}
+
+#[test]
+#[ignore = "heavy: 39 grains of N = 11, A = 0.30, about 40 s"]
+fn a_packing_that_collapses_in_shear_ends_flagged_collapsed() {
+    // Seed 5 of this design failed with a Newton failure at shear step 282
+    // up to version 11 (its residuals of centimetres: local strains of
+    // 59 %, the voids crossing themselves). A shear step that fails on a
+    // collapsed packing now ends the run flagged, with no G.
+    let l = CellLayout::named(39, DEFAULT_RADIUS_M).unwrap();
+    let mut p = SimulationParams::new(Design::new(11, 0.30).unwrap(), l.columns, l.rows);
+    p.orientation = metagrain::geometry::OrientationProtocol::Random { seed: 5 };
+    let o = simulate(&p, &mut |_| {}).expect("the run ends with an outcome");
+    sound_or_flagged(&o, "39 grains, N = 11, A = 0.30, seed 5");
+    assert!(
+        o.flags.contains(&metagrain::experiment::Flag::Collapsed),
+        "{:?}",
+        o.flags
+    );
+    assert!(
+        o.g_pa.is_nan() && o.max_strain > 0.5,
+        "G = {}, max strain {}",
+        o.g_pa,
+        o.max_strain
     );
 }

@@ -197,7 +197,9 @@ impl Job {
 /// Rough single-core cost of one job (s), from the benchmark (`metagrain
 /// bench --simulate`, model version 9, peanuts at the default mesh: 0.17 s
 /// for 1 grain, 0.65 s for 5, 12.2 s for 39, 115 s for 137; version 10
-/// 1.12 and 1.11 times faster on 39 and 137 side by side), interpolated
+/// 1.12 and 1.11 times faster on 39 and 137 side by side; version 12's
+/// compression 1.2 times fewer Newton iterations on 137, 1.07 on 39, 1.07
+/// times more on 5), interpolated
 /// as a power law between those sizes (and extended from the nearest
 /// pair), scaled by the steps (time step, or increments), the friction,
 /// and the grain's size: a 39-grain step costs about `7.7 b + 0.0014 D` ms
@@ -209,8 +211,11 @@ impl Job {
 pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     let n = p.layout().map(|l| l.n_grains()).unwrap_or(1) as f64;
     // Version 9's bench (peanuts, one core), scaled by version 10's
-    // side-by-side speed-ups (1.12 on 39 peanuts, 1.11 on 137).
-    const BENCH: [(f64, f64); 4] = [(1.0, 0.17), (5.0, 0.65), (39.0, 10.9), (137.0, 103.6)];
+    // side-by-side speed-ups (1.12 on 39 peanuts, 1.11 on 137) and by
+    // version 12's Newton iterations against version 11's (137 peanuts
+    // 5930 -> 5007, 39: 2952 -> 2755, 5: 1165 -> 1247; one grain 642 -> 633:
+    // its wall time within the machine's noise).
+    const BENCH: [(f64, f64); 4] = [(1.0, 0.17), (5.0, 0.70), (39.0, 10.2), (137.0, 87.5)];
     let k = BENCH.windows(2).position(|w| n <= w[1].0).unwrap_or(BENCH.len() - 2);
     let ((n0, t0), (n1, t1)) = (BENCH[k], BENCH[k + 1]);
     let base = t0 * (n / n0).powf((t1 / t0).ln() / (n1 / n0).ln());
@@ -230,8 +235,11 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     // Friction from 0.05 on (LU of C, more Newton iterations and rounds):
     // version 9's slice's five 39-grain jobs at mu = 0.5 and 0.9 took 1.9
     // to 3.0 times the low-friction fit's time (2.35); version 10 made
-    // them 1.30 times faster against 1.12 at low friction.
-    let friction = if p.contact.friction >= 0.05 { 2.02 } else { 1.0 };
+    // them 1.30 times faster against 1.12 at low friction; version 12's
+    // compression left them as they were (39 grains of N_lobe = 4, seed 1,
+    // at mu 0.5: 4159 -> 4174 Newton iterations) against 1.07 times fewer
+    // at low friction.
+    let friction = if p.contact.friction >= 0.05 { 2.17 } else { 1.0 };
     base * steps * size * friction
 }
 

@@ -79,7 +79,9 @@ use std::time::Instant;
 /// steps on tall packings (39 peanuts 595 -> 520 compression steps, 137
 /// 1040 -> 685), and each packing settles in its equilibrium by another
 /// path (`G` moved by 0.2 to 0.5 % on 39 and 137 grains, 1.8 % on five
-/// peanuts, 4e-6 on one donut); quasi-static runs unchanged.
+/// peanuts, 4e-6 on one donut); quasi-static runs unchanged. A shear step
+/// that fails on a collapsed packing ends the run flagged `Collapsed`
+/// (with no `G`) instead of failing it.
 pub const MODEL_VERSION: u32 = 12;
 
 use crate::error::Result;
@@ -191,7 +193,7 @@ pub fn run_with(
     for k in 1..=n_shear {
         t += dt_shear;
         let dx = x_of(k) - x_of(k - 1);
-        let rep = advance_cut(
+        let rep = match advance_cut(
             &mut solver,
             &mut scene,
             params,
@@ -199,7 +201,32 @@ pub fn run_with(
             0.0,
             &format!("shear step {k}"),
             0,
-        )?;
+        ) {
+            Ok(rep) => rep,
+            // A shear step that fails on a packing already collapsed (a
+            // strain above 50 % or an inverted element, the compression's
+            // criterion) is the collapse, not a numerical failure: the run
+            // ends flagged, its record kept, with no `G` (a fit over a curve
+            // that ends in a collapse is not the packing's modulus).
+            Err(_) if collapsed(&scene) => {
+                flags.push(Flag::Collapsed);
+                let fx = fxs.last().copied().unwrap_or(fx_before_shear);
+                return outcome::finish(
+                    params,
+                    &scene,
+                    &solver,
+                    records,
+                    flags,
+                    compression_strain,
+                    fx_before_shear,
+                    &[0.0],
+                    &[fx],
+                    steps,
+                    start.elapsed().as_secs_f64(),
+                );
+            }
+            Err(e) => return Err(e),
+        };
         steps += 1;
         let gamma = scene.platen.x / h_shear;
         gammas.push(gamma);

@@ -44,7 +44,8 @@ pub enum Flag {
     NoFit,
     /// The top platen touched no grain at the end of the compression.
     LostContact,
-    /// The compression was stopped: a strain above 50 % or an inverted element.
+    /// The run was stopped: a strain above 50 % or an inverted element, in
+    /// compression (checked as it goes), or in shear at a step that failed.
     Collapsed,
 }
 
@@ -61,7 +62,7 @@ impl Flag {
             Flag::RegularisationMoment => "the quasi-static regularisation moment is not small against F_x R",
             Flag::NoFit => "too few points for the fit",
             Flag::LostContact => "the top platen touched no grain at the end of the compression",
-            Flag::Collapsed => "the packing collapsed under compression (a strain above 50 % or an inverted element): stopped before shear",
+            Flag::Collapsed => "the packing collapsed (a strain above 50 % or an inverted element): stopped in compression, or in shear at a step that failed",
         }
     }
 }
