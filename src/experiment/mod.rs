@@ -211,19 +211,8 @@ pub fn run_with(
             Err(_) if collapsed(&scene) => {
                 flags.push(Flag::Collapsed);
                 let fx = fxs.last().copied().unwrap_or(fx_before_shear);
-                return outcome::finish(
-                    params,
-                    &scene,
-                    &solver,
-                    records,
-                    flags,
-                    compression_strain,
-                    fx_before_shear,
-                    &[0.0],
-                    &[fx],
-                    steps,
-                    start.elapsed().as_secs_f64(),
-                );
+                (gammas, fxs) = (vec![0.0], vec![fx]);
+                break;
             }
             Err(e) => return Err(e),
         };
