@@ -132,7 +132,7 @@ fn a_high_friction_packing_at_a_nearly_singular_tangent_runs_through() {
 }
 
 #[test]
-#[ignore = "heavy: 39 grains of N = 11, A = 0.30, about 40 s"]
+#[ignore = "heavy: 39 grains of N = 11, A = 0.30, about a minute"]
 fn a_packing_that_collapses_in_shear_ends_flagged_collapsed() {
     // Seed 5 of this design failed with a Newton failure at shear step 282
     // up to version 11 (its residuals of centimetres: local strains of

@@ -210,8 +210,8 @@ pub fn run_with(
             // that ends in a collapse is not the packing's modulus).
             Err(_) if collapsed(&scene) => {
                 flags.push(Flag::Collapsed);
-                let fx = fxs.last().copied().unwrap_or(fx_before_shear);
-                (gammas, fxs) = (vec![0.0], vec![fx]);
+                // `fxs` starts with the force before shear: never empty.
+                (gammas, fxs) = (vec![0.0], vec![fxs[fxs.len() - 1]]);
                 break;
             }
             Err(e) => return Err(e),
