@@ -158,6 +158,11 @@ fn bad_specs_name_the_field_and_write_nothing() {
             "a finite pressure > 0",
         ),
         (
+            serde_json::json!({"name": "t", "base": {"protocol": {"equilibrium_force_rel": 0}}, "sweep": {"amplitude": [0.16], "lobes": [2]}}),
+            "$.base: equilibrium force fraction",
+            "a finite fraction > 0 of P Lx",
+        ),
+        (
             serde_json::json!({"name": "t", "sweep": {"amplitude": [0.49], "lobes": [2]}}),
             "$.sweep.amplitude[0] with $.sweep.lobes[0]",
             "void",

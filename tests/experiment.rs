@@ -562,10 +562,14 @@ fn the_platen_dashpot_damps_the_packings_vertical_mode_and_moves_no_equilibrium(
     // of its travel on 137 peanuts at version 11, which took the platen's
     // mass alone); at the default half of critical it overshoots little and
     // the hold ends sooner than with version 11's dashpot, emulated here by
-    // the ratio 0.5 sqrt(m_p / (m_p + m_g / 2)). Measured (coarse mesh):
-    // overshoot 0 (critical), 0.56 % (default, 515 compression steps) and
-    // 6.8 % (version 11, 585 steps) of the travel; compression strains
-    // within 0.23 % of each other.
+    // the ratio 0.5 sqrt(m_p / (m_p + m_g / 2)). Measured (coarse mesh,
+    // version 13): overshoot 0 (critical), 0.56 % (default, 515 compression
+    // steps) and 6.8 % (version 11, 610 steps) of the travel; compression
+    // strains within 0.21 % of each other, and each compression ending
+    // with the packing's force on the platen within 1e-4 of the load (at
+    // version 12, before the force balance was an equilibrium criterion,
+    // the third run stopped at a turning point of its ringing after 430
+    // steps, 0.34 % out of balance and 0.7 % less compressed).
     let mut p = peanuts(6, 7, true);
     p.protocol.gamma_max = 0.0051;
     let (m_p, m_g): (f64, f64) = (7.0, 39.0 * 0.64);
@@ -574,6 +578,17 @@ fn the_platen_dashpot_damps_the_packings_vertical_mode_and_moves_no_equilibrium(
         p.protocol.platen_damping_ratio = ratio;
         let (steps, lowest, last, o) = compression_path(&p);
         assert!(!o.flags.contains(&Flag::NotEquilibrated), "{:?}", o.flags);
+        let load = p.protocol.pressure_pa * 2.0 * 6.0 * p.radius_m;
+        let end = o
+            .curve
+            .iter()
+            .rfind(|r| r.stage == "compression")
+            .expect("a compression");
+        assert!(
+            (end.fy + load).abs() <= 1e-4 * load,
+            "ratio {ratio}: the compression ends {:e} of the load out of balance",
+            (end.fy + load).abs() / load
+        );
         let overshoot = (last - lowest) / -last;
         eprintln!(
             "ratio {ratio:.3}: {steps} compression steps, overshoot {overshoot:.2e}, strain {:.5e}",

@@ -82,7 +82,15 @@ use std::time::Instant;
 /// peanuts, 4e-6 on one donut); quasi-static runs unchanged. A shear step
 /// that fails on a collapsed packing ends the run flagged `Collapsed`
 /// (with no `G`) instead of failing it.
-pub const MODEL_VERSION: u32 = 12;
+/// 13: the penalty law's kink smoothed over a band of 1e-8 `h` instead of
+/// 1e-7 (fewer third Newton iterations a step: 39 peanuts 2755 -> 2528,
+/// 137 peanuts 5007 -> 4487; dynamic `G` within 1e-5 on 1, 5, 39 and 137
+/// peanuts and 39 grains at mu 0.5; five peanuts quasi-static 3e-4); the
+/// dynamic compression's equilibrium also asks for the packing's force on
+/// the platen within `equilibrium_force_rel` (1e-4) of the load, so that a
+/// ringing platen at a turning point (at rest for an instant) no longer
+/// passes for one at rest.
+pub const MODEL_VERSION: u32 = 13;
 
 use crate::error::Result;
 
@@ -357,7 +365,8 @@ pub fn compress(
         }
         if dt.is_some() && t >= p.ramp_s && k % 5 == 0 {
             let se = strain(scene);
-            if scene.platen.vy.abs() <= p.equilibrium_speed_m_s && ke <= p.equilibrium_kinetic_rel * se {
+            let balanced = (rep.fy - force_y).abs() <= p.equilibrium_force_rel * load;
+            if balanced && scene.platen.vy.abs() <= p.equilibrium_speed_m_s && ke <= p.equilibrium_kinetic_rel * se {
                 equilibrated = true;
                 break;
             }

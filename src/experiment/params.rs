@@ -96,6 +96,15 @@ pub struct Protocol {
     pub equilibrium_speed_m_s: f64,
     /// Equilibrium: kinetic energy below this fraction of the strain energy. Default 1e-6.
     pub equilibrium_kinetic_rel: f64,
+    /// Equilibrium: the packing's force on the top platen within this
+    /// fraction of `P Lx` of the load. Default 1e-4. Without it a ringing
+    /// platen passed the speed and energy criteria at a turning point of
+    /// its oscillation (at rest for an instant, out of balance by the
+    /// ring's amplitude): up to model version 12 a coarse 39-grain
+    /// compression under a light dashpot ended so, 0.34 % out of balance
+    /// and 0.7 % less compressed than its equilibrium.
+    #[serde(default = "default_equilibrium_force_rel")]
+    pub equilibrium_force_rel: f64,
     /// Horizontal speed of the top platen during shear `Vx` (m/s). Default 0.1.
     pub shear_speed_m_s: f64,
     /// The platen's speed rises smoothly from 0 to `Vx` over this time (s)
@@ -123,6 +132,10 @@ pub struct Protocol {
     pub platen_damping_ratio: f64,
 }
 
+fn default_equilibrium_force_rel() -> f64 {
+    1e-4
+}
+
 impl Default for Protocol {
     fn default() -> Self {
         Protocol {
@@ -131,6 +144,7 @@ impl Default for Protocol {
             hold_max_s: 50e-3,
             equilibrium_speed_m_s: 1e-4,
             equilibrium_kinetic_rel: 1e-6,
+            equilibrium_force_rel: default_equilibrium_force_rel(),
             shear_speed_m_s: 0.1,
             shear_ramp_s: 0.5e-3,
             gamma_max: 0.03,
@@ -273,6 +287,11 @@ impl SimulationParams {
             "equilibrium kinetic fraction",
             p.equilibrium_kinetic_rel,
             "a finite fraction > 0",
+        )?;
+        positive(
+            "equilibrium force fraction",
+            p.equilibrium_force_rel,
+            "a finite fraction > 0 of P Lx",
         )?;
         positive("shear speed Vx", p.shear_speed_m_s, "a finite speed > 0 in m/s")?;
         positive("shear ramp time", p.shear_ramp_s, "a finite time > 0 in s")?;

@@ -1505,8 +1505,14 @@ const MAX_ROUNDS: usize = 30;
 /// Half-width, over the element size, of the gap band in which the penalty
 /// law's kink at `g = 0` is smoothed (C1, quadratic): Newton then converges
 /// quadratically on a contact that hovers at zero gap. The force at `g = 0`
-/// is `eps l (this h) / 4`, about 0.016 N/m at the defaults.
-const NORMAL_SMOOTHING_REL: f64 = 1e-7;
+/// is `eps l (this h) / 4`, about 1.6e-3 N/m at the defaults. Up to model
+/// version 12 the band was 1e-7: ten times wider, it held more of the
+/// contacts at the edges of the contact zones on its curved part, where
+/// the warm-started first linearisation of a step (linear laws) is off,
+/// and a step took a third iteration more often (39 peanuts 2755 -> 2528
+/// Newton iterations, 137: 5007 -> 4487; `G` within 1e-5; 1e-9 and 1e-10
+/// gave 2533 and 2509, 1e-6 and 1e-5 3506 and 4583).
+const NORMAL_SMOOTHING_REL: f64 = 1e-8;
 
 /// Contacts are detected up to this gap over the element size, so that one
 /// frozen closed can still be followed when it opens slightly.
