@@ -121,10 +121,12 @@ fn a_high_friction_packing_at_a_nearly_singular_tangent_runs_through() {
     let o = simulate(&p, &mut |_| {}).unwrap();
     sound_or_flagged(&o, "39 grains, N = 6, A = 0.16, mu 0.9, seed 3");
     // Flagged beyond small strain at the contacts (as at version 7), with a
-    // G: 0.908204 MPa at versions 8 to 11, 0.906883 since version 12's
-    // compression (the packing's own equilibrium, reached by another path).
+    // G: 0.908204 MPa at versions 8 to 11, 0.906883 at version 12 (its
+    // compression: the packing's own equilibrium, reached by another path),
+    // 0.905878 since version 13 (the narrower penalty band, the compression
+    // held until the platen's force balances the load).
     assert!(
-        (o.g_pa / 0.906883e6 - 1.0).abs() < 1e-4,
+        (o.g_pa / 0.905878e6 - 1.0).abs() < 1e-4,
         "G = {} Pa, flags {:?}",
         o.g_pa,
         o.flags

@@ -199,7 +199,9 @@ impl Job {
 /// for 1 grain, 0.65 s for 5, 12.2 s for 39, 115 s for 137; version 10
 /// 1.12 and 1.11 times faster on 39 and 137 side by side; version 12's
 /// compression 1.2 times fewer Newton iterations on 137, 1.07 on 39, 1.07
-/// times more on 5), interpolated
+/// times more on 5; version 13's narrower penalty band and force-balanced
+/// compression 0.95 times the wall time on 39 side by side, on 137 and 5
+/// the same, on one grain 1.05 times the Newton iterations), interpolated
 /// as a power law between those sizes (and extended from the nearest
 /// pair), scaled by the steps (time step, or increments), the friction,
 /// and the grain's size: a 39-grain step costs about `7.7 b + 0.0014 D` ms
@@ -214,8 +216,12 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     // side-by-side speed-ups (1.12 on 39 peanuts, 1.11 on 137) and by
     // version 12's Newton iterations against version 11's (137 peanuts
     // 5930 -> 5007, 39: 2952 -> 2755, 5: 1165 -> 1247; one grain 642 -> 633:
-    // its wall time within the machine's noise).
-    const BENCH: [(f64, f64); 4] = [(1.0, 0.17), (5.0, 0.70), (39.0, 10.2), (137.0, 87.5)];
+    // its wall time within the machine's noise), and by version 13's
+    // against version 12's, side by side (39 peanuts 17.61 -> 17.09 and
+    // 21.27 -> 19.73 s with the cores swapped, 0.95; 137 peanuts 132.0 ->
+    // 133.9 s, its compression 120 steps longer to come into balance;
+    // five 1247 -> 1234 iterations; one grain 633 -> 664).
+    const BENCH: [(f64, f64); 4] = [(1.0, 0.18), (5.0, 0.70), (39.0, 9.7), (137.0, 87.5)];
     let k = BENCH.windows(2).position(|w| n <= w[1].0).unwrap_or(BENCH.len() - 2);
     let ((n0, t0), (n1, t1)) = (BENCH[k], BENCH[k + 1]);
     let base = t0 * (n / n0).powf((t1 / t0).ln() / (n1 / n0).ln());
@@ -238,8 +244,9 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     // them 1.30 times faster against 1.12 at low friction; version 12's
     // compression left them as they were (39 grains of N_lobe = 4, seed 1,
     // at mu 0.5: 4159 -> 4174 Newton iterations) against 1.07 times fewer
-    // at low friction.
-    let friction = if p.contact.friction >= 0.05 { 2.17 } else { 1.0 };
+    // at low friction; version 13 0.92 times the time of version 12 there
+    // (42.54 -> 39.12 s side by side) against 0.95 at low friction.
+    let friction = if p.contact.friction >= 0.05 { 2.10 } else { 1.0 };
     base * steps * size * friction
 }
 
