@@ -578,7 +578,7 @@ fn the_platen_dashpot_damps_the_packings_vertical_mode_and_moves_no_equilibrium(
         p.protocol.platen_damping_ratio = ratio;
         let (steps, lowest, last, o) = compression_path(&p);
         assert!(!o.flags.contains(&Flag::NotEquilibrated), "{:?}", o.flags);
-        let load = p.protocol.pressure_pa * 2.0 * 6.0 * p.radius_m;
+        let load = p.protocol.pressure_pa * p.layout().unwrap().width_m();
         let end = o
             .curve
             .iter()
