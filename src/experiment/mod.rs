@@ -363,13 +363,17 @@ pub fn compress(
             flags.push(Flag::Collapsed);
             return Ok((t, steps));
         }
-        if dt.is_some() && t >= p.ramp_s && k % 5 == 0 {
-            let se = strain(scene);
-            let balanced = (rep.fy - force_y).abs() <= p.equilibrium_force_rel * load;
-            if balanced && scene.platen.vy.abs() <= p.equilibrium_speed_m_s && ke <= p.equilibrium_kinetic_rel * se {
-                equilibrated = true;
-                break;
-            }
+        // At rest and in balance; the strain energy (a pass over every
+        // grain) only once the platen is.
+        if dt.is_some()
+            && t >= p.ramp_s
+            && k % 5 == 0
+            && (rep.fy - force_y).abs() <= p.equilibrium_force_rel * load
+            && scene.platen.vy.abs() <= p.equilibrium_speed_m_s
+            && ke <= p.equilibrium_kinetic_rel * strain(scene)
+        {
+            equilibrated = true;
+            break;
         }
     }
     if !equilibrated {
