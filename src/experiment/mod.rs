@@ -3,6 +3,7 @@
 //! `gamma_max`, in dynamic or quasi-static mode; the measurements and the
 //! result. The one place where the physics meets a job's parameters.
 
+mod anderson;
 mod outcome;
 mod params;
 mod scene;
@@ -90,7 +91,12 @@ use std::time::Instant;
 /// the platen within `equilibrium_force_rel` (1e-4) of the load, so that a
 /// ringing platen at a turning point (at rest for an instant) no longer
 /// passes for one at rest.
-pub const MODEL_VERSION: u32 = 13;
+/// 14: quasi-static mode mixes the Newton iterates of one active set
+/// (Anderson mixing of depth 3, a mixed step that does not lower the
+/// residual replaced by the plain Newton step): five peanuts 15148 ->
+/// 11352 Newton iterations; quasi-static `G` moves within what the proximal
+/// tolerance leaves (up to 6e-4); dynamic results unchanged bit for bit.
+pub const MODEL_VERSION: u32 = 14;
 
 use crate::error::Result;
 

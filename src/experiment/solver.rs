@@ -39,6 +39,7 @@ use crate::fem::sparse::{Cholesky, FactorMemory, SolveWorkspace};
 use crate::fem::{GrainStepper, Scheme};
 use crate::geometry::{rotate, rotate_sc, Point};
 
+use super::anderson::Anderson;
 use super::params::{LinearSolver, SimulationParams};
 use super::scene::Scene;
 
@@ -202,6 +203,8 @@ struct Work {
     r: Vec<f64>,
     rt: Vec<f64>,
     delta: Vec<f64>,
+    /// Quasi-static mode: the mixing history of the Newton iterates.
+    anderson: Anderson,
 }
 
 /// What the Newton increments keep from one iteration to the next: the
@@ -761,7 +764,12 @@ impl StepSolver {
             mut r,
             mut rt,
             mut delta,
+            mut anderson,
         } = std::mem::take(&mut self.work);
+        if anderson.depth() != QS_ANDERSON_DEPTH {
+            anderson = Anderson::new(QS_ANDERSON_DEPTH);
+        }
+        let low_friction = params.contact.friction < SLIP_COUPLING_MU;
         let mut held = Held::default();
         let mut flips: BTreeMap<ContactId, usize> = BTreeMap::new();
         let mut normal_flips: BTreeMap<ContactId, usize> = BTreeMap::new();
@@ -797,6 +805,10 @@ impl StepSolver {
             let mut last_set: Option<ActiveSet> = None;
             self.evaluate(&frame, &z, &held, warm.then_some(&warm_set), &mut evaluation);
             let mut toggles: BTreeMap<ContactId, usize> = BTreeMap::new();
+            // Quasi-static, below SLIP_COUPLING_MU: the iterates of one
+            // active set are mixed (see QS_ANDERSON_DEPTH).
+            let mut mixed_set: Option<ActiveSet> = None;
+            anderson.clear();
             let mut closed: BTreeSet<ContactId> = evaluation.forces.iter().map(|c| c.contact.id).collect();
             residual(&frame, s_platen, &z, &b, &evaluation.f, &mut r);
             let mut rnorm = inf_norm(&r);
@@ -854,17 +866,29 @@ impl StepSolver {
                 }
                 // Newton increment by Woodbury.
                 newton_increment(&frame, s_platen, &evaluation.cols, &r, &mut self.c_memory, &mut delta)?;
-                let mut dnorm = inf_norm(&delta);
+                let mut mixed = false;
+                if !dynamic && low_friction {
+                    if mixed_set != Some(set) {
+                        anderson.clear();
+                        mixed_set = Some(set);
+                    }
+                    mixed = anderson.mix(&z, &mut delta);
+                }
                 // Quasi-static: a body held by contacts alone is nearly free
                 // under the small regularisation, and a linearisation that
                 // has a contact open throws it far off. No Newton iterate
                 // moves anything more than `QS_STEP_LIMIT_REL h` (a trust
                 // region: the physical increments are smaller).
-                if matches!(factor.scheme, Scheme::QuasiStatic { .. }) && dnorm > QS_STEP_LIMIT_REL * h {
+                let limit = |delta: &mut Vec<f64>| {
+                    let dnorm = inf_norm(delta);
+                    if dynamic || dnorm <= QS_STEP_LIMIT_REL * h {
+                        return dnorm;
+                    }
                     let scale = QS_STEP_LIMIT_REL * h / dnorm;
                     delta.iter_mut().for_each(|d| *d *= scale);
-                    dnorm *= scale;
-                }
+                    dnorm * scale
+                };
+                let mut dnorm = limit(&mut delta);
                 // Backtracking line search on the residual norm.
                 let mut alpha = 1.0;
                 let mut stalled = false;
@@ -924,6 +948,15 @@ impl StepSolver {
                         std::mem::swap(&mut r, &mut rt);
                         rnorm = rtn;
                         break;
+                    }
+                    // A mixed step that does not lower the residual: the
+                    // Newton increment itself instead, from a full step.
+                    if mixed {
+                        delta.clear();
+                        delta.extend_from_slice(anderson.last_increment());
+                        dnorm = limit(&mut delta);
+                        mixed = false;
+                        continue;
                     }
                     alpha *= 0.5;
                 }
@@ -1099,6 +1132,7 @@ impl StepSolver {
             r,
             rt,
             delta,
+            anderson,
         };
         Ok(report)
     }
@@ -1476,6 +1510,16 @@ const SINGULAR_STEP: f64 = 10.0;
 
 /// Largest Newton iterate change in quasi-static mode, over the element size.
 const QS_STEP_LIMIT_REL: f64 = 0.1;
+
+/// Quasi-static mode, below `SLIP_COUPLING_MU`: how many past iterates of
+/// one active set the Newton iteration mixes ([`Anderson`]). Depths 1 to 5
+/// took five peanuts 12515, 11217, 11352, 11372 and 12415 Newton
+/// iterations, five donuts 11294, 11592, 10930, 11926 and 12396, against
+/// 15148 and 14419 unmixed (version 13). At high friction, where the
+/// repetitions commit trial forces, mixing moved five grains' `G` by 0.5 to
+/// 1.4 % (another of the frictional equilibria) for 6 to 12 % fewer
+/// iterations; it is left out there.
+const QS_ANDERSON_DEPTH: usize = 3;
 
 /// A Newton solve whose line search finds no decrease with the residual
 /// within this factor of the tolerance (1e-5 h at the default tolerance) is
