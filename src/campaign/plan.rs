@@ -229,8 +229,11 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
         Mode::Dynamic { dt_s } => 4e-5 / dt_s,
         // Quasi-static against a dynamic run of the same cell (version 11,
         // peanuts, 60 increments): 1.32 on one grain (0.33 s), 5.7 on five
-        // (3.61 s), 25 on 39 (263 s); `1.35 n^0.8` is within 15 %.
-        Mode::QuasiStatic { .. } => 1.35 * n.powf(0.8),
+        // (3.61 s), 25 on 39 (263 s); version 14's mixed Newton iterations
+        // took five 0.74 to 0.81 times and 39 0.61 times version 13's time
+        // side by side (one grain the same): about 4.4 and 15; `1.35
+        // n^0.65` is within 15 %.
+        Mode::QuasiStatic { .. } => 1.35 * n.powf(0.65),
     };
     let order = match p.order {
         ElementOrder::Linear => 1.0,
