@@ -331,6 +331,13 @@ fn a_quasi_static_packing_reaches_the_dynamic_compression_and_a_sound_shear() {
     assert!(!q.flags.contains(&Flag::RegularisationMoment), "{:?}", q.flags);
     assert!(!q.flags.contains(&Flag::PenetrationExceeded), "{:?}", q.flags);
     assert!(q.curve.iter().filter(|r| r.stage == "shear").count() == 24);
+    // The Newton iterates of one active set are mixed (Anderson, version
+    // 14): 6688 Newton iterations here, against 8780 unmixed (version 13).
+    assert!(
+        q.newton_iterations < 7500,
+        "{} Newton iterations: is the quasi-static mixing working? (6688 at version 14, 8780 without it)",
+        q.newton_iterations
+    );
 }
 
 #[test]
