@@ -36,7 +36,7 @@ pub(super) struct Anderson {
 const DROP_REL: f64 = 1e-10;
 
 /// The deepest history [`Anderson::new`] accepts.
-pub(super) const MAX_DEPTH: usize = 8;
+const MAX_DEPTH: usize = 8;
 
 impl Anderson {
     /// A history of depth `depth` (0: no mixing).
@@ -46,11 +46,6 @@ impl Anderson {
             depth,
             ..Default::default()
         }
-    }
-
-    /// Its depth.
-    pub(super) fn depth(&self) -> usize {
-        self.depth
     }
 
     /// Forgets the history (a new map).

@@ -189,6 +189,9 @@ pub struct StepSolver {
     c_memory: CMemory,
     /// The Newton loop's vectors, kept from step to step.
     work: Work,
+    /// Quasi-static mode, low friction: the mixing history of the Newton
+    /// iterates (cleared whenever the active set changes).
+    anderson: Anderson,
 }
 
 /// The vectors of a step's Newton loop (over `z` and over the contacts),
@@ -203,8 +206,6 @@ struct Work {
     r: Vec<f64>,
     rt: Vec<f64>,
     delta: Vec<f64>,
-    /// Quasi-static mode: the mixing history of the Newton iterates.
-    anderson: Anderson,
 }
 
 /// What the Newton increments keep from one iteration to the next: the
@@ -566,6 +567,7 @@ impl StepSolver {
             candidates: Vec::new(),
             c_memory: CMemory::default(),
             work: Work::default(),
+            anderson: Anderson::new(QS_ANDERSON_DEPTH),
         }
     }
 
@@ -764,11 +766,7 @@ impl StepSolver {
             mut r,
             mut rt,
             mut delta,
-            mut anderson,
         } = std::mem::take(&mut self.work);
-        if anderson.depth() != QS_ANDERSON_DEPTH {
-            anderson = Anderson::new(QS_ANDERSON_DEPTH);
-        }
         let low_friction = params.contact.friction < SLIP_COUPLING_MU;
         let mut held = Held::default();
         let mut flips: BTreeMap<ContactId, usize> = BTreeMap::new();
@@ -806,9 +804,9 @@ impl StepSolver {
             self.evaluate(&frame, &z, &held, warm.then_some(&warm_set), &mut evaluation);
             let mut toggles: BTreeMap<ContactId, usize> = BTreeMap::new();
             // Quasi-static, below SLIP_COUPLING_MU: the iterates of one
-            // active set are mixed (see QS_ANDERSON_DEPTH).
+            // active set are mixed (see QS_ANDERSON_DEPTH); a round starts
+            // a new history.
             let mut mixed_set: Option<ActiveSet> = None;
-            anderson.clear();
             let mut closed: BTreeSet<ContactId> = evaluation.forces.iter().map(|c| c.contact.id).collect();
             residual(&frame, s_platen, &z, &b, &evaluation.f, &mut r);
             let mut rnorm = inf_norm(&r);
@@ -869,10 +867,10 @@ impl StepSolver {
                 let mut mixed = false;
                 if !dynamic && low_friction {
                     if mixed_set != Some(set) {
-                        anderson.clear();
+                        self.anderson.clear();
                         mixed_set = Some(set);
                     }
-                    mixed = anderson.mix(&z, &mut delta);
+                    mixed = self.anderson.mix(&z, &mut delta);
                 }
                 // Quasi-static: a body held by contacts alone is nearly free
                 // under the small regularisation, and a linearisation that
@@ -953,7 +951,7 @@ impl StepSolver {
                     // Newton increment itself instead, from a full step.
                     if mixed {
                         delta.clear();
-                        delta.extend_from_slice(anderson.last_increment());
+                        delta.extend_from_slice(self.anderson.last_increment());
                         dnorm = limit(&mut delta);
                         mixed = false;
                         continue;
@@ -1132,7 +1130,6 @@ impl StepSolver {
             r,
             rt,
             delta,
-            anderson,
         };
         Ok(report)
     }
