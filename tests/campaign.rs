@@ -379,12 +379,25 @@ fn shards_cover_every_job_once_and_merging_twice_equals_merging_once() {
 fn a_store_of_the_first_schema_version_is_migrated_in_place_without_loss() {
     let d = dir("migrate");
     let db = d.join("old.sqlite");
+    // A store of schema version 1 holding a planned campaign: its rows as
+    // version 1 knew them, copied from a store planned now.
     let spec = CampaignSpec::from_json(&spec("t", &[2], &[0.0, 20.0])).unwrap();
     let jobs = expand(&spec).unwrap();
+    let planned = d.join("planned.sqlite");
+    Store::open(&planned).unwrap().plan(&spec, &jobs).unwrap();
     {
-        let mut old = Store::open_at_version(&db, 1).unwrap();
+        let old = Store::open_at_version(&db, 1).unwrap();
         assert_eq!(old.version().unwrap(), 1);
-        old.plan(&spec, &jobs).unwrap();
+        old.conn()
+            .execute_batch(&format!(
+                "ATTACH DATABASE '{}' AS p;
+                 INSERT INTO campaigns SELECT * FROM p.campaigns;
+                 INSERT INTO jobs SELECT * FROM p.jobs;
+                 INSERT INTO campaign_jobs (campaign, job_id) SELECT campaign, job_id FROM p.campaign_jobs;
+                 DETACH DATABASE p;",
+                planned.display()
+            ))
+            .unwrap();
         let views: i64 = old
             .conn()
             .query_row("SELECT COUNT(*) FROM sqlite_master WHERE type = 'view'", [], |r| {
@@ -393,10 +406,40 @@ fn a_store_of_the_first_schema_version_is_migrated_in_place_without_loss() {
             .unwrap();
         assert_eq!(views, 0);
     }
-    let before = dump(&db);
+    // The version-1 rows, read without migrating.
+    let rows = |sql: &str| -> Vec<String> {
+        let c = rusqlite::Connection::open(&db).unwrap();
+        let mut stmt = c.prepare(sql).unwrap();
+        let n = stmt.column_count();
+        let out = stmt
+            .query_map([], |r| {
+                Ok((0..n)
+                    .map(|i| format!("{:?}", r.get::<_, rusqlite::types::Value>(i).unwrap()))
+                    .collect::<Vec<_>>()
+                    .join("|"))
+            })
+            .unwrap()
+            .map(|r| r.unwrap())
+            .collect();
+        out
+    };
+    let tables = [
+        "SELECT * FROM campaigns ORDER BY 1",
+        "SELECT * FROM jobs ORDER BY 1",
+        "SELECT campaign, job_id FROM campaign_jobs ORDER BY 1, 2",
+    ];
+    let before: Vec<Vec<String>> = tables.iter().map(|t| rows(t)).collect();
+    assert_eq!(before[1].len(), 4);
     let store = Store::open(&db).unwrap();
     assert_eq!(store.version().unwrap(), metagrain::campaign::MIGRATIONS.len());
-    assert_eq!(dump(&db), before, "migration changed the data");
+    let after: Vec<Vec<String>> = tables.iter().map(|t| rows(t)).collect();
+    assert_eq!(after, before, "migration changed the data");
+    // Memberships planned before the weights stand for one sweep point each.
+    let w: i64 = store
+        .conn()
+        .query_row("SELECT SUM(weight) FROM campaign_jobs", [], |r| r.get(0))
+        .unwrap();
+    assert_eq!(w, 4);
     let n: i64 = store
         .conn()
         .query_row("SELECT COUNT(*) FROM campaign_status", [], |r| r.get(0))
@@ -484,6 +527,108 @@ fn aggregation_matches_a_hand_computation() {
         )
         .unwrap();
     assert!((g - 1.75).abs() < 1e-12);
+}
+
+#[test]
+fn angles_a_symmetry_period_apart_are_one_job_counted_for_each_in_the_ensemble() {
+    // The peanut (N_lobe 2) repeats every 180 degrees: 0 and 180 are one
+    // simulation, 20 and 200 another; the donut's five angles are five.
+    let d = dir("weights");
+    let db = d.join("c.sqlite");
+    let spec = CampaignSpec::from_json(&spec("t", &[2], &[0.0, 20.0, 180.0, 200.0, 40.0])).unwrap();
+    let jobs = expand(&spec).unwrap();
+    let theta = |j: &metagrain::campaign::Job| match j.params.orientation {
+        metagrain::geometry::OrientationProtocol::Uniform { theta_deg } => theta_deg,
+        _ => unreachable!(),
+    };
+    let peanut: Vec<(f64, u32)> = jobs
+        .iter()
+        .filter(|j| !j.params.design.is_reference())
+        .map(|j| (theta(j), j.weight))
+        .collect();
+    assert_eq!(peanut, vec![(0.0, 2), (20.0, 2), (40.0, 1)]);
+    assert_eq!(jobs.iter().filter(|j| j.params.design.is_reference()).count(), 5);
+    assert!(jobs
+        .iter()
+        .filter(|j| j.params.design.is_reference())
+        .all(|j| j.weight == 1));
+    let mut store = Store::open(&db).unwrap();
+    store.plan(&spec, &jobs).unwrap();
+    // Planning again, or with an angle listed twice, weights nothing twice.
+    let twice = CampaignSpec::from_json(&common::spec("t", &[2], &[0.0, 20.0, 180.0, 200.0, 40.0, 180.0])).unwrap();
+    store.plan(&twice, &expand(&twice).unwrap()).unwrap();
+    let w: Vec<i64> = {
+        let mut st = store
+            .conn()
+            .prepare("SELECT cj.weight FROM campaign_jobs cj JOIN jobs j ON j.id = cj.job_id WHERE j.lobes = 2 ORDER BY j.theta_deg")
+            .unwrap();
+        st.query_map([], |r| r.get(0)).unwrap().map(|r| r.unwrap()).collect()
+    };
+    assert_eq!(w, vec![2, 2, 1]);
+    // Reference G 2 at every angle; the peanut's G 1, 1.5 and 3.5 at 0, 20, 40.
+    let me = ProcessId::current();
+    while let Some(c) = store.claim(&me, "test", &Filter::default(), 60.0).unwrap() {
+        let j = jobs.iter().find(|j| j.id == c.job_id).unwrap();
+        let g = if j.params.design.is_reference() {
+            2.0
+        } else {
+            [1.0, 1.5, 3.5][(theta(j) / 20.0) as usize]
+        };
+        assert!(store.complete(&c, &outcome(g)).unwrap());
+    }
+    // By hand over the five listed angles: G~ 0.5, 0.75, 0.5, 0.75, 1.75.
+    let listed = [0.5, 0.75, 0.5, 0.75, 1.75];
+    let mean = listed.iter().sum::<f64>() / 5.0;
+    let sd = (listed.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / 4.0).sqrt();
+    let rows = ensemble(&store, &Filter::default()).unwrap();
+    let p = rows.iter().find(|r| r.lobes == 2).unwrap();
+    assert_eq!((p.n, p.n_jobs, p.n_valid), (5, 3, 5), "{p:?}");
+    assert!((p.g_tilde_mean - mean).abs() < 1e-12, "{p:?}");
+    assert!((p.g_tilde_sd.unwrap() - sd).abs() < 1e-12, "{p:?} against {sd}");
+    assert!((p.g_tilde_sem.unwrap() - sd / 5f64.sqrt()).abs() < 1e-12, "{p:?}");
+    assert!((p.g_mean_pa - 2.0 * mean).abs() < 1e-12, "{p:?}");
+    let r = rows.iter().find(|r| r.lobes == 0).unwrap();
+    assert_eq!((r.n, r.n_jobs), (5, 5));
+}
+
+#[test]
+fn the_paper_uniform_campaign_runs_each_distinct_angle_once() {
+    // 30 angles (0 to 348 in steps of 12) reduced modulo 360 / N_lobe: the
+    // distinct ones are 30 / (the number of k in 0..30 with 12 k a multiple
+    // of the period); every design's weights add up to the 30.
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/campaigns/paper-uniform.json");
+    let jobs = expand(&CampaignSpec::from_file(Path::new(path)).unwrap()).unwrap();
+    let expected = [
+        (0, 30),
+        (2, 15),
+        (3, 10),
+        (4, 15),
+        (5, 6),
+        (6, 5),
+        (7, 30),
+        (8, 15),
+        (9, 10),
+        (10, 3),
+        (11, 30),
+        (12, 5),
+        (18, 5),
+        (26, 15),
+        (42, 5),
+    ];
+    for n_grains in [1, 5, 39] {
+        for (lobes, distinct) in expected {
+            let of: Vec<&metagrain::campaign::Job> = jobs
+                .iter()
+                .filter(|j| j.params.design.lobes() == lobes && j.params.layout().unwrap().n_grains() == n_grains)
+                .collect();
+            assert_eq!(of.len(), distinct, "N_lobe {lobes}, {n_grains} grains");
+            assert!(
+                of.iter().all(|j| j.weight as usize * distinct == 30),
+                "N_lobe {lobes}: equal weights"
+            );
+        }
+    }
+    assert_eq!(jobs.len(), 3 * 199);
 }
 
 #[test]
@@ -739,6 +884,18 @@ fn report_draws_every_figure_with_the_numbers_of_the_views() {
         )
         .unwrap();
     assert!(polar.contains(&format!("1 grain,120,{g},")), "{polar}");
+    // 240 degrees of the peanut were planned as its 60 (a period of 180 on);
+    // the plot repeats each angle a period on: 120 at 300, 60 at 240.
+    assert!(polar.contains(&format!("1 grain,300,{g},")), "{polar}");
+    let g60: f64 = store
+        .conn()
+        .query_row(
+            "SELECT g_tilde FROM job_g_tilde WHERE lobes = 2 AND theta_deg = 60",
+            [],
+            |r| r.get(0),
+        )
+        .unwrap();
+    assert!(polar.contains(&format!("1 grain,240,{g60},")), "{polar}");
     // A job's picture reruns it with its stored parameters: the same G, and the SVG.
     let (job, g_pa): (String, f64) = store
         .conn()

@@ -247,3 +247,51 @@ fn random_orientations_are_portable_and_in_range() {
 /// From tests/reference/chacha8_orientations.py, an independent Python
 /// implementation of the documented generator.
 const GOLDEN_SEED42_N4: [f64; 3] = [31.34290216932687, 25.712871413666583, 44.41252178174981];
+
+#[test]
+fn uniform_angles_are_reduced_to_one_symmetry_period_onto_the_same_grain() {
+    let r_m = 5e-3;
+    for d in designs_of_interest() {
+        let shape = GrainShape::new(d, r_m).unwrap();
+        let period = d.symmetry_period().to_degrees();
+        for k in -3..33 {
+            let theta = 12.0 * k as f64 + 0.25 * (k % 3) as f64;
+            let r = d.reduced_angle_deg(theta);
+            assert!((0.0..period).contains(&r), "{}: {theta} -> {r}", d.label());
+            // The same shape: the void at theta and at the reduced angle.
+            for i in 0..97 {
+                let phi = 2.0 * PI * i as f64 / 97.0;
+                let (a, b) = (
+                    shape.void_radius(phi, theta.to_radians()),
+                    shape.void_radius(phi, r.to_radians()),
+                );
+                assert!(
+                    (a - b).abs() < 1e-12 * r_m,
+                    "{}: theta {theta} -> {r}, phi {phi}: {a} {b}",
+                    d.label()
+                );
+            }
+            // Canonical: reducing again changes nothing; within a period nothing changes.
+            assert_eq!(d.reduced_angle_deg(r).to_bits(), r.to_bits(), "{}: {theta}", d.label());
+            if (0.0..period).contains(&theta) {
+                assert_eq!(r.to_bits(), theta.to_bits());
+            }
+        }
+    }
+    // Whole degrees reduce exactly, also where 360 / N_lobe is not a double.
+    let n26 = Design::new(26, 0.16).unwrap();
+    assert_eq!(
+        (n26.reduced_angle_deg(180.0), n26.reduced_angle_deg(192.0)),
+        (0.0, 12.0)
+    );
+    let n4 = Design::new(4, 0.16).unwrap();
+    assert_eq!((n4.reduced_angle_deg(96.0), n4.reduced_angle_deg(-30.0)), (6.0, 60.0));
+    assert_eq!(Design::DONUT.reduced_angle_deg(372.0), 12.0);
+    // A uniform protocol places its grains at the reduced angle.
+    let u = Orientations::new(OrientationProtocol::Uniform { theta_deg: 276.0 }, &n4, 5);
+    assert!(u.0.iter().all(|&t| t == 6f64.to_radians()));
+    assert_eq!(
+        OrientationProtocol::Uniform { theta_deg: 276.0 }.reduced(&n4),
+        OrientationProtocol::Uniform { theta_deg: 6.0 }
+    );
+}

@@ -34,8 +34,11 @@ pub struct EnsembleRow {
     pub mesh_size_m: f64,
     /// Element order.
     pub element_order: i64,
-    /// Usable results in the ensemble.
+    /// Usable sweep points in the ensemble (angles or configurations; a
+    /// job stands for `weight` of them).
     pub n: i64,
+    /// The distinct simulations behind them.
+    pub n_jobs: i64,
     /// Of which unflagged.
     pub n_valid: i64,
     /// Mean `G~`.
@@ -55,7 +58,8 @@ pub struct EnsembleRow {
 pub fn ensemble(store: &Store, filter: &Filter) -> Result<Vec<EnsembleRow>> {
     let mut sql = String::from(
         "SELECT campaign, lobes, amplitude_r, n_grains, columns, rows, friction, pressure_pa, orientation, mode,
-                mesh_size_m, element_order, n, n_valid, g_tilde_mean, g_tilde_sd, g_tilde_sem, g_mean_pa, anisotropy_mean
+                mesh_size_m, element_order, n, n_valid, g_tilde_mean, g_tilde_sd, g_tilde_sem, g_mean_pa, anisotropy_mean,
+                n_jobs
          FROM ensemble",
     );
     let mut args: Vec<SqlValue> = Vec::new();
@@ -86,6 +90,7 @@ pub fn ensemble(store: &Store, filter: &Filter) -> Result<Vec<EnsembleRow>> {
             g_tilde_sem: r.get(16)?,
             g_mean_pa: r.get(17)?,
             anisotropy_mean: r.get(18)?,
+            n_jobs: r.get(19)?,
         })
     })?;
     Ok(rows.collect::<std::result::Result<_, _>>()?)

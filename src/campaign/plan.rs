@@ -23,6 +23,11 @@ pub struct Job {
     /// without the design and the orientation's angle or seed. A job's
     /// `G~` divides by the mean `G` of the reference design in its group.
     pub group_key: String,
+    /// How many of its campaign's sweep points this simulation stands for:
+    /// the distinct uniform angles that reduce to its angle modulo the
+    /// design's symmetry period (a campaign's ensembles weight it so,
+    /// `campaign_jobs.weight`); 1 for every other job.
+    pub weight: u32,
 }
 
 fn hex16(bytes: &[u8]) -> String {
@@ -31,9 +36,12 @@ fn hex16(bytes: &[u8]) -> String {
 }
 
 impl Job {
-    /// A job for `params` (checked).
-    pub fn new(params: SimulationParams) -> Result<Self> {
+    /// A job for `params` (checked), a uniform angle reduced modulo the
+    /// design's symmetry period ([`OrientationProtocol::reduced`]): angles a
+    /// period apart are the same simulation, with the same id.
+    pub fn new(mut params: SimulationParams) -> Result<Self> {
         params.validate()?;
+        params.orientation = params.orientation.reduced(&params.design);
         let value = serde_json::to_value(&params).expect("parameters serialise");
         let doc = serde_json::json!({ "model_version": MODEL_VERSION, "params": value });
         // serde_json's maps are sorted, floats printed shortest round-trip: canonical.
@@ -47,6 +55,7 @@ impl Job {
             group_key: hex16(serde_json::to_string(&group_doc).expect("serialises").as_bytes()),
             params,
             canonical,
+            weight: 1,
         })
     }
 
@@ -74,10 +83,16 @@ pub fn protocol_name(o: &OrientationProtocol) -> &'static str {
 }
 
 /// Every job of a spec, in a deterministic order (axes outer to inner:
-/// solver, size, friction, pressure, orientation protocol, design, angle or seed).
+/// solver, size, friction, pressure, orientation protocol, design, angle or
+/// seed). Sweep points that are the same simulation are one job; a uniform
+/// angle that reduces to the angle of a job already expanded (a symmetry
+/// period apart) adds one to its [`Job::weight`] instead.
 pub fn expand(spec: &CampaignSpec) -> Result<Vec<Job>> {
-    let mut jobs = Vec::new();
-    let mut seen = std::collections::BTreeSet::new();
+    let mut jobs: Vec<Job> = Vec::new();
+    // Each job's index and the distinct orientations as listed (angle bits
+    // or seed) that it stands for.
+    let mut seen: std::collections::HashMap<String, (usize, std::collections::BTreeSet<(bool, u64)>)> =
+        std::collections::HashMap::new();
     for (is, s) in spec.solvers.iter().enumerate() {
         for &(columns, rows) in &spec.sizes {
             for &mu in &spec.friction {
@@ -102,9 +117,22 @@ pub fn expand(spec: &CampaignSpec) -> Result<Vec<Job>> {
                                 params.contact.friction = mu;
                                 params.protocol.pressure_pa = p;
                                 apply_solver(&mut params, s);
+                                let listed = match orientation {
+                                    OrientationProtocol::Uniform { theta_deg } => (true, theta_deg.to_bits()),
+                                    OrientationProtocol::Random { seed } => (false, seed),
+                                };
                                 let job = Job::new(params).map_err(|e| prefix(&format!("$.sweep.solver[{is}]"), e))?;
-                                if seen.insert(job.id.clone()) {
-                                    jobs.push(job);
+                                match seen.entry(job.id.clone()) {
+                                    std::collections::hash_map::Entry::Occupied(mut e) => {
+                                        let (k, listings) = e.get_mut();
+                                        if listings.insert(listed) {
+                                            jobs[*k].weight += 1;
+                                        }
+                                    }
+                                    std::collections::hash_map::Entry::Vacant(e) => {
+                                        e.insert((jobs.len(), [listed].into()));
+                                        jobs.push(job);
+                                    }
                                 }
                             }
                         }

@@ -20,10 +20,11 @@ use crate::error::{Error, Result};
 use crate::experiment::{Flag, Outcome, MODEL_VERSION};
 
 /// The migrations, in order: migration `i` (1-based) brings `user_version` to `i`.
-pub const MIGRATIONS: [(&str, &str); 3] = [
+pub const MIGRATIONS: [(&str, &str); 4] = [
     ("001_tables.sql", include_str!("../../schema/001_tables.sql")),
     ("002_views.sql", include_str!("../../schema/002_views.sql")),
     ("003_slurm.sql", include_str!("../../schema/003_slurm.sql")),
+    ("004_weights.sql", include_str!("../../schema/004_weights.sql")),
 ];
 
 /// How long SQLite waits for another writer before an operation fails.
@@ -273,7 +274,9 @@ impl Store {
     }
 
     /// Records the campaign and inserts its jobs; jobs already stored (same
-    /// id) are kept as they are, with their states and results.
+    /// id) are kept as they are, with their states and results. Each job's
+    /// membership of the campaign carries its [`Job::weight`] (set again by
+    /// every plan, so that an extended spec's angles count).
     pub fn plan(&mut self, spec: &CampaignSpec, jobs: &[Job]) -> Result<PlanReport> {
         let tx = self.conn.transaction_with_behavior(TransactionBehavior::Immediate)?;
         tx.execute(
@@ -290,7 +293,10 @@ impl Store {
                    model_version, params_json, created_at)
                  VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20)",
             )?;
-            let mut member = tx.prepare("INSERT OR IGNORE INTO campaign_jobs (campaign, job_id) VALUES (?1, ?2)")?;
+            let mut member = tx.prepare(
+                "INSERT INTO campaign_jobs (campaign, job_id, weight) VALUES (?1, ?2, ?3)
+                 ON CONFLICT (campaign, job_id) DO UPDATE SET weight = excluded.weight",
+            )?;
             for j in jobs {
                 let c = j.columns()?;
                 let p = &j.params;
@@ -316,7 +322,7 @@ impl Store {
                     j.canonical,
                     created,
                 ])?;
-                member.execute(params![spec.name, j.id])?;
+                member.execute(params![spec.name, j.id, j.weight])?;
             }
         }
         tx.commit()?;

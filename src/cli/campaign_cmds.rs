@@ -279,6 +279,20 @@ pub fn parse_shard(s: &str) -> Result<(u32, u32)> {
     Ok((i, n))
 }
 
+/// `N jobs`, with the sweep points they stand for when some stand for
+/// several (uniform angles a symmetry period apart).
+fn jobs_count(jobs: &[crate::campaign::Job]) -> String {
+    let points: u64 = jobs.iter().map(|j| u64::from(j.weight)).sum();
+    if points == jobs.len() as u64 {
+        format!("{} jobs", jobs.len())
+    } else {
+        format!(
+            "{} jobs ({points} sweep points: uniform angles a symmetry period apart are one job)",
+            jobs.len()
+        )
+    }
+}
+
 pub fn plan(a: PlanArgs) -> Result<()> {
     let spec = CampaignSpec::from_file(&a.spec)?;
     let jobs = expand(&spec)?;
@@ -298,7 +312,7 @@ pub fn plan(a: PlanArgs) -> Result<()> {
             e.1 += estimated_cost_s(p, d);
         }
         let cost: f64 = by_size.values().map(|v| v.1).sum();
-        println!("{} jobs", jobs.len());
+        println!("{}", jobs_count(&jobs));
         println!(
             "campaign {} ({} designs with the reference)",
             spec.name,
@@ -318,8 +332,8 @@ pub fn plan(a: PlanArgs) -> Result<()> {
     let mut store = Store::open(&a.db.db)?;
     let r = store.plan(&spec, &jobs)?;
     println!(
-        "{} jobs in campaign {}: {} added, {} already in {}",
-        jobs.len(),
+        "{} in campaign {}: {} added, {} already in {}",
+        jobs_count(&jobs),
         spec.name,
         r.added,
         r.existing,
@@ -488,10 +502,10 @@ pub fn aggregate(a: AggregateArgs) -> Result<()> {
     match a.format {
         Format::Json => println!("{}", serde_json::to_string_pretty(&rows).expect("serialises")),
         Format::Csv => {
-            println!("campaign,n_grains,columns,rows,orientation,friction,pressure_pa,mode,mesh_size_m,element_order,amplitude_r,lobes,n,n_valid,g_tilde_mean,g_tilde_sd,g_tilde_sem,g_mean_pa,anisotropy_mean");
+            println!("campaign,n_grains,columns,rows,orientation,friction,pressure_pa,mode,mesh_size_m,element_order,amplitude_r,lobes,n,n_valid,n_jobs,g_tilde_mean,g_tilde_sd,g_tilde_sem,g_mean_pa,anisotropy_mean");
             for r in &rows {
                 println!(
-                    "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                    "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
                     r.campaign,
                     r.n_grains,
                     r.columns,
@@ -506,6 +520,7 @@ pub fn aggregate(a: AggregateArgs) -> Result<()> {
                     r.lobes,
                     r.n,
                     r.n_valid,
+                    r.n_jobs,
                     r.g_tilde_mean,
                     r.g_tilde_sd.map_or(String::new(), |v| v.to_string()),
                     r.g_tilde_sem.map_or(String::new(), |v| v.to_string()),
@@ -539,7 +554,10 @@ pub fn aggregate(a: AggregateArgs) -> Result<()> {
             if rows.is_empty() {
                 println!("(no results yet: `metagrain run` computes them)");
             } else {
-                println!("n: valid/usable results; sd: spread over the orientations (the error bar); SQL: SELECT * FROM ensemble");
+                println!(
+                    "n: valid/usable sweep points (uniform angles a symmetry period apart are one job, counted for each); \
+                     sd: spread over the orientations (the error bar); SQL: SELECT * FROM ensemble"
+                );
             }
         }
     }

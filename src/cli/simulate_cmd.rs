@@ -266,8 +266,23 @@ pub fn simulate_cmd(a: SimulateArgs) -> Result<()> {
 }
 
 fn print_summary(p: &SimulationParams, o: &Outcome) {
+    let orientation = match p.orientation {
+        OrientationProtocol::Uniform { theta_deg } => {
+            let r = p.design.reduced_angle_deg(theta_deg);
+            if r == theta_deg {
+                format!("theta = {theta_deg} deg")
+            } else {
+                // The same grain: the angle a whole number of symmetry periods on.
+                format!(
+                    "theta = {r} deg ({theta_deg} reduced modulo 360/{} deg)",
+                    p.design.lobes().max(1)
+                )
+            }
+        }
+        OrientationProtocol::Random { seed } => format!("random orientations, seed {seed}"),
+    };
     println!(
-        "{} grains of {}, {:?}, P = {} Pa, mu = {}",
+        "{} grains of {}, {orientation}, {:?}, P = {} Pa, mu = {}",
         o.n_grains,
         p.design.label(),
         p.mode,

@@ -96,7 +96,14 @@ use std::time::Instant;
 /// residual replaced by the plain Newton step): five peanuts 15148 ->
 /// 11352 Newton iterations; quasi-static `G` moves within what the proximal
 /// tolerance leaves (up to 6e-4); dynamic results unchanged bit for bit.
-pub const MODEL_VERSION: u32 = 14;
+/// 15: a uniform angle is reduced modulo the design's symmetry period
+/// `360 / N_lobe` before its grains are placed (the reference mesh rotated
+/// by the reduced angle): angles a period apart are one simulation, one
+/// job of a campaign, weighted by the angles it stands for. Uniform runs at
+/// an angle of a period or more moved by the mesh's rotation (see the
+/// README, "Orientations and symmetry"); every other run unchanged, bit for
+/// bit.
+pub const MODEL_VERSION: u32 = 15;
 
 use crate::error::Result;
 

@@ -143,6 +143,35 @@ impl Design {
         }
     }
 
+    /// `theta_deg` reduced modulo the design's symmetry period, into
+    /// `[0, 360 / N_lobe)` degrees (`[0, 360)` for the donut). A grain at
+    /// `theta` and one at `theta + 360 / N_lobe` have the same shape; placing
+    /// both with the reference mesh rotated by the reduced angle makes them
+    /// the same discrete model too, bit for bit, so a uniform campaign's
+    /// angles that differ by a period are one simulation.
+    ///
+    /// The reduction is made on `N_lobe theta` modulo 360, then divided by
+    /// `N_lobe`: exact for angles whose product with `N_lobe` is (whole
+    /// degrees: 180 and 192 degrees of `N_lobe = 26` reduce to 0 and 12
+    /// exactly, where the period `360 / 26` as a double would leave
+    /// 13.846... and 11.99...). An angle already within one period is
+    /// returned as it is, and the reduction is idempotent.
+    pub fn reduced_angle_deg(&self, theta_deg: f64) -> f64 {
+        let n = self.lobes.max(1) as f64;
+        let turns = theta_deg * n;
+        if (0.0..360.0).contains(&turns) {
+            return theta_deg;
+        }
+        let r = turns.rem_euclid(360.0) / n;
+        // Rounding may put the quotient back on the period (the reduced
+        // angle must reduce to itself): that is the angle 0.
+        if (0.0..360.0).contains(&(r * n)) {
+            r
+        } else {
+            0.0
+        }
+    }
+
     /// A short human label, `donut` or `N=2 A=0.16`.
     pub fn label(&self) -> String {
         if self.is_reference() {

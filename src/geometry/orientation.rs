@@ -29,6 +29,20 @@ pub enum OrientationProtocol {
     },
 }
 
+impl OrientationProtocol {
+    /// The protocol with a uniform angle reduced modulo `design`'s symmetry
+    /// period ([`Design::reduced_angle_deg`]): the same simulation, in its
+    /// canonical form. Random protocols already draw within one period.
+    pub fn reduced(self, design: &Design) -> Self {
+        match self {
+            OrientationProtocol::Uniform { theta_deg } => OrientationProtocol::Uniform {
+                theta_deg: design.reduced_angle_deg(theta_deg),
+            },
+            random => random,
+        }
+    }
+}
+
 /// The orientations (radians) of every grain of a cell.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Orientations(pub Vec<f64>);
@@ -37,7 +51,9 @@ impl Orientations {
     /// Orientations of `n_grains` grains of `design` under `protocol`.
     pub fn new(protocol: OrientationProtocol, design: &Design, n_grains: usize) -> Self {
         match protocol {
-            OrientationProtocol::Uniform { theta_deg } => Orientations(vec![theta_deg.to_radians(); n_grains]),
+            OrientationProtocol::Uniform { theta_deg } => {
+                Orientations(vec![design.reduced_angle_deg(theta_deg).to_radians(); n_grains])
+            }
             OrientationProtocol::Random { seed } => {
                 let mut key = [0u8; 32];
                 key[..8].copy_from_slice(&seed.to_le_bytes());

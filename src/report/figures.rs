@@ -149,6 +149,8 @@ pub fn figures(store: &Store) -> Result<Vec<Figure>> {
         complete,
     });
     // 3. Polar plots of G~(theta) for N_lobe = 0, 2, 4, 42 and the three sizes.
+    // A job's angle is reduced to one symmetry period (360 / N_lobe); the
+    // plot repeats each over the full turn, where the grain is the same.
     for lobes in [0i64, 2, 4, 42] {
         let mut series = Vec::new();
         for &n in &sizes {
@@ -156,11 +158,17 @@ pub fn figures(store: &Store) -> Result<Vec<Figure>> {
                 "SELECT theta_deg, g_tilde FROM job_g_tilde WHERE campaign = ?1 AND lobes = ?2 AND n_grains = ?3
                  AND orientation = 'uniform' AND usable = 1 AND g_tilde IS NOT NULL ORDER BY theta_deg",
             )?;
-            let points: Vec<(f64, f64, Option<f64>)> = stmt
-                .query_map(rusqlite::params![UNIFORM, lobes, n], |r| {
-                    Ok((r.get(0)?, r.get(1)?, None))
-                })?
+            let reduced: Vec<(f64, f64)> = stmt
+                .query_map(rusqlite::params![UNIFORM, lobes, n], |r| Ok((r.get(0)?, r.get(1)?)))?
                 .collect::<std::result::Result<_, _>>()?;
+            let copies = lobes.max(1);
+            let mut points: Vec<(f64, f64, Option<f64>)> = (0..copies)
+                .flat_map(|k| {
+                    let shift = 360.0 * k as f64 / copies as f64;
+                    reduced.iter().map(move |&(t, g)| (t + shift, g, None))
+                })
+                .collect();
+            points.sort_by(|a, b| a.0.total_cmp(&b.0));
             series.push(Series {
                 label: grains(n),
                 points,
@@ -170,7 +178,11 @@ pub fn figures(store: &Store) -> Result<Vec<Figure>> {
             name: format!("polar_gtilde_lobes_{lobes}"),
             title: format!(
                 "G~(theta), N_lobe = {lobes}{}",
-                if lobes > 0 { ", A = 0.16" } else { " (donut)" }
+                if lobes > 0 {
+                    ", A = 0.16 (each angle repeated every 360/N_lobe deg)"
+                } else {
+                    " (donut)"
+                }
             ),
             x_label: "theta (deg)".into(),
             y_label: "G~".into(),
