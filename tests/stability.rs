@@ -157,3 +157,26 @@ fn a_packing_that_collapses_in_shear_ends_flagged_collapsed() {
         o.max_strain
     );
 }
+
+#[test]
+#[ignore = "heavy: five grains of N = 12, A = 0.30, quasi-static, about 2 minutes"]
+fn a_quasi_static_packing_whose_voids_cross_ends_flagged_collapsed() {
+    // Up to version 14 this run failed: a proximal iteration that did not
+    // settle at shear step 15 (halved three times), its voids crossing
+    // themselves, so that without void self-contact the grains' walls had
+    // lost their stiffness (the dynamic run of the same cell goes on and is
+    // flagged void self-contact). A step that fails there now ends the run
+    // flagged, with no G.
+    let l = CellLayout::named(5, DEFAULT_RADIUS_M).unwrap();
+    let mut p = SimulationParams::new(Design::new(12, 0.30).unwrap(), l.columns, l.rows);
+    p.mode = metagrain::experiment::Mode::QUASI_STATIC;
+    let o = simulate(&p, &mut |_| {}).expect("the run ends with an outcome");
+    sound_or_flagged(&o, "five grains, N = 12, A = 0.30, quasi-static");
+    for f in [
+        metagrain::experiment::Flag::Collapsed,
+        metagrain::experiment::Flag::VoidSelfContact,
+    ] {
+        assert!(o.flags.contains(&f), "{f:?} not in {:?}", o.flags);
+    }
+    assert!(o.g_pa.is_nan(), "G = {}", o.g_pa);
+}

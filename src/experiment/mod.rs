@@ -102,7 +102,9 @@ use std::time::Instant;
 /// job of a campaign, weighted by the angles it stands for. Uniform runs at
 /// an angle of a period or more moved by the mesh's rotation (see the
 /// README, "Orientations and symmetry"); every other run unchanged, bit for
-/// bit.
+/// bit. A step that fails where a grain's void crosses itself ends the run
+/// flagged `Collapsed` instead of failing it (five grains of `N_lobe = 12`,
+/// `A = 0.30`, quasi-static), as one on a collapsed packing did.
 pub const MODEL_VERSION: u32 = 15;
 
 use crate::error::Result;
@@ -226,10 +228,11 @@ pub fn run_with(
             Ok(rep) => rep,
             // A shear step that fails on a packing already collapsed (a
             // strain above 50 % or an inverted element, the compression's
-            // criterion) is the collapse, not a numerical failure: the run
+            // criterion, or a void crossing itself: [`broken`]) is the
+            // collapse, not a numerical failure: the run
             // ends flagged, its record kept, with no `G` (a fit over a curve
             // that ends in a collapse is not the packing's modulus).
-            Err(_) if collapsed(&scene) => {
+            Err(_) if broken(&scene) => {
                 flags.push(Flag::Collapsed);
                 // `fxs` starts with the force before shear: never empty.
                 (gammas, fxs) = (vec![0.0], vec![fxs[fxs.len() - 1]]);
@@ -343,12 +346,13 @@ pub fn compress(
             0,
         ) {
             Ok(rep) => rep,
-            // A step that fails on a packing already collapsed (the check
-            // below runs every tenth dynamic step) is the collapse, not a
+            // A step that fails on a packing already collapsed or with a
+            // void crossing itself ([`broken`]; the collapse check below
+            // runs every tenth dynamic step) is the collapse, not a
             // numerical failure (five grains of the extreme design failed
             // so in their tenth quasi-static load increment when those too
             // were checked every tenth).
-            Err(_) if collapsed(scene) => {
+            Err(_) if broken(scene) => {
                 flags.push(Flag::Collapsed);
                 return Ok((t, steps));
             }
@@ -644,6 +648,20 @@ pub fn compressed(params: &SimulationParams) -> Result<(Scene, StepSolver, Vec<F
     let (mut records, mut flags) = (Vec::new(), Vec::new());
     compress(params, &mut scene, &mut solver, &mut records, &mut flags, &mut |_| {})?;
     Ok((scene, solver, flags))
+}
+
+/// Whether a step that failed did so on a packing the model no longer
+/// describes: [`collapsed`], or a grain whose void boundary crosses itself
+/// (without void self-contact such a grain has lost its wall's stiffness,
+/// and a quasi-static increment cannot settle: five grains of `N_lobe =
+/// 12`, `A = 0.30` failed so at shear step 15 where their dynamic run goes
+/// on, flagged). Then the run ends flagged `Collapsed` instead of failing.
+fn broken(scene: &Scene) -> bool {
+    collapsed(scene)
+        || scene
+            .grains
+            .iter()
+            .any(|g| outcome::void_crosses(&scene.design.model, g))
 }
 
 /// Whether any grain has a strain above `COLLAPSE_STRAIN` or an inverted element.

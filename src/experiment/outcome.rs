@@ -45,7 +45,8 @@ pub enum Flag {
     /// The top platen touched no grain at the end of the compression.
     LostContact,
     /// The run was stopped: a strain above 50 % or an inverted element, in
-    /// compression (checked as it goes), or in shear at a step that failed.
+    /// compression (checked as it goes), or at a step that failed (also
+    /// where a void boundary crosses itself there).
     Collapsed,
 }
 
@@ -62,9 +63,25 @@ impl Flag {
             Flag::RegularisationMoment => "the quasi-static regularisation moment is not small against F_x R",
             Flag::NoFit => "too few points for the fit",
             Flag::LostContact => "the top platen touched no grain at the end of the compression",
-            Flag::Collapsed => "the packing collapsed (a strain above 50 % or an inverted element): stopped in compression, or in shear at a step that failed",
+            Flag::Collapsed => "the packing collapsed (a strain above 50 %, an inverted element, or at a step that failed a void crossing itself): stopped in compression, or at the step that failed",
         }
     }
+}
+
+/// Whether grain `g`'s deformed void boundary crosses itself (the model has
+/// no void self-contact).
+pub fn void_crosses(model: &crate::fem::GrainModel, g: &crate::experiment::scene::Grain) -> bool {
+    let void: Vec<Point> = model
+        .space
+        .void_loop
+        .iter()
+        .map(|&i| {
+            let p = model.space.nodes[i];
+            let q = rotate([p[0] + g.state.u[2 * i], p[1] + g.state.u[2 * i + 1]], g.theta);
+            [q[0] + g.centre[0], q[1] + g.centre[1]]
+        })
+        .collect();
+    polygon_self_intersects(&void)
 }
 
 /// One row of the per-step record.
@@ -246,17 +263,7 @@ pub(super) fn finish(
             continue;
         }
         max_strain = max_strain.max(strain);
-        let void: Vec<Point> = model
-            .space
-            .void_loop
-            .iter()
-            .map(|&i| {
-                let p = model.space.nodes[i];
-                let q = rotate([p[0] + g.state.u[2 * i], p[1] + g.state.u[2 * i + 1]], g.theta);
-                [q[0] + g.centre[0], q[1] + g.centre[1]]
-            })
-            .collect();
-        if polygon_self_intersects(&void) && !flags.contains(&Flag::VoidSelfContact) {
+        if void_crosses(model, g) && !flags.contains(&Flag::VoidSelfContact) {
             flags.push(Flag::VoidSelfContact);
         }
     }
@@ -296,4 +303,32 @@ pub(super) fn finish(
         flags,
         curve,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::{DesignData, Scene, SimulationParams};
+    use crate::geometry::Design;
+
+    #[test]
+    fn a_void_folded_through_itself_is_found_crossing() {
+        let mut p = SimulationParams::new(Design::new(12, 0.30).unwrap(), 1, 1);
+        p.mesh.size_m = 1e-3;
+        let mut scene = Scene::new(&p, std::sync::Arc::new(DesignData::build(&p).unwrap())).unwrap();
+        let model = scene.design.model.clone();
+        assert!(!void_crosses(&model, &scene.grains[0]), "the undeformed void");
+        // One void node pushed through the void to just beyond its far side.
+        let lp = &model.space.void_loop;
+        let (a, b) = (lp[0], lp[lp.len() / 2]);
+        let (pa, pb) = (model.space.nodes[a], model.space.nodes[b]);
+        let g = &mut scene.grains[0];
+        g.state.u[2 * a] = 1.05 * pb[0] - pa[0];
+        g.state.u[2 * a + 1] = 1.05 * pb[1] - pa[1];
+        assert!(void_crosses(&model, g), "the folded void");
+        // A small displacement of the same node does not cross anything.
+        g.state.u[2 * a] = 0.01 * (pb[0] - pa[0]);
+        g.state.u[2 * a + 1] = 0.01 * (pb[1] - pa[1]);
+        assert!(!void_crosses(&model, g));
+    }
 }
