@@ -309,21 +309,27 @@ fn failing_and_panicking_jobs_keep_their_errors_and_the_others_go_on() {
     assert_eq!(scalar(&db, "SELECT COUNT(*) FROM results"), 6);
 }
 
+/// The rows of a query, each as its values joined by `|`.
+fn rows_of(conn: &rusqlite::Connection, sql: &str) -> Vec<String> {
+    let mut stmt = conn.prepare(sql).unwrap();
+    let n = stmt.column_count();
+    let rows = stmt
+        .query_map([], |r| {
+            Ok((0..n)
+                .map(|i| format!("{:?}", r.get::<_, rusqlite::types::Value>(i).unwrap()))
+                .collect::<Vec<_>>()
+                .join("|"))
+        })
+        .unwrap();
+    rows.map(|r| r.unwrap()).collect()
+}
+
 fn dump(db: &Path) -> Vec<String> {
     let s = Store::open(db).unwrap();
     let mut out = Vec::new();
     for t in ["campaigns", "jobs", "campaign_jobs", "attempts", "results", "curves"] {
-        let mut stmt = s.conn().prepare(&format!("SELECT * FROM {t} ORDER BY 1, 2")).unwrap();
-        let n = stmt.column_count();
-        let rows = stmt
-            .query_map([], |r| {
-                Ok((0..n)
-                    .map(|i| format!("{:?}", r.get::<_, rusqlite::types::Value>(i).unwrap()))
-                    .collect::<Vec<_>>()
-                    .join("|"))
-            })
-            .unwrap();
-        out.extend(rows.map(|r| format!("{t}: {}", r.unwrap())));
+        let rows = rows_of(s.conn(), &format!("SELECT * FROM {t} ORDER BY 1, 2"));
+        out.extend(rows.into_iter().map(|r| format!("{t}: {r}")));
     }
     out
 }
@@ -407,22 +413,7 @@ fn a_store_of_the_first_schema_version_is_migrated_in_place_without_loss() {
         assert_eq!(views, 0);
     }
     // The version-1 rows, read without migrating.
-    let rows = |sql: &str| -> Vec<String> {
-        let c = rusqlite::Connection::open(&db).unwrap();
-        let mut stmt = c.prepare(sql).unwrap();
-        let n = stmt.column_count();
-        let out = stmt
-            .query_map([], |r| {
-                Ok((0..n)
-                    .map(|i| format!("{:?}", r.get::<_, rusqlite::types::Value>(i).unwrap()))
-                    .collect::<Vec<_>>()
-                    .join("|"))
-            })
-            .unwrap()
-            .map(|r| r.unwrap())
-            .collect();
-        out
-    };
+    let rows = |sql: &str| rows_of(&rusqlite::Connection::open(&db).unwrap(), sql);
     let tables = [
         "SELECT * FROM campaigns ORDER BY 1",
         "SELECT * FROM jobs ORDER BY 1",
@@ -875,26 +866,21 @@ fn report_draws_every_figure_with_the_numbers_of_the_views() {
     }
     // The polar CSV holds each job's G~ of the job_g_tilde view.
     let polar = std::fs::read_to_string(out.join("polar_gtilde_lobes_2.csv")).unwrap();
-    let g: f64 = store
-        .conn()
-        .query_row(
-            "SELECT g_tilde FROM job_g_tilde WHERE lobes = 2 AND theta_deg = 120",
-            [],
-            |r| r.get(0),
-        )
-        .unwrap();
+    let g_at = |theta: i64| -> f64 {
+        store
+            .conn()
+            .query_row(
+                "SELECT g_tilde FROM job_g_tilde WHERE lobes = 2 AND theta_deg = ?1",
+                [theta],
+                |r| r.get(0),
+            )
+            .unwrap()
+    };
+    let (g, g60) = (g_at(120), g_at(60));
     assert!(polar.contains(&format!("1 grain,120,{g},")), "{polar}");
     // 240 degrees of the peanut were planned as its 60 (a period of 180 on);
     // the plot repeats each angle a period on: 120 at 300, 60 at 240.
     assert!(polar.contains(&format!("1 grain,300,{g},")), "{polar}");
-    let g60: f64 = store
-        .conn()
-        .query_row(
-            "SELECT g_tilde FROM job_g_tilde WHERE lobes = 2 AND theta_deg = 60",
-            [],
-            |r| r.get(0),
-        )
-        .unwrap();
     assert!(polar.contains(&format!("1 grain,240,{g60},")), "{polar}");
     // A job's picture reruns it with its stored parameters: the same G, and the SVG.
     let (job, g_pa): (String, f64) = store

@@ -4,7 +4,7 @@
 use crate::analysis::{anisotropy, fit_line};
 use crate::contact::Master;
 use crate::error::Result;
-use crate::geometry::{polygon_self_intersects, rotate, Point};
+use crate::geometry::{polygon_self_intersects, Point};
 
 use super::params::{Mode, SimulationParams};
 use super::scene::Scene;
@@ -69,7 +69,8 @@ impl Flag {
 }
 
 /// Whether grain `g`'s deformed void boundary crosses itself (the model has
-/// no void self-contact).
+/// no void self-contact), in the grain's own frame (a crossing does not
+/// depend on where the grain is placed).
 pub fn void_crosses(model: &crate::fem::GrainModel, g: &crate::experiment::scene::Grain) -> bool {
     let void: Vec<Point> = model
         .space
@@ -77,8 +78,7 @@ pub fn void_crosses(model: &crate::fem::GrainModel, g: &crate::experiment::scene
         .iter()
         .map(|&i| {
             let p = model.space.nodes[i];
-            let q = rotate([p[0] + g.state.u[2 * i], p[1] + g.state.u[2 * i + 1]], g.theta);
-            [q[0] + g.centre[0], q[1] + g.centre[1]]
+            [p[0] + g.state.u[2 * i], p[1] + g.state.u[2 * i + 1]]
         })
         .collect();
     polygon_self_intersects(&void)
