@@ -98,6 +98,35 @@ fn planning_twice_adds_nothing_and_an_extension_adds_only_the_new_jobs() {
     assert!(out.contains("12 jobs") && out.contains("6 added, 6 already"), "{out}");
     assert_eq!(scalar(&db, "SELECT COUNT(*) FROM jobs"), 12);
     assert_eq!(scalar(&db, "SELECT COUNT(*) FROM campaign_jobs"), 12);
+    // A job of an earlier model version in the campaign (its id hashes the
+    // version): a new plan takes it out of the campaign, not out of the store.
+    {
+        let c = rusqlite::Connection::open(&db).unwrap();
+        c.execute_batch(
+            "INSERT INTO jobs SELECT 'old' || substr(id, 4), lobes, amplitude_r, columns, rows, n_grains, friction,
+               pressure_pa, orientation, theta_deg, seed, mode, dt_s, mesh_size_m, element_order, group_key, shard_key,
+               model_version - 1, params_json, state, attempts, lease_owner, lease_expires, last_error, created_at
+               FROM jobs LIMIT 1;
+             INSERT INTO campaign_jobs (campaign, job_id) SELECT 't', id FROM jobs WHERE id LIKE 'old%';",
+        )
+        .unwrap();
+    }
+    let out = ok(&["plan", b.to_str().unwrap(), "--db", db.to_str().unwrap()]);
+    assert!(
+        out.contains("0 added, 12 already") && out.contains("1 jobs of an earlier plan"),
+        "{out}"
+    );
+    assert_eq!(scalar(&db, "SELECT COUNT(*) FROM campaign_jobs"), 12);
+    assert_eq!(scalar(&db, "SELECT COUNT(*) FROM jobs"), 13);
+    // A narrower spec again: its campaign is the 6 jobs it holds; the others stay stored.
+    let out = ok(&["plan", a.to_str().unwrap(), "--db", db.to_str().unwrap()]);
+    assert!(
+        out.contains("0 added, 6 already") && out.contains("6 jobs of an earlier plan"),
+        "{out}"
+    );
+    assert_eq!(scalar(&db, "SELECT COUNT(*) FROM campaign_jobs"), 6);
+    assert_eq!(scalar(&db, "SELECT COUNT(*) FROM jobs"), 13);
+    ok(&["plan", b.to_str().unwrap(), "--db", db.to_str().unwrap()]);
     // Ids hash the complete parameters: the same spec gives the same ids in another process.
     let ids1: Vec<String> = expand(&CampaignSpec::from_json(&spec("t", &[2, 4, 6], &[0.0, 20.0, 40.0])).unwrap())
         .unwrap()
@@ -107,7 +136,7 @@ fn planning_twice_adds_nothing_and_an_extension_adds_only_the_new_jobs() {
     let store = Store::open(&db).unwrap();
     let mut stored: Vec<String> = store
         .conn()
-        .prepare("SELECT id FROM jobs")
+        .prepare("SELECT job_id FROM campaign_jobs WHERE campaign = 't'")
         .unwrap()
         .query_map([], |r| r.get(0))
         .unwrap()

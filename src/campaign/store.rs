@@ -89,6 +89,23 @@ pub struct PlanReport {
     pub added: usize,
     /// Jobs of the spec already in the store.
     pub existing: usize,
+    /// Jobs of an earlier plan of the campaign that this one does not hold
+    /// (planned at another model version, or by a spec since narrowed):
+    /// no longer members of the campaign, kept in the store with their results.
+    pub left: usize,
+}
+
+impl PlanReport {
+    /// A line on the jobs that left the campaign, if any.
+    pub fn left_note(&self) -> Option<String> {
+        (self.left > 0).then(|| {
+            format!(
+                "{} jobs of an earlier plan (another model version, or a narrower spec now) left the campaign; \
+                 they and their results stay in the store (SELECT * FROM jobs WHERE model_version != {MODEL_VERSION})",
+                self.left
+            )
+        })
+    }
 }
 
 /// A job claimed by a worker.
@@ -276,7 +293,11 @@ impl Store {
     /// Records the campaign and inserts its jobs; jobs already stored (same
     /// id) are kept as they are, with their states and results. Each job's
     /// membership of the campaign carries its [`Job::weight`] (set again by
-    /// every plan, so that an extended spec's angles count).
+    /// every plan, so that an extended spec's angles count). The campaign's
+    /// members are the jobs of this plan: those of an earlier plan that it
+    /// does not hold (another model version: job ids carry it; or a spec
+    /// since narrowed) leave the campaign, so that its ensembles never mix
+    /// two models, and stay in the store with their results.
     pub fn plan(&mut self, spec: &CampaignSpec, jobs: &[Job]) -> Result<PlanReport> {
         let tx = self.conn.transaction_with_behavior(TransactionBehavior::Immediate)?;
         tx.execute(
@@ -325,10 +346,23 @@ impl Store {
                 member.execute(params![spec.name, j.id, j.weight])?;
             }
         }
+        let members: Vec<String> = tx
+            .prepare("SELECT job_id FROM campaign_jobs WHERE campaign = ?1")?
+            .query_map([&spec.name], |r| r.get(0))?
+            .collect::<std::result::Result<_, _>>()?;
+        let planned: std::collections::HashSet<&str> = jobs.iter().map(|j| j.id.as_str()).collect();
+        let mut left = 0;
+        {
+            let mut leave = tx.prepare("DELETE FROM campaign_jobs WHERE campaign = ?1 AND job_id = ?2")?;
+            for id in members.iter().filter(|id| !planned.contains(id.as_str())) {
+                left += leave.execute(params![spec.name, id])?;
+            }
+        }
         tx.commit()?;
         Ok(PlanReport {
             added,
             existing: jobs.len() - added,
+            left,
         })
     }
 

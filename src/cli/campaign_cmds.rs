@@ -339,6 +339,9 @@ pub fn plan(a: PlanArgs) -> Result<()> {
         r.existing,
         a.db.db.display()
     );
+    if let Some(note) = r.left_note() {
+        println!("{note}");
+    }
     Ok(())
 }
 

@@ -113,6 +113,9 @@ pub fn submit(a: SubmitArgs) -> Result<()> {
             db.display(),
             r.added
         );
+        if let Some(note) = r.left_note() {
+            println!("{note}");
+        }
         (db, Some(spec.name))
     };
     let db = absolute(&db)?;
