@@ -111,21 +111,16 @@ fn planning_twice_adds_nothing_and_an_extension_adds_only_the_new_jobs() {
         )
         .unwrap();
     }
-    let out = ok(&["plan", b.to_str().unwrap(), "--db", db.to_str().unwrap()]);
-    assert!(
-        out.contains("0 added, 12 already") && out.contains("1 jobs of an earlier plan"),
-        "{out}"
-    );
-    assert_eq!(scalar(&db, "SELECT COUNT(*) FROM campaign_jobs"), 12);
-    assert_eq!(scalar(&db, "SELECT COUNT(*) FROM jobs"), 13);
+    // Each re-plan: what it says, then the campaign's members; the store keeps all 13 jobs.
+    let replan = |spec: &Path, says: [&str; 2], members: i64| {
+        let out = ok(&["plan", spec.to_str().unwrap(), "--db", db.to_str().unwrap()]);
+        assert!(says.iter().all(|s| out.contains(s)), "{out}");
+        assert_eq!(scalar(&db, "SELECT COUNT(*) FROM campaign_jobs"), members);
+        assert_eq!(scalar(&db, "SELECT COUNT(*) FROM jobs"), 13);
+    };
+    replan(&b, ["0 added, 12 already", "1 jobs of an earlier plan"], 12);
     // A narrower spec again: its campaign is the 6 jobs it holds; the others stay stored.
-    let out = ok(&["plan", a.to_str().unwrap(), "--db", db.to_str().unwrap()]);
-    assert!(
-        out.contains("0 added, 6 already") && out.contains("6 jobs of an earlier plan"),
-        "{out}"
-    );
-    assert_eq!(scalar(&db, "SELECT COUNT(*) FROM campaign_jobs"), 6);
-    assert_eq!(scalar(&db, "SELECT COUNT(*) FROM jobs"), 13);
+    replan(&a, ["0 added, 6 already", "6 jobs of an earlier plan"], 6);
     ok(&["plan", b.to_str().unwrap(), "--db", db.to_str().unwrap()]);
     // Ids hash the complete parameters: the same spec gives the same ids in another process.
     let ids1: Vec<String> = expand(&CampaignSpec::from_json(&spec("t", &[2, 4, 6], &[0.0, 20.0, 40.0])).unwrap())
