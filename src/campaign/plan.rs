@@ -86,7 +86,8 @@ pub fn protocol_name(o: &OrientationProtocol) -> &'static str {
 /// solver, size, friction, pressure, orientation protocol, design, angle or
 /// seed). Sweep points that are the same simulation are one job; a uniform
 /// angle that reduces to the angle of a job already expanded (a symmetry
-/// period apart) adds one to its [`Job::weight`] instead.
+/// period apart) joins it: [`Job::weight`] counts the distinct listed
+/// orientations each job stands for.
 pub fn expand(spec: &CampaignSpec) -> Result<Vec<Job>> {
     let mut jobs: Vec<Job> = Vec::new();
     // Each job's index and the distinct orientations as listed (angle bits
@@ -122,24 +123,20 @@ pub fn expand(spec: &CampaignSpec) -> Result<Vec<Job>> {
                                     OrientationProtocol::Random { seed } => (false, seed),
                                 };
                                 let job = Job::new(params).map_err(|e| prefix(&format!("$.sweep.solver[{is}]"), e))?;
-                                match seen.entry(job.id.clone()) {
-                                    std::collections::hash_map::Entry::Occupied(mut e) => {
-                                        let (k, listings) = e.get_mut();
-                                        if listings.insert(listed) {
-                                            jobs[*k].weight += 1;
-                                        }
-                                    }
-                                    std::collections::hash_map::Entry::Vacant(e) => {
-                                        e.insert((jobs.len(), [listed].into()));
-                                        jobs.push(job);
-                                    }
-                                }
+                                let (_, listings) = seen.entry(job.id.clone()).or_insert_with(|| {
+                                    jobs.push(job);
+                                    (jobs.len() - 1, Default::default())
+                                });
+                                listings.insert(listed);
                             }
                         }
                     }
                 }
             }
         }
+    }
+    for (k, listings) in seen.into_values() {
+        jobs[k].weight = listings.len() as u32;
     }
     Ok(jobs)
 }

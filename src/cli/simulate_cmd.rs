@@ -275,7 +275,7 @@ fn print_summary(p: &SimulationParams, o: &Outcome) {
                 // The same grain: the angle a whole number of symmetry periods on.
                 format!(
                     "theta = {r} deg ({theta_deg} reduced modulo 360/{} deg)",
-                    p.design.lobes().max(1)
+                    p.design.symmetry_order()
                 )
             }
         }

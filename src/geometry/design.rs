@@ -133,14 +133,17 @@ impl Design {
         (VOID_AREA_FRACTION - 0.5 * self.amplitude_r * self.amplitude_r).sqrt()
     }
 
+    /// How many rotations within a turn map the design onto itself: `N_lobe`,
+    /// 1 for the donut (taken as symmetric under the full turn only, though
+    /// it is under any rotation: its angles sample the mesh's rotation).
+    pub fn symmetry_order(&self) -> u32 {
+        self.lobes.max(1)
+    }
+
     /// The rotation (radians) that maps the design onto itself: `2 pi / N_lobe`,
-    /// `2 pi` for the donut (which is in fact symmetric under any rotation).
+    /// `2 pi` for the donut (see [`Design::symmetry_order`]).
     pub fn symmetry_period(&self) -> f64 {
-        if self.lobes == 0 {
-            2.0 * PI
-        } else {
-            2.0 * PI / self.lobes as f64
-        }
+        2.0 * PI / self.symmetry_order() as f64
     }
 
     /// `theta_deg` reduced modulo the design's symmetry period, into
@@ -157,7 +160,7 @@ impl Design {
     /// 13.846... and 11.99...). An angle already within one period is
     /// returned as it is, and the reduction is idempotent.
     pub fn reduced_angle_deg(&self, theta_deg: f64) -> f64 {
-        let n = self.lobes.max(1) as f64;
+        let n = self.symmetry_order() as f64;
         let turns = theta_deg * n;
         if (0.0..360.0).contains(&turns) {
             return theta_deg;
