@@ -119,10 +119,17 @@ fn simulate_writes_the_documented_json_and_csv() {
     std::fs::create_dir_all(&dir).unwrap();
     let json = dir.join("out.json");
     let csv = dir.join("out.csv");
+    // A peanut at 200 degrees: the same grain as at 20 (its period is 180).
     let (code, out, err) = metagrain(&[
         "simulate",
         "--grains",
         "1",
+        "--lobes",
+        "2",
+        "--amplitude",
+        "0.16",
+        "--theta",
+        "200",
         "--json",
         json.to_str().unwrap(),
         "--csv",
@@ -147,6 +154,14 @@ fn simulate_writes_the_documented_json_and_csv() {
         assert!(v.get(key).is_some(), "missing {key}");
     }
     assert!(v["G_pa"].as_f64().unwrap() > 0.0);
+    assert!(out.contains("theta = 20 deg (200 reduced modulo 360/2 deg)"), "{out}");
+    assert_eq!(
+        v["params"]["orientation"]["uniform"]["theta_deg"].as_f64(),
+        Some(20.0),
+        "{}",
+        v["params"]
+    );
+    assert_eq!(v["theta_as_given_deg"].as_f64(), Some(200.0));
     let rows = std::fs::read_to_string(&csv).unwrap();
     assert!(rows.starts_with("stage,t,gamma,fx_n_per_m"));
     assert_eq!(rows.lines().count() - 1, v["steps"].as_u64().unwrap() as usize);
@@ -246,4 +261,27 @@ fn study_accuracy_refuses_a_bad_design_before_any_run() {
     let (code, _, err) = metagrain(&["study", "accuracy", "--grains", "7"]);
     assert_eq!(code, 2);
     assert!(err.contains("grains"), "{err}");
+}
+
+/// A reader that goes away (`metagrain plan ... | head -1`) ends the command
+/// as it ends any Unix filter, by SIGPIPE, without a panic's message. The
+/// pipe's read end is closed before the process starts, so every write fails.
+#[cfg(unix)]
+#[test]
+fn a_closed_pipe_ends_the_output_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    let (reader, writer) = std::io::pipe().expect("a pipe");
+    drop(reader);
+    let spec = concat!(env!("CARGO_MANIFEST_DIR"), "/campaigns/paper-uniform.json");
+    let db = std::env::temp_dir().join(format!("metagrain-pipe-{}.sqlite", std::process::id()));
+    let out = Command::new(env!("CARGO_BIN_EXE_metagrain"))
+        .args(["plan", spec, "--dry-run", "--db"])
+        .arg(&db)
+        .stdout(writer)
+        .output()
+        .expect("runs");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(out.status.signal(), Some(libc::SIGPIPE), "{:?}: {err}", out.status);
+    assert!(!db.exists(), "a dry run writes no store");
 }

@@ -59,8 +59,23 @@ enum Command {
     Picture(campaign_cmds::PictureArgs),
 }
 
+/// A command whose reader has gone (`metagrain plan ... | head -1`) ends as
+/// any Unix filter does, quietly killed by SIGPIPE, instead of panicking in
+/// `println!` (the Rust runtime ignores the signal, so the write fails). The
+/// store is safe either way: its writes are transactions, and the claims of a
+/// process that has stopped are released by the next `run`.
+fn restore_default_sigpipe() {
+    #[cfg(unix)]
+    // SAFETY: called first thing in `main`, before any other thread exists;
+    // SIG_DFL is a valid disposition for SIGPIPE.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 /// Runs the command line; returns the process exit code.
 pub fn main() -> std::process::ExitCode {
+    restore_default_sigpipe();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Mesh(a) => geometry_cmds::mesh(a),

@@ -237,7 +237,17 @@ pub fn simulate_cmd(a: SimulateArgs) -> Result<()> {
     }
     if let Some(p) = &a.json {
         let mut v = serde_json::to_value(&outcome).map_err(|e| Error::Numerical(e.to_string()))?;
-        v["params"] = serde_json::to_value(&params).map_err(|e| Error::Numerical(e.to_string()))?;
+        // The parameters of the simulation that ran: a uniform angle reduced
+        // modulo the design's symmetry period, as a job stores it, and the
+        // angle as given beside it where the two differ.
+        let ran = SimulationParams {
+            orientation: params.orientation.reduced(&params.design),
+            ..params.clone()
+        };
+        v["params"] = serde_json::to_value(&ran).map_err(|e| Error::Numerical(e.to_string()))?;
+        if let (OrientationProtocol::Uniform { theta_deg }, true) = (params.orientation, ran != params) {
+            v["theta_as_given_deg"] = theta_deg.into();
+        }
         v["flag_reasons"] = outcome.flags.iter().map(|f| f.reason()).collect::<Vec<_>>().into();
         write_atomic(p, serde_json::to_string_pretty(&v).expect("serialises").as_bytes())?;
     }
