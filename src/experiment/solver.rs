@@ -26,7 +26,6 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use faer::prelude::Solve;
 use faer::sparse::{SparseColMat, SymbolicSparseColMat};
 use faer::MatMut;
 
@@ -214,6 +213,8 @@ struct Work {
 #[derive(Default)]
 struct CMemory {
     lu: LuCache,
+    /// The direct path's LU of the global system (see [`DirectLu`]).
+    direct_lu: DirectLu,
     factor: FactorMemory,
     ws: SolveWorkspace,
     /// `U w` (or `(U - V) w`) over `z`, and its `S` product.
@@ -381,6 +382,78 @@ impl LuCache {
             perm,
             faer::Conj::No,
             MatMut::from_column_major_slice_mut(x, n, 1),
+            faer::Par::Seq,
+            MemStack::new(&mut c.scratch),
+        );
+        Ok(())
+    }
+}
+
+/// The direct path's sparse LU of its global system (`--solver direct`,
+/// non-symmetric: the friction coupling factored exactly), faer's own
+/// (COLAMD order, its choice of simplicial or supernodal), as a fresh
+/// `sp_lu` makes it, but with the symbolic factorisation kept for the
+/// pattern it was made for (which changes only with the contacts), and
+/// the numeric storage and scratch kept from one factorisation to the
+/// next: the same factors bit for bit, without the COLAMD order, the
+/// analysis and the allocations of every iteration (a third of a
+/// one-grain direct run before).
+#[derive(Default)]
+struct DirectLu(Option<DirectLuAnalysis>);
+
+struct DirectLuAnalysis {
+    col_ptr: Vec<usize>,
+    row_idx: Vec<usize>,
+    symbolic: faer::sparse::linalg::lu::SymbolicLu<usize>,
+    numeric: faer::sparse::linalg::lu::NumericLu<usize, f64>,
+    scratch: faer::dyn_stack::MemBuffer,
+    /// The right-hand-side columns the scratch was sized for.
+    rhs: usize,
+}
+
+impl DirectLu {
+    /// Solves `a x = b` in place for the `k` columns of `x` (column-major,
+    /// `x` holds `b`).
+    fn solve(&mut self, a: &SparseColMat<usize, f64>, x: &mut [f64], k: usize, what: &str) -> Result<()> {
+        use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+        use faer::sparse::linalg::lu;
+        let sym = a.symbolic();
+        let same = |c: &DirectLuAnalysis| c.col_ptr == sym.col_ptr() && c.row_idx == sym.row_idx();
+        if !self.0.as_ref().is_some_and(same) {
+            let symbolic = lu::factorize_symbolic_lu(sym, Default::default())
+                .map_err(|e| Error::Numerical(format!("symbolic LU of the {what} ({e:?})")))?;
+            self.0 = Some(DirectLuAnalysis {
+                col_ptr: sym.col_ptr().to_vec(),
+                row_idx: sym.row_idx().to_vec(),
+                symbolic,
+                numeric: lu::NumericLu::new(),
+                scratch: MemBuffer::new(StackReq::empty()),
+                rhs: 0,
+            });
+        }
+        let c = self.0.as_mut().expect("made above");
+        if c.rhs < k {
+            c.scratch = MemBuffer::new(StackReq::any_of(&[
+                c.symbolic
+                    .factorize_numeric_lu_scratch::<f64>(faer::Par::Seq, Default::default()),
+                c.symbolic.solve_in_place_scratch::<f64>(k, faer::Par::Seq),
+            ]));
+            c.rhs = k;
+        }
+        let n = x.len() / k;
+        let factors = c
+            .symbolic
+            .factorize_numeric_lu(
+                &mut c.numeric,
+                a.as_ref(),
+                faer::Par::Seq,
+                MemStack::new(&mut c.scratch),
+                Default::default(),
+            )
+            .map_err(|e| Error::Numerical(format!("{what} is singular ({e:?})")))?;
+        factors.solve_in_place_with_conj(
+            faer::Conj::No,
+            MatMut::from_column_major_slice_mut(x, n, k),
             faer::Par::Seq,
             MemStack::new(&mut c.scratch),
         );
@@ -1685,7 +1758,7 @@ fn apply_s_by_solves(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
 /// `delta = -r - B^T w` (`K`: every grain's `K_eff` and the platen's
 /// stiffness; `B`: the embedding of the boundary increments), factored
 /// afresh.
-fn newton_increment_direct(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -> Result<Vec<f64>> {
+fn newton_increment_direct(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64], lu: &mut DirectLu) -> Result<Vec<f64>> {
     let mut delta: Vec<f64> = r.iter().map(|v| -v).collect();
     if cols.is_empty() {
         return Ok(delta);
@@ -1748,7 +1821,7 @@ fn newton_increment_direct(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -
         }
     }
     if fr.alpha_rigid() == 0.0 {
-        solve_sparse(&a, symmetric, &mut w, 1, "global contact system")?;
+        solve_sparse(&a, symmetric, &mut w, 1, "global contact system", lu)?;
     } else {
         // The grains' matrices with their rigid modes regularised by `c`
         // instead of `c0`: `A - Y D Y^T`, `Y = M Phi` on each grain,
@@ -1766,7 +1839,7 @@ fn newton_increment_direct(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64]) -
                 }
             }
         }
-        solve_sparse(&a, symmetric, &mut x, 1 + k, "global contact system")?;
+        solve_sparse(&a, symmetric, &mut x, 1 + k, "global contact system", lu)?;
         // D^-1 = m / (c0 - c).
         let (c0, c) = fr.c_rigid;
         let d_inv_scale = 1.0 / (c0 - c);
@@ -1926,7 +1999,7 @@ fn tangent_increment(
 ) -> Result<()> {
     delta.clear();
     if fr.direct {
-        delta.extend(newton_increment_direct(fr, s_platen, cols, r)?);
+        delta.extend(newton_increment_direct(fr, s_platen, cols, r, &mut cm.direct_lu)?);
         return Ok(());
     }
     let m = cols.len();
@@ -2304,9 +2377,16 @@ fn group_ordering(group_blocks: &[[usize; 3]], n_blocks: usize, squared: bool) -
 
 /// Solves `a x = b` in place (`x` holds `b`): supernodal Cholesky of the
 /// lower triangle `a` when `symmetric` (the columns of one grain's
-/// constraints couple densely, so supernodes pay), else LU of the full `a`.
-fn solve_sparse(a: &SparseColMat<usize, f64>, symmetric: bool, x: &mut [f64], k: usize, what: &str) -> Result<()> {
-    let n = x.len() / k;
+/// constraints couple densely, so supernodes pay), else LU of the full `a`
+/// (its analysis kept in `lu`).
+fn solve_sparse(
+    a: &SparseColMat<usize, f64>,
+    symmetric: bool,
+    x: &mut [f64],
+    k: usize,
+    what: &str,
+    lu: &mut DirectLu,
+) -> Result<()> {
     if symmetric {
         let chol = crate::fem::sparse::analyse(a)
             .and_then(|sym| Cholesky::factorize(sym, a))
@@ -2314,9 +2394,7 @@ fn solve_sparse(a: &SparseColMat<usize, f64>, symmetric: bool, x: &mut [f64], k:
         let mut ws = SolveWorkspace::new(&chol, k);
         chol.solve_many_in_place(x, k, &mut ws);
     } else {
-        a.sp_lu()
-            .map_err(|e| Error::Numerical(format!("{what} is singular ({e:?})")))?
-            .solve_in_place(MatMut::from_column_major_slice_mut(x, n, k));
+        lu.solve(a, x, k, what)?;
     }
     Ok(())
 }
@@ -2665,6 +2743,7 @@ fn set_rows(fr: &mut Frame) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use faer::prelude::Solve;
 
     /// A non-symmetric, structurally symmetric test matrix of size `n`
     /// (a tridiagonal band plus a coupling of the ends), its values varied by
@@ -2681,6 +2760,36 @@ mod tests {
         t.push(faer::sparse::Triplet::new(n - 1, 0, 0.7));
         t.push(faer::sparse::Triplet::new(0, n - 1, -0.2));
         SparseColMat::try_new_from_triplets(n, n, &t).unwrap()
+    }
+
+    /// The direct path's LU, its analysis and storage kept, solves as
+    /// faer's fresh `sp_lu` does, to the last bit: through repeated
+    /// patterns, changed ones and sizes, and several right-hand sides after
+    /// one (the scratch grown to fit).
+    #[test]
+    fn the_direct_lu_solves_as_a_fresh_sp_lu() {
+        let mut kept = DirectLu::default();
+        for (n, s, k) in [
+            (3, 0.1, 1),
+            (3, 0.2, 1),
+            (40, 0.1, 1),
+            (40, 0.4, 3),
+            (40, 0.5, 1),
+            (300, 0.2, 2),
+            (300, 0.7, 2),
+            (1, 0.3, 1),
+            (40, 0.9, 4),
+        ] {
+            let a = matrix(n, s);
+            let b: Vec<f64> = (0..n * k).map(|i| (i as f64 * 0.37).sin() + 1.0).collect();
+            let mut fresh = b.clone();
+            a.sp_lu()
+                .unwrap()
+                .solve_in_place(MatMut::from_column_major_slice_mut(&mut fresh, n, k));
+            let mut x = b.clone();
+            kept.solve(&a, &mut x, k, "test matrix").unwrap();
+            assert_eq!(x, fresh, "n = {n}, s = {s}, k = {k}");
+        }
     }
 
     /// The LU cache gives the solution of a fresh factorisation to the last
