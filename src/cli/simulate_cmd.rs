@@ -245,8 +245,10 @@ pub fn simulate_cmd(a: SimulateArgs) -> Result<()> {
             ..params.clone()
         };
         v["params"] = serde_json::to_value(&ran).map_err(|e| Error::Numerical(e.to_string()))?;
-        if let (OrientationProtocol::Uniform { theta_deg }, true) = (params.orientation, ran != params) {
-            v["theta_as_given_deg"] = theta_deg.into();
+        if let OrientationProtocol::Uniform { theta_deg } = params.orientation {
+            if ran.orientation != params.orientation {
+                v["theta_as_given_deg"] = theta_deg.into();
+            }
         }
         v["flag_reasons"] = outcome.flags.iter().map(|f| f.reason()).collect::<Vec<_>>().into();
         write_atomic(p, serde_json::to_string_pretty(&v).expect("serialises").as_bytes())?;

@@ -252,6 +252,27 @@ struct GroupOrder {
     order: Vec<usize>,
 }
 
+/// The sparsity pattern a kept analysis was made for ([`LuCache`],
+/// [`DirectLu`]): the same pattern gets the same analysis.
+struct Pattern {
+    col_ptr: Vec<usize>,
+    row_idx: Vec<usize>,
+}
+
+impl Pattern {
+    fn of(sym: faer::sparse::SymbolicSparseColMatRef<'_, usize>) -> Self {
+        Pattern {
+            col_ptr: sym.col_ptr().to_vec(),
+            row_idx: sym.row_idx().to_vec(),
+        }
+    }
+
+    /// Whether `sym` has this pattern.
+    fn is(&self, sym: faer::sparse::SymbolicSparseColMatRef<'_, usize>) -> bool {
+        self.col_ptr == sym.col_ptr() && self.row_idx == sym.row_idx()
+    }
+}
+
 /// The LU factorisation of a non-symmetric C (friction at or above
 /// `SLIP_COUPLING_MU`), assembled in the elimination order of
 /// [`c_ordering`] (C's pattern is structurally symmetric: two columns
@@ -269,8 +290,7 @@ struct LuCache(Option<LuAnalysis>);
 /// A symbolic supernodal LU factorisation, the pattern it was made for,
 /// and the numeric storage and scratch that go with it.
 struct LuAnalysis {
-    col_ptr: Vec<usize>,
-    row_idx: Vec<usize>,
+    pattern: Pattern,
     symbolic: faer::sparse::linalg::lu::supernodal::SymbolicSupernodalLu<usize>,
     numeric: faer::sparse::linalg::lu::supernodal::SupernodalLu<usize, f64>,
     /// The identity column order (forward and inverse), and the row
@@ -294,8 +314,7 @@ impl LuCache {
         use faer::sparse::linalg::{lu::supernodal, qr};
         let sym = a.symbolic();
         let n = a.ncols();
-        let same = |c: &LuAnalysis| c.col_ptr == sym.col_ptr() && c.row_idx == sym.row_idx();
-        if !self.0.as_ref().is_some_and(same) {
+        if !self.0.as_ref().is_some_and(|c| c.pattern.is(sym)) {
             let identity: Vec<usize> = (0..n).collect();
             let perm = PermRef::new_checked(&identity, &identity, n);
             let nnz = sym.row_idx().len();
@@ -347,8 +366,7 @@ impl LuCache {
                 supernodal::solve_in_place_scratch::<usize, f64>(n, 1, faer::Par::Seq),
             ]);
             self.0 = Some(LuAnalysis {
-                col_ptr: sym.col_ptr().to_vec(),
-                row_idx: sym.row_idx().to_vec(),
+                pattern: Pattern::of(sym),
                 symbolic,
                 numeric: supernodal::SupernodalLu::new(),
                 identity,
@@ -402,8 +420,7 @@ impl LuCache {
 struct DirectLu(Option<DirectLuAnalysis>);
 
 struct DirectLuAnalysis {
-    col_ptr: Vec<usize>,
-    row_idx: Vec<usize>,
+    pattern: Pattern,
     symbolic: faer::sparse::linalg::lu::SymbolicLu<usize>,
     numeric: faer::sparse::linalg::lu::NumericLu<usize, f64>,
     scratch: faer::dyn_stack::MemBuffer,
@@ -418,13 +435,11 @@ impl DirectLu {
         use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
         use faer::sparse::linalg::lu;
         let sym = a.symbolic();
-        let same = |c: &DirectLuAnalysis| c.col_ptr == sym.col_ptr() && c.row_idx == sym.row_idx();
-        if !self.0.as_ref().is_some_and(same) {
+        if !self.0.as_ref().is_some_and(|c| c.pattern.is(sym)) {
             let symbolic = lu::factorize_symbolic_lu(sym, Default::default())
                 .map_err(|e| Error::Numerical(format!("symbolic LU of the {what} ({e:?})")))?;
             self.0 = Some(DirectLuAnalysis {
-                col_ptr: sym.col_ptr().to_vec(),
-                row_idx: sym.row_idx().to_vec(),
+                pattern: Pattern::of(sym),
                 symbolic,
                 numeric: lu::NumericLu::new(),
                 scratch: MemBuffer::new(StackReq::empty()),
