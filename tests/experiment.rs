@@ -525,6 +525,27 @@ fn the_condensed_and_the_direct_solver_give_the_same_g_on_one_and_five_grains() 
 }
 
 #[test]
+fn a_dynamic_step_starts_from_the_last_steps_increments() {
+    // The predictor of a dynamic step is the last step's boundary
+    // increments (MODEL_VERSION 16): the shear moves the boundary at a
+    // nearly steady rate, so a shear step mostly converges in one Newton
+    // iteration. Measured on five coarse peanuts: 1.30 iterations a step
+    // and 59 of 108 shear steps in one; with the forces-held predictor of
+    // version 15, 1.68 and 10 of 108.
+    let p = peanuts(2, 3, true);
+    let o = simulate(&p, &mut |_| {}).expect("five coarse peanuts");
+    let per_step = o.newton_iterations as f64 / o.steps as f64;
+    assert!(per_step < 1.45, "{per_step:.3} Newton iterations a step");
+    let shear: Vec<_> = o.curve.iter().filter(|r| r.stage == "shear").collect();
+    let one = shear.iter().filter(|r| r.newton_iterations == 1).count();
+    assert!(
+        one * 10 >= shear.len() * 4,
+        "{one} of {} shear steps in one Newton iteration",
+        shear.len()
+    );
+}
+
+#[test]
 #[ignore = "heavy: the direct path on 39 grains takes about 9 minutes"]
 fn the_condensed_and_the_direct_solver_give_the_same_g_on_39_grains() {
     // Coarse mesh, 1.2 % shear. Since MODEL_VERSION 9 the two paths' Newton

@@ -105,7 +105,15 @@ use std::time::Instant;
 /// bit. A step that fails where a grain's void crosses itself ends the run
 /// flagged `Collapsed` instead of failing it (five grains of `N_lobe = 12`,
 /// `A = 0.30`, quasi-static), as one on a collapsed packing did.
-pub const MODEL_VERSION: u32 = 15;
+/// 16: a dynamic step's Newton iteration starts from the last step's
+/// boundary increments (the boundary moving on at its velocity) instead of
+/// the increments under the last contact forces held, and its first
+/// linearisation no longer keeps the last step's contacts closed and their
+/// stick/slip states: 39 peanuts 2528 -> 2163 Newton iterations, 39 grains
+/// of `N_lobe = 4` at `mu_p = 0.5` 4165 -> 2165; `G` within 2e-5 at the
+/// default friction, 2.3e-4 at 0.5 (another solution within the stick/slip
+/// hysteresis). Quasi-static mode unchanged.
+pub const MODEL_VERSION: u32 = 16;
 
 use crate::error::Result;
 

@@ -103,7 +103,7 @@ pub struct ContactForce {
 }
 
 impl ContactForce {
-    /// Its stick/slip state, to freeze or to warm-start with.
+    /// Its stick/slip state, to freeze.
     fn friction_state(&self) -> FrictionState {
         if self.stick {
             FrictionState::Stick
@@ -147,8 +147,9 @@ pub struct StepSolver {
     friction: BTreeMap<ContactId, f64>,
     /// Augmented-Lagrangian multipliers by contact.
     multipliers: BTreeMap<ContactId, f64>,
-    /// The last converged contact forces over `z` (the next predictor).
-    last_f: Vec<f64>,
+    /// The last converged step's boundary increments `z` (dynamic mode:
+    /// the next step's predictor, the boundary moving on at its velocity).
+    last_z: Vec<f64>,
 
     /// The contacts at the end of the last step.
     pub contacts: Vec<ContactForce>,
@@ -619,7 +620,7 @@ impl Frame<'_> {
 pub struct Checkpoint {
     friction: BTreeMap<ContactId, f64>,
     multipliers: BTreeMap<ContactId, f64>,
-    last_f: Vec<f64>,
+    last_z: Vec<f64>,
     contacts: Vec<ContactForce>,
     candidates: Vec<Candidate>,
 }
@@ -642,7 +643,7 @@ impl StepSolver {
         StepSolver {
             friction: BTreeMap::new(),
             multipliers: BTreeMap::new(),
-            last_f: Vec::new(),
+            last_z: Vec::new(),
 
             contacts: Vec::new(),
             rigid_regularisation: None,
@@ -681,7 +682,7 @@ impl StepSolver {
         Checkpoint {
             friction: self.friction.clone(),
             multipliers: self.multipliers.clone(),
-            last_f: self.last_f.clone(),
+            last_z: self.last_z.clone(),
             contacts: self.contacts.clone(),
             candidates: self.candidates.clone(),
         }
@@ -692,7 +693,7 @@ impl StepSolver {
     pub fn restore(&mut self, c: Checkpoint) {
         self.friction = c.friction;
         self.multipliers = c.multipliers;
-        self.last_f = c.last_f;
+        self.last_z = c.last_z;
         self.contacts = c.contacts;
         self.candidates = c.candidates;
         self.qs_predictor = None;
@@ -794,23 +795,27 @@ impl StepSolver {
         broad_phase(&mut frame);
         let dynamic = matches!(factor.scheme, Scheme::Newmark { .. });
 
-        // Newton on z. Dynamic mode: from the increment under the last
-        // step's contact forces held; on a first step, from no increment (a
-        // free-flight predictor would carry a force-driven platen through
-        // the grains). Quasi-static mode: always from no increment, the
-        // contacts as they are. There the forces-held predictor moves a
-        // grain by its out-of-balance force over its rigid-mode stiffness
-        // `c m` alone, micrometres into its neighbours (a repeated solve of
-        // five grains started with contact forces 100 times the last
-        // ones), and Newton needed tens of iterations and changes of the
-        // active set to undo it; with the contacts in the linearisation
-        // from the start it needs few changes.
+        // Newton on z. Dynamic mode: from the last step's increments (the
+        // boundary moving on at its last velocity, in each grain's frame);
+        // on a first step, and on the first after the platen's drive
+        // changed (another `z`), from no increment (a free-flight predictor
+        // would carry a force-driven platen through the grains). Up to
+        // version 15 it started from the increments under the last step's
+        // contact forces held, `b - S f`: a residual about 6 times larger
+        // on a shear step (2.5e-6 against 3.9e-7 m on five peanuts), so
+        // that most steps needed a second iteration and many a third.
+        // Quasi-static mode: from no increment, or a strain increment from
+        // the last one's (`qs_predictor`, a secant predictor), the contacts
+        // as they are. There a forces-held predictor moved a grain by its
+        // out-of-balance force over its rigid-mode stiffness `c m` alone,
+        // micrometres into its neighbours (a repeated solve of five grains
+        // started with contact forces 100 times the last ones), and Newton
+        // needed tens of iterations and changes of the active set to undo
+        // it; with the contacts in the linearisation from the start it
+        // needs few changes.
         let mut z = vec![0.0; nz];
-        if self.last_f.len() == nz && dynamic {
-            let sf = apply_s(&frame, s_platen, &self.last_f, Rows::All);
-            for ((zi, bi), s) in z.iter_mut().zip(&b).zip(&sf) {
-                *zi = bi - s;
-            }
+        if self.last_z.len() == nz && dynamic {
+            z.copy_from_slice(&self.last_z);
         }
         if let Some(p) = self.qs_predictor.take() {
             if p.len() == nz && !dynamic {
@@ -867,29 +872,19 @@ impl StepSolver {
         let precision = |c: &ContactForce| {
             10.0 * params.contact.tangential_ratio * frame_eps(params) * c.contact.tributary_m * tolerance_rel * h
         };
-        // The first linearisation of a step keeps the last step's contacts
-        // closed (their penalty law taken linear, in tension where the
-        // predictor has opened them): from the forces-held predictor the
-        // contacts at the edge of a contact zone, nearly unloaded, open by
-        // round-off of their gap and are found again one iteration later
-        // (about 60 of 700 on every shear step of 39 grains). The iterate
-        // it leads to is evaluated with the unconstrained law, and a step
-        // never converges on this linearisation. Dynamic mode only: a
-        // quasi-static predictor can be far off, and the tension would
-        // throw a body that only its regularisation holds.
-        // The last step's stick/slip states are kept in it as well (the
-        // predictor's trial forces would otherwise have many sliding
-        // contacts of a shear step stick for one iteration).
-        let warm_set: BTreeMap<ContactId, FrictionState> = self
-            .contacts
-            .iter()
-            .map(|c| (c.contact.id, c.friction_state()))
-            .collect();
-        let mut warm = !warm_set.is_empty() && matches!(factor.scheme, Scheme::Newmark { .. });
+        // Up to version 15 a dynamic step's first linearisation kept the
+        // last step's contacts closed and their stick/slip states (from the
+        // forces-held predictor, about 60 of the 700 node contacts of a
+        // 39-grain shear step, the nearly unloaded edges of the contact
+        // zones, opened by the round-off of their gap). From the last
+        // step's increments the contacts the predictor opens are opening:
+        // keeping them closed cost iterations (39 peanuts 2163 against 2304,
+        // 137 peanuts 4200 against 4560; one and five peanuts and 39 grains
+        // at mu = 0.5 within 3 % either way), and it is gone.
         loop {
             let mut seen: Vec<(ActiveSet, f64)> = Vec::new();
             let mut last_set: Option<ActiveSet> = None;
-            self.evaluate(&frame, &z, &held, warm.then_some(&warm_set), &mut evaluation);
+            self.evaluate(&frame, &z, &held, &mut evaluation);
             let mut toggles: BTreeMap<ContactId, usize> = BTreeMap::new();
             // Quasi-static, below SLIP_COUPLING_MU: the iterates of one
             // active set are mixed (see QS_ANDERSON_DEPTH); a round starts
@@ -908,7 +903,7 @@ impl StepSolver {
                 // `I + S U W V^T` has no eigenvalue below 1, so a residual
                 // within the tolerance bounds the error as well: no extra
                 // iteration for the increment criterion.
-                if rnorm <= tol && !warm {
+                if rnorm <= tol {
                     break;
                 }
                 if it >= params.newton.max_iterations {
@@ -981,7 +976,7 @@ impl StepSolver {
                 loop {
                     trial.clear();
                     trial.extend(z.iter().zip(&delta).map(|(a, d)| a + alpha * d));
-                    self.evaluate(&frame, &trial, &held, None, &mut ev);
+                    self.evaluate(&frame, &trial, &held, &mut ev);
                     residual(&frame, s_platen, &trial, &b, &ev.f, &mut rt);
                     let rtn = inf_norm(&rt);
                     // Stalled within STALL_FACTOR of the tolerance (the
@@ -1019,15 +1014,12 @@ impl StepSolver {
                     // solve, and in dynamic mode only (inertia keeps every
                     // body's compliance small; quasi-static rigid modes are
                     // nearly free); backtracking keeps the rest monotone.
-                    // The warm-started linearisation's step is always taken
-                    // (its residual held tensions the iterate no longer has).
-                    let free = (warm && rtn.is_finite())
-                        || alpha == 1.0
-                            && dynamic
-                            && rounds == 0
-                            && it < FREE_STEPS
-                            && rtn.is_finite()
-                            && ev.forces.len() != evaluation.forces.len();
+                    let free = alpha == 1.0
+                        && dynamic
+                        && rounds == 0
+                        && it < FREE_STEPS
+                        && rtn.is_finite()
+                        && ev.forces.len() != evaluation.forces.len();
                     if free || rtn <= (1.0 - 1e-4 * alpha) * rnorm || alpha < 1.0 / 16.0 || rtn <= tol {
                         std::mem::swap(&mut z, &mut trial);
                         std::mem::swap(&mut evaluation, &mut ev);
@@ -1047,7 +1039,6 @@ impl StepSolver {
                     alpha *= 0.5;
                 }
                 report.newton_iterations += 1;
-                warm = false;
                 if stalled {
                     break;
                 }
@@ -1207,9 +1198,9 @@ impl StepSolver {
                 *acc = z.clone();
             }
         }
-        // The converged forces become the next step's predictor and warm
-        // start; the vectors they replace are the next evaluation's to fill.
-        std::mem::swap(&mut self.last_f, &mut evaluation.f);
+        // The converged increments become the next step's predictor (the
+        // contacts' vectors they replace are the next evaluation's to fill).
+        self.last_z = z;
         std::mem::swap(&mut self.contacts, &mut evaluation.forces);
         self.work = Work {
             evaluation,
@@ -1232,14 +1223,7 @@ impl StepSolver {
     }
 
     /// Contacts, forces and the tangent columns at boundary increments `z`.
-    fn evaluate(
-        &self,
-        fr: &Frame,
-        z: &[f64],
-        held: &Held,
-        warm: Option<&BTreeMap<ContactId, FrictionState>>,
-        out: &mut Evaluation,
-    ) {
+    fn evaluate(&self, fr: &Frame, z: &[f64], held: &Held, out: &mut Evaluation) {
         let Held {
             friction: states,
             normal,
@@ -1257,7 +1241,6 @@ impl StepSolver {
         let mut committed = Cursor::new(&self.friction);
         let mut normal = Cursor::new(normal);
         let mut states = Cursor::new(states);
-        let mut warm = warm.map(Cursor::new);
         let mu = fr.params.contact.friction;
         // A frozen stick force is held within STICK_CAP mu lambda at high friction only.
         let stick_cap = if mu >= SLIP_COUPLING_MU {
@@ -1278,14 +1261,13 @@ impl StepSolver {
             // `eps NORMAL_SMOOTHING_REL h` around its kink, and its slope.
             let band = eps * NORMAL_SMOOTHING_REL * fr.params.mesh.size_m;
             let frozen_normal = normal.get(&c.id).copied();
-            let warm_state = warm.as_mut().and_then(|w| w.get(&c.id)).copied();
             let (lambda, slope) = match frozen_normal {
                 Some(true) => (linear, eps),
                 Some(false) => {
                     inactive.push((c.id, c.gap));
                     continue;
                 }
-                None if linear >= band || warm_state.is_some() => (linear, eps),
+                None if linear >= band => (linear, eps),
                 None if linear <= -band => (0.0, 0.0),
                 None => (
                     (linear + band).powi(2) / (4.0 * band),
@@ -1317,7 +1299,7 @@ impl StepSolver {
                 }
                 let tau_n = committed.get(&c.id).copied().unwrap_or(0.0);
                 let eps_t = fr.params.contact.tangential_ratio * eps;
-                let fo = match states.get(&c.id).copied().or(warm_state) {
+                let fo = match states.get(&c.id).copied() {
                     Some(st) => frozen(st, tau_n + eps_t * ds, mu, lambda, stick_cap),
                     None => return_map(tau_n, eps_t, ds, mu, lambda),
                 };
@@ -1637,7 +1619,8 @@ const MAX_ROUNDS: usize = 30;
 /// is `eps l (this h) / 4`, about 1.6e-3 N/m at the defaults. Up to model
 /// version 12 the band was 1e-7: ten times wider, it held more of the
 /// contacts at the edges of the contact zones on its curved part, where
-/// the warm-started first linearisation of a step (linear laws) is off,
+/// the warm-started first linearisation of a step (linear laws, up to
+/// version 15) is off,
 /// and a step took a third iteration more often (39 peanuts 2755 -> 2528
 /// Newton iterations, 137: 5007 -> 4487; `G` within 1e-5; 1e-9 and 1e-10
 /// gave 2533 and 2509, 1e-6 and 1e-5 3506 and 4583).
