@@ -5,7 +5,7 @@
 //! diagnostic. The heavy ones are ignored by default and run with
 //! `cargo test --release --test stability -- --ignored` (README, "Stability").
 
-use metagrain::experiment::{simulate, Outcome, SimulationParams};
+use metagrain::experiment::{simulate, Mode, Outcome, SimulationParams};
 use metagrain::geometry::{CellLayout, Design, DEFAULT_RADIUS_M};
 
 fn run(design: Design, n_grains: usize, pressure_pa: f64) -> Result<Outcome, metagrain::Error> {
@@ -112,7 +112,7 @@ fn one_hundred_thirty_seven_grains_end_valid_or_flagged() {
 /// taken for such an increment it runs through, and to the `G` another
 /// path (the round-off of `MODEL_VERSION` 7) found: 0.908204 MPa.
 #[test]
-#[ignore = "heavy: 39 grains at mu 0.9, about 45 s"]
+#[ignore = "heavy: 39 grains at mu 0.9, twice, about a minute"]
 fn a_high_friction_packing_at_a_nearly_singular_tangent_runs_through() {
     let l = CellLayout::named(39, DEFAULT_RADIUS_M).unwrap();
     let mut p = SimulationParams::new(Design::new(6, 0.16).unwrap(), l.columns, l.rows);
@@ -123,13 +123,31 @@ fn a_high_friction_packing_at_a_nearly_singular_tangent_runs_through() {
     // Flagged beyond small strain at the contacts (as at version 7), with a
     // G: 0.908204 MPa at versions 8 to 11, 0.906883 at version 12 (its
     // compression: the packing's own equilibrium, reached by another path),
-    // 0.905878 since version 13 (the narrower penalty band, the compression
-    // held until the platen's force balances the load).
+    // 0.905878 at versions 13 to 15 (the narrower penalty band, the
+    // compression held until the platen's force balances the load),
+    // 0.911122 since version 16 (each step's Newton iteration from the last
+    // step's increments: another state within the stick/slip hysteresis).
     assert!(
-        (o.g_pa / 0.905878e6 - 1.0).abs() < 1e-4,
+        (o.g_pa / 0.911122e6 - 1.0).abs() < 1e-4,
         "G = {} Pa, flags {:?}",
         o.g_pa,
         o.flags
+    );
+    // Against the time step halved (an independent reference for which of
+    // those states the protocol's step should find): 0.911366 MPa at
+    // version 16 and 0.911359 at version 15, so version 16's G at the
+    // protocol's step is 2.7e-4 from it, version 15's 6.0e-3.
+    let Mode::Dynamic { dt_s } = p.mode else {
+        unreachable!("the protocol's mode is dynamic")
+    };
+    p.mode = Mode::Dynamic { dt_s: dt_s / 2.0 };
+    let half = simulate(&p, &mut |_| {}).unwrap();
+    let rel = (o.g_pa / half.g_pa - 1.0).abs();
+    assert!(
+        rel < 5e-4,
+        "G = {} Pa at dt, {} Pa at dt / 2: {rel:.2e}",
+        o.g_pa,
+        half.g_pa
     );
 }
 

@@ -245,8 +245,10 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     // against version 12's, side by side (39 peanuts 17.61 -> 17.09 and
     // 21.27 -> 19.73 s with the cores swapped, 0.95; 137 peanuts 132.0 ->
     // 133.9 s, its compression 120 steps longer to come into balance;
-    // five 1247 -> 1234 iterations; one grain 633 -> 664).
-    const BENCH: [(f64, f64); 4] = [(1.0, 0.18), (5.0, 0.70), (39.0, 9.7), (137.0, 87.5)];
+    // five 1247 -> 1234 iterations; one grain 633 -> 664), and by version
+    // 16's against version 15's, side by side (39 peanuts 0.93, the median
+    // of four pairs; 137 peanuts 0.92, two pairs).
+    const BENCH: [(f64, f64); 4] = [(1.0, 0.18), (5.0, 0.70), (39.0, 9.0), (137.0, 80.5)];
     let k = BENCH.windows(2).position(|w| n <= w[1].0).unwrap_or(BENCH.len() - 2);
     let ((n0, t0), (n1, t1)) = (BENCH[k], BENCH[k + 1]);
     let base = t0 * (n / n0).powf((t1 / t0).ln() / (n1 / n0).ln());
@@ -273,8 +275,11 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     // compression left them as they were (39 grains of N_lobe = 4, seed 1,
     // at mu 0.5: 4159 -> 4174 Newton iterations) against 1.07 times fewer
     // at low friction; version 13 0.92 times the time of version 12 there
-    // (42.54 -> 39.12 s side by side) against 0.95 at low friction.
-    let friction = if p.contact.friction >= 0.05 { 2.10 } else { 1.0 };
+    // (42.54 -> 39.12 s side by side) against 0.95 at low friction;
+    // version 16 0.60 times version 15's time there (39 grains of `N_lobe =
+    // 4`, seed 1, at mu 0.5 and 0.9, two pairs each side by side: 4165 ->
+    // 2165 and 4209 -> 2146 Newton iterations) against 0.93.
+    let friction = if p.contact.friction >= 0.05 { 1.35 } else { 1.0 };
     base * steps * size * friction
 }
 

@@ -878,9 +878,10 @@ impl StepSolver {
         // 39-grain shear step, the nearly unloaded edges of the contact
         // zones, opened by the round-off of their gap). From the last
         // step's increments the contacts the predictor opens are opening:
-        // keeping them closed cost iterations (39 peanuts 2163 against 2304,
-        // 137 peanuts 4200 against 4560; one and five peanuts and 39 grains
-        // at mu = 0.5 within 3 % either way), and it is gone.
+        // keeping them closed cost iterations (39 peanuts 2304 with it
+        // against 2163 without, 137 peanuts 4560 against 4200; one and five
+        // peanuts and 39 grains at mu = 0.5 within 3 % either way), and it
+        // is gone.
         loop {
             let mut seen: Vec<(ActiveSet, f64)> = Vec::new();
             let mut last_set: Option<ActiveSet> = None;
