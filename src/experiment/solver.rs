@@ -813,10 +813,11 @@ impl StepSolver {
         // needed tens of iterations and changes of the active set to undo
         // it; with the contacts in the linearisation from the start it
         // needs few changes.
-        let mut z = vec![0.0; nz];
-        if self.last_z.len() == nz && dynamic {
-            z.copy_from_slice(&self.last_z);
-        }
+        let mut z = if dynamic && self.last_z.len() == nz {
+            std::mem::take(&mut self.last_z)
+        } else {
+            vec![0.0; nz]
+        };
         if let Some(p) = self.qs_predictor.take() {
             if p.len() == nz && !dynamic {
                 z = p;
@@ -1621,10 +1622,9 @@ const MAX_ROUNDS: usize = 30;
 /// version 12 the band was 1e-7: ten times wider, it held more of the
 /// contacts at the edges of the contact zones on its curved part, where
 /// the warm-started first linearisation of a step (linear laws, up to
-/// version 15) is off,
-/// and a step took a third iteration more often (39 peanuts 2755 -> 2528
-/// Newton iterations, 137: 5007 -> 4487; `G` within 1e-5; 1e-9 and 1e-10
-/// gave 2533 and 2509, 1e-6 and 1e-5 3506 and 4583).
+/// version 15) is off, and a step took a third iteration more often (39
+/// peanuts 2755 -> 2528 Newton iterations, 137: 5007 -> 4487; `G` within
+/// 1e-5; 1e-9 and 1e-10 gave 2533 and 2509, 1e-6 and 1e-5 3506 and 4583).
 const NORMAL_SMOOTHING_REL: f64 = 1e-8;
 
 /// Contacts are detected up to this gap over the element size, so that one
