@@ -488,10 +488,15 @@ fn the_condensed_and_the_direct_solver_give_the_same_g_on_one_and_five_grains() 
         // one step of refinement. Measured: 642 against 637 iterations on
         // one peanut, 844 against 844 on five (870 against 871 at version
         // 11, at 1e-7 h); with the coupling left out
-        // the condensed path needs 860 on one peanut.
+        // the condensed path needs 860 on one peanut. Since version 17 a
+        // step's later iterations on the condensed path solve through the
+        // kept factorisation of C, a tangent a little off: one peanut 559
+        // against 549, five 787 against 778, one at mu = 0.5 458 against
+        // 445 (2.9 %).
         let dits = its_fast.abs_diff(its_direct) as f64 / its_direct as f64;
+        println!("{name}: condensed {its_fast} Newton iterations against direct {its_direct}");
         assert!(
-            dits < 0.02,
+            dits < 0.04,
             "{name}: condensed {its_fast} Newton iterations against direct {its_direct}"
         );
     }

@@ -113,7 +113,16 @@ use std::time::Instant;
 /// of `N_lobe = 4` at `mu_p = 0.5` 4165 -> 2165; `G` within 2e-5 at the
 /// default friction, 2.3e-4 at 0.5 (another solution within the stick/slip
 /// hysteresis). Quasi-static mode unchanged.
-pub const MODEL_VERSION: u32 = 16;
+/// 17: a dynamic step's Newton increments after its first solve through
+/// the factorisation of the contact matrix `C` made in an earlier
+/// iteration of the step, bordered with the terms the active set gained
+/// and lost since (a tangent a little off, solved exactly; a step on it
+/// that contracts too little is made again on a fresh `C`): 39 peanuts
+/// 2163 -> 2305 Newton iterations in 0.94 of the time, 39 grains of
+/// `N_lobe = 4` at `mu_p = 0.5` in 0.83; `G` within 1e-5 (the same
+/// converged steps within the Newton tolerance). Quasi-static mode
+/// unchanged.
+pub const MODEL_VERSION: u32 = 17;
 
 use crate::error::Result;
 

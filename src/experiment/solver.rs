@@ -10,6 +10,9 @@
 //! Newton's matrix `I + S U W U^T` (U: one column per active normal or
 //! sticking tangential constraint, W their penalties) is inverted with the
 //! Woodbury identity: only the small dense `C = W^-1 + U^T S U` is factorised.
+//! In dynamic mode a step's later Newton iterations reuse the factorisation
+//! of an earlier one, bordered with the terms gained and lost since
+//! ([`KeptC`], [`Border`]).
 //! The interior is recovered once per step with one more solve per grain.
 //! Newton solves for the rows of `z` at the nodes near a contact alone (the
 //! step's candidate contacts, found within `0.1 h` at the end of the step
@@ -118,6 +121,9 @@ impl ContactForce {
 /// coupling of sliding friction to the normal force).
 #[derive(Clone, Copy)]
 struct Col {
+    /// The contact, and whether this is its tangential term (stick).
+    id: ContactId,
+    tangential: bool,
     idx: [usize; 7],
     val: [f64; 7],
     vval: [f64; 7],
@@ -126,6 +132,16 @@ struct Col {
 }
 
 impl Col {
+    /// The same term of the same contact: the same kind, the same nodes
+    /// (the same master segment) and, unless `low` (C from `v` alone,
+    /// below `SLIP_COUPLING_MU`), the same symmetry (stick, slide).
+    fn same_term(&self, other: &Col, low: bool) -> bool {
+        self.id == other.id
+            && self.tangential == other.tangential
+            && self.idx[..self.len] == other.idx[..other.len]
+            && (low || self.symmetric() == other.symmetric())
+    }
+
     /// `v = u`: the term is symmetric.
     fn symmetric(&self) -> bool {
         self.val[..self.len] == self.vval[..self.len]
@@ -192,6 +208,12 @@ pub struct StepSolver {
     /// Quasi-static mode, low friction: the mixing history of the Newton
     /// iterates (cleared whenever the active set changes).
     anderson: Anderson,
+    /// Dynamic mode: a step's later Newton iterations solve through the
+    /// factorisation of C made in an earlier one, bordered with the terms
+    /// the active set gained and lost (see [`KeptC`]); default `true`.
+    /// `false`: every increment factorises C afresh, as up to version 16
+    /// (the same converged steps within the Newton tolerance).
+    pub keep_c: bool,
 }
 
 /// The vectors of a step's Newton loop (over `z` and over the contacts),
@@ -222,6 +244,12 @@ struct CMemory {
     u_w: Vec<f64>,
     s_u_w: Vec<f64>,
     assembly: CAssembly,
+    /// The last factorised C, for the iterations after (dynamic mode).
+    kept: Option<KeptC>,
+    /// A later iteration's C through the kept one's factorisation.
+    border: Border,
+    /// Increments that factorised afresh (see [`StepSolver::factorisations`]).
+    factorisations: usize,
 }
 
 /// The assembly of C's scratch (see [`tangent_increment`]).
@@ -304,12 +332,47 @@ struct LuAnalysis {
     t_val: Vec<f64>,
     t_pos: Vec<usize>,
     scratch: faer::dyn_stack::MemBuffer,
+    /// The solves' scratch, and how many right-hand sides it fits.
+    multi: Option<(usize, faer::dyn_stack::MemBuffer)>,
 }
 
 impl LuCache {
     /// Solves `a x = b` in place (`x` holds `b`) by partial-pivoting LU,
     /// `a`'s columns eliminated in their own order.
+    #[cfg(test)]
     fn solve(&mut self, a: &SparseColMat<usize, f64>, x: &mut [f64]) -> Result<()> {
+        self.factorize(a)?;
+        self.solve_many(x, 1);
+        Ok(())
+    }
+
+    /// Solves with the last factorisation for the `k` right-hand sides in
+    /// `x` (column-major, `n x k`), in place.
+    fn solve_many(&mut self, x: &mut [f64], k: usize) {
+        use faer::dyn_stack::{MemBuffer, MemStack};
+        use faer::perm::PermRef;
+        use faer::sparse::linalg::lu::supernodal;
+        let c = self.0.as_mut().expect("factorised first");
+        let n = c.identity.len();
+        if c.multi.as_ref().is_none_or(|(cap, _)| *cap < k) {
+            let req = supernodal::solve_in_place_scratch::<usize, f64>(n, k, faer::Par::Seq);
+            c.multi = Some((k, MemBuffer::new(req)));
+        }
+        let (_, buf) = c.multi.as_mut().expect("made above");
+        let perm = PermRef::new_checked(&c.identity, &c.identity, n);
+        c.numeric.solve_in_place_with_conj(
+            PermRef::new_checked(&c.row_perm.0, &c.row_perm.1, n),
+            perm,
+            faer::Conj::No,
+            MatMut::from_column_major_slice_mut(&mut x[..n * k], n, k),
+            faer::Par::Seq,
+            MemStack::new(buf),
+        );
+    }
+
+    /// Factorises `a` (its columns eliminated in their own order) for
+    /// [`LuCache::solve_many`].
+    fn factorize(&mut self, a: &SparseColMat<usize, f64>) -> Result<()> {
         use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
         use faer::perm::PermRef;
         use faer::sparse::linalg::{lu::supernodal, qr};
@@ -364,7 +427,6 @@ impl LuCache {
             let req = StackReq::any_of(&[
                 StackReq::new::<usize>(n),
                 supernodal::factorize_supernodal_numeric_lu_scratch::<usize, f64>(&symbolic, Default::default()),
-                supernodal::solve_in_place_scratch::<usize, f64>(n, 1, faer::Par::Seq),
             ]);
             self.0 = Some(LuAnalysis {
                 pattern: Pattern::of(sym),
@@ -375,6 +437,7 @@ impl LuCache {
                 t_val: vec![0.0; nnz],
                 t_pos,
                 scratch: MemBuffer::new(req),
+                multi: None,
             });
         }
         let c = self.0.as_mut().expect("made above");
@@ -396,14 +459,6 @@ impl LuCache {
             Default::default(),
         )
         .map_err(|e| Error::Numerical(format!("contact matrix C is singular ({e:?})")))?;
-        c.numeric.solve_in_place_with_conj(
-            PermRef::new_checked(&c.row_perm.0, &c.row_perm.1, n),
-            perm,
-            faer::Conj::No,
-            MatMut::from_column_major_slice_mut(x, n, 1),
-            faer::Par::Seq,
-            MemStack::new(&mut c.scratch),
-        );
         Ok(())
     }
 }
@@ -657,7 +712,14 @@ impl StepSolver {
             c_memory: CMemory::default(),
             work: Work::default(),
             anderson: Anderson::new(QS_ANDERSON_DEPTH),
+            keep_c: true,
         }
+    }
+
+    /// The Newton increments so far that factorised their linear system
+    /// (C, or the direct path's global system) afresh.
+    pub fn factorisations(&self) -> usize {
+        self.c_memory.factorisations
     }
 
     /// `(c0, c)`: the factorised regularisation and the rigid modes' one
@@ -698,6 +760,7 @@ impl StepSolver {
         self.candidates = c.candidates;
         self.qs_predictor = None;
         self.qs_increment = None;
+        self.c_memory.drop_kept();
     }
 
     /// Advances the scene by one step with the platen driven by `drive`.
@@ -713,6 +776,11 @@ impl StepSolver {
         let n_grains = scene.grains.len();
         let model = scene.design.model.clone();
         let factor = scene.design.factor.clone();
+        // A kept C serves the iterations of the step it was made in (kept
+        // from the step before, the first iteration of a step needed more
+        // iterations than it saved factorisations: 39 peanuts 2431 Newton
+        // iterations against 2270).
+        self.c_memory.drop_kept();
         // Predict: each grain's contact-free increment, all grains' solves
         // at once (one pass over the shared factor for every right-hand side).
         {
@@ -948,7 +1016,15 @@ impl StepSolver {
                     }
                 }
                 // Newton increment by Woodbury.
-                newton_increment(&frame, s_platen, &evaluation.cols, &r, &mut self.c_memory, &mut delta)?;
+                let mut reused = newton_increment(
+                    &frame,
+                    s_platen,
+                    &evaluation.cols,
+                    &r,
+                    &mut self.c_memory,
+                    &mut delta,
+                    dynamic && self.keep_c,
+                )?;
                 let mut mixed = false;
                 if !dynamic && low_friction {
                     if mixed_set != Some(set) {
@@ -974,6 +1050,7 @@ impl StepSolver {
                 let mut dnorm = limit(&mut delta);
                 // Backtracking line search on the residual norm.
                 let mut alpha = 1.0;
+                let rnorm_before = rnorm;
                 let mut stalled = false;
                 loop {
                     trial.clear();
@@ -981,6 +1058,31 @@ impl StepSolver {
                     self.evaluate(&frame, &trial, &held, &mut ev);
                     residual(&frame, s_platen, &trial, &b, &ev.f, &mut rt);
                     let rtn = inf_norm(&rt);
+                    // A full step on the kept C that contracts the
+                    // residual too little with the active set unchanged:
+                    // the increment is made again on a fresh C.
+                    if reused
+                        && alpha == 1.0
+                        && rtn > tol
+                        && rtn > KEPT_CONTRACTION * rnorm
+                        && ActiveSet::of(&ev.forces) == set
+                    {
+                        if trace {
+                            eprintln!("it {it} kept C: rnorm {rnorm:.3e} rtn {rtn:.3e}, made afresh");
+                        }
+                        self.c_memory.drop_kept();
+                        reused = newton_increment(
+                            &frame,
+                            s_platen,
+                            &evaluation.cols,
+                            &r,
+                            &mut self.c_memory,
+                            &mut delta,
+                            false,
+                        )?;
+                        dnorm = limit(&mut delta);
+                        continue;
+                    }
                     // Stalled within STALL_FACTOR of the tolerance (the
                     // tangent omits small friction and rotation terms, so
                     // Newton converges only linearly near the solution at
@@ -1004,7 +1106,7 @@ impl StepSolver {
                             .enumerate()
                             .fold((0, 0.0f64), |m, (i, v)| if v.abs() > m.1 { (i, v.abs()) } else { m })
                             .0;
-                        eprintln!("it {it} round {rounds} alpha {alpha} rnorm {rnorm:.3e} rtn {rtn:.3e} dnorm {dnorm:.3e} forces {}->{} gained {:?} lost {:?} argmax r {icur} -> {imax}",
+                        eprintln!("it {it} round {rounds} kept {reused} alpha {alpha} rnorm {rnorm:.3e} rtn {rtn:.3e} dnorm {dnorm:.3e} forces {}->{} gained {:?} lost {:?} argmax r {icur} -> {imax}",
                             evaluation.forces.len(), ev.forces.len(),
                             new.difference(&cur).collect::<Vec<_>>(), cur.difference(&new).collect::<Vec<_>>());
                     }
@@ -1041,6 +1143,12 @@ impl StepSolver {
                     alpha *= 0.5;
                 }
                 report.newton_iterations += 1;
+                // A step on the kept C that was cut back or lowered the
+                // residual by less than half: the next increment is made on
+                // a fresh C (a kept C serves only while it converges).
+                if reused && (alpha < 1.0 || rnorm > KEPT_PROGRESS * rnorm_before) {
+                    self.c_memory.drop_kept();
+                }
                 if stalled {
                     break;
                 }
@@ -1312,6 +1420,8 @@ impl StepSolver {
             };
             // Internal force on node k: -lambda w_k n + tau w_k t.
             let mut ncol = Col {
+                id: c.id,
+                tangential: false,
                 idx: [0; 7],
                 val: [0.0; 7],
                 vval: [0.0; 7],
@@ -1319,6 +1429,7 @@ impl StepSolver {
                 weight: slope,
             };
             let mut tcol = Col {
+                tangential: true,
                 weight: fr.params.contact.tangential_ratio * eps,
                 ..ncol
             };
@@ -1576,6 +1687,23 @@ pub(super) const SLIP_COUPLING_MU: f64 = 0.05;
 /// iterations at `mu_p` 0.9 stay below 1; the cycling ones seen were
 /// above 60).
 const SINGULAR_STEP: f64 = 10.0;
+
+/// Terms of C gained and lost since the kept factorisation beyond which an
+/// increment factorises C afresh (see [`KeptC`]), and beyond which share
+/// of the kept terms (one in this many): where a border replaces much of
+/// C, its solve loses digits (five grains at `mu_p = 0.5`, 30 of 41
+/// terms: 5e-8 from a fresh factorisation, against 2e-15 typically) and
+/// saves little.
+const KEPT_MAX_CHANGES: usize = 32;
+const KEPT_MIN_SHARE: usize = 4;
+
+/// A full step on the kept C that leaves more than this fraction of the
+/// residual, the active set unchanged, is made again on a fresh C.
+const KEPT_CONTRACTION: f64 = 0.05;
+
+/// A step on the kept C that leaves more than this fraction of the
+/// residual (or is cut back) ends the kept C's use.
+const KEPT_PROGRESS: f64 = 0.5;
 
 /// Largest Newton iterate change in quasi-static mode, over the element size.
 const QS_STEP_LIMIT_REL: f64 = 0.1;
@@ -1973,21 +2101,23 @@ fn newton_increment(
     r: &[f64],
     cm: &mut CMemory,
     delta: &mut Vec<f64>,
-) -> Result<()> {
+    reuse: bool,
+) -> Result<bool> {
     let symmetric = || -> Vec<Col> { cols.iter().map(Col::symmetric_part).collect() };
     let low = fr.params.contact.friction < SLIP_COUPLING_MU;
     if low && !matches!(fr.scene.design.factor.scheme, Scheme::Newmark { .. }) {
-        return tangent_increment(fr, s_platen, &symmetric(), r, cm, delta);
+        return tangent_increment(fr, s_platen, &symmetric(), r, cm, delta, reuse);
     }
-    tangent_increment(fr, s_platen, cols, r, cm, delta)?;
+    let reused = tangent_increment(fr, s_platen, cols, r, cm, delta, reuse)?;
     if low || cols.iter().all(Col::symmetric) || inf_norm(delta) <= SINGULAR_STEP * inf_norm(r) {
-        return Ok(());
+        return Ok(reused);
     }
-    tangent_increment(fr, s_platen, &symmetric(), r, cm, delta)
+    tangent_increment(fr, s_platen, &symmetric(), r, cm, delta, reuse)
 }
 
 /// The increment of [`newton_increment`] on the terms `cols` as they are,
-/// into `delta`.
+/// into `delta`; with `reuse`, through the kept C where it still serves
+/// (see [`KeptC`]). Returns whether it did (no factorisation made).
 fn tangent_increment(
     fr: &Frame,
     s_platen: f64,
@@ -1995,17 +2125,146 @@ fn tangent_increment(
     r: &[f64],
     cm: &mut CMemory,
     delta: &mut Vec<f64>,
-) -> Result<()> {
+    reuse: bool,
+) -> Result<bool> {
     delta.clear();
     if fr.direct {
         delta.extend(newton_increment_direct(fr, s_platen, cols, r, &mut cm.direct_lu)?);
-        return Ok(());
+        cm.factorisations += 1;
+        return Ok(false);
     }
     let m = cols.len();
     delta.extend(r.iter().map(|v| -v));
     if m == 0 {
-        return Ok(());
+        return Ok(false);
     }
+    // Below SLIP_COUPLING_MU, C is assembled from `v` on both sides (the
+    // symmetric C0 = W^-1 + V^T S V) and the friction coupling `U - V`
+    // (order mu) enters by one step of refinement below.
+    let low = fr.params.contact.friction < SLIP_COUPLING_MU;
+    let coupled = low && !cols.iter().all(Col::symmetric);
+    let mode = CMode {
+        symmetric: low || cols.iter().all(Col::symmetric),
+        low,
+        s_platen: s_platen.to_bits(),
+        nz: r.len(),
+    };
+    let mut kept = cm.take_kept();
+    let reused = reuse
+        && kept.as_ref().is_some_and(|k| k.mode == mode)
+        && cm.border.build(
+            fr,
+            s_platen,
+            cols,
+            kept.as_ref().expect("checked"),
+            &mut cm.lu,
+            &mut cm.ws,
+        );
+    if !reused {
+        if let Some(KeptC { chol: Some(c), .. }) = kept.as_mut().map(std::mem::take) {
+            c.recycle(&mut cm.factor);
+        }
+        let fresh = factorise_c(fr, s_platen, cols, cm, mode, kept.take())?;
+        cm.factorisations += 1;
+        let built = cm.border.build(fr, s_platen, cols, &fresh, &mut cm.lu, &mut cm.ws);
+        debug_assert!(built && cm.border.gained.is_empty() && cm.border.lost.is_empty());
+        kept = Some(fresh);
+    }
+    let k = kept.as_ref().expect("kept or made");
+    let border = &mut cm.border;
+    let slot = std::mem::take(&mut border.slot);
+    // The terms as the solve sees them: a kept term by its kept values
+    // (below SLIP_COUPLING_MU, `u` is the kept `v` with the current
+    // friction coupling `u - v`).
+    let col = |q: usize| -> &Col {
+        match slot[q] {
+            Some(q0) => &k.cols[q0],
+            None => &cols[q],
+        }
+    };
+    let u_val = |q: usize, e: usize| -> f64 {
+        let (c, now) = (col(q), &cols[q]);
+        match (low, c.vval[e] == now.vval[e]) {
+            (true, true) => now.val[e],
+            (true, false) => c.vval[e] + (now.val[e] - now.vval[e]),
+            (false, _) => c.val[e],
+        }
+    };
+    // V^T x over the current terms.
+    let v_t = |x: &[f64], out: &mut Vec<f64>| {
+        out.clear();
+        out.extend((0..m).map(|q| {
+            let c = col(q);
+            (0..c.len).map(|e| c.vval[e] * x[c.idx[e]]).sum::<f64>()
+        }));
+    };
+    let mut y = Vec::with_capacity(m);
+    v_t(r, &mut y);
+    let mut w = vec![0.0; m];
+    border.solve(k, &slot, &mut cm.lu, &mut cm.ws, &y, &mut w);
+    #[cfg(test)]
+    if reused {
+        let eff: Vec<Col> = (0..m).map(|q| *col(q)).collect();
+        tests::check_border(
+            fr,
+            s_platen,
+            mode,
+            &eff,
+            &y,
+            &w,
+            border.gained.len() + border.lost.len(),
+        );
+    }
+    if coupled {
+        // C = C0 + V^T S (U - V): w -= C0^-1 V^T S (U - V) w, which
+        // leaves an error of order mu^2 in w (Newton then contracts by
+        // about mu^2 instead of mu per iteration near the solution).
+        let q = &mut cm.u_w;
+        q.clear();
+        q.resize(r.len(), 0.0);
+        for (c, &wq) in cols.iter().zip(&w) {
+            for e in 0..c.len {
+                q[c.idx[e]] += (c.val[e] - c.vval[e]) * wq;
+            }
+        }
+        apply_s_into(fr, s_platen, q, Rows::Near, &mut cm.s_u_w);
+        v_t(&cm.s_u_w, &mut y);
+        let mut dw = vec![0.0; m];
+        border.solve(k, &slot, &mut cm.lu, &mut cm.ws, &y, &mut dw);
+        for (wi, d) in w.iter_mut().zip(&dw) {
+            *wi -= d;
+        }
+    }
+    let g = &mut cm.u_w;
+    g.clear();
+    g.resize(r.len(), 0.0);
+    for (q, &wq) in w.iter().enumerate() {
+        let c = col(q);
+        for e in 0..c.len {
+            g[c.idx[e]] += u_val(q, e) * wq;
+        }
+    }
+    apply_s_into(fr, s_platen, g, Rows::Near, &mut cm.s_u_w);
+    for (d, s) in delta.iter_mut().zip(&cm.s_u_w) {
+        *d += s;
+    }
+    cm.border.slot = slot;
+    cm.kept = kept;
+    Ok(reused)
+}
+
+/// C for the terms `cols`, assembled and factorised afresh (`kept`: a kept
+/// C whose memory to reuse, its factor already recycled).
+fn factorise_c(
+    fr: &Frame,
+    s_platen: f64,
+    cols: &[Col],
+    cm: &mut CMemory,
+    mode: CMode,
+    mut kept: Option<KeptC>,
+) -> Result<KeptC> {
+    let m = cols.len();
+    let CMode { low, symmetric, .. } = mode;
     let nb = 2 * fr.n_outer;
     let cmp = &fr.scene.design.compliance;
     let n_blocks = fr.n_grains + 1;
@@ -2028,17 +2287,12 @@ fn tangent_increment(
         }
         key
     }));
-    // Below SLIP_COUPLING_MU, C is assembled from `v` on both sides (the
-    // symmetric C0 = W^-1 + V^T S V) and the friction coupling `U - V`
-    // (order mu) enters by one step of refinement below.
-    let coupled = fr.params.contact.friction < SLIP_COUPLING_MU && !cols.iter().all(Col::symmetric);
     // C is sparse: two columns couple only through a grain (or the platen)
     // they both touch. It is assembled column by column straight into
     // compressed-column form in its elimination order (column `k` of the
     // assembled matrix is constraint `order[k]`, so the factorisation and
     // its solve permute nothing); when symmetric, only its lower triangle
     // (the Cholesky factorisation reads no more).
-    let symmetric = coupled || cols.iter().all(Col::symmetric);
     let order = c_ordering(&asm.keys, n_blocks, !symmetric, &mut asm.group_order)?;
     let pos = &mut asm.pos;
     pos.clear();
@@ -2079,7 +2333,7 @@ fn tangent_increment(
             }
             let p = list.last_mut().expect("just pushed");
             p.local[p.n] = local;
-            p.val[p.n] = if coupled { c.vval[e] } else { c.val[e] };
+            p.val[p.n] = if low { c.vval[e] } else { c.val[e] };
             p.vval[p.n] = c.vval[e];
             p.n += 1;
         }
@@ -2172,63 +2426,375 @@ fn tangent_increment(
         debug_assert!(!symmetric || row_idx.get(start) == Some(&k));
         col_ptr.push(row_idx.len());
     }
-    let pos = &asm.pos;
     let cmat = SparseColMat::<usize, f64>::new(SymbolicSparseColMat::new_checked(m, m, col_ptr, None, row_idx), values);
-    // V^T x, in C's elimination order.
-    let v_t = |x: &[f64]| -> Vec<f64> {
-        order
-            .iter()
-            .map(|&q| {
-                let c = &cols[q];
-                (0..c.len).map(|e| c.vval[e] * x[c.idx[e]]).sum::<f64>()
-            })
-            .collect()
-    };
-    let mut w = v_t(r);
-    if symmetric {
-        let chol = crate::fem::sparse::analyse_in_order(&cmat)
-            .and_then(|sym| Cholesky::factorize_in(sym, &cmat, &mut cm.factor))
-            .map_err(|e| Error::Numerical(format!("contact matrix C is not positive definite ({e})")))?;
-        chol.solve_in_place(&mut w, &mut cm.ws);
-        if coupled {
-            // C = C0 + V^T S (U - V): w -= C0^-1 V^T S (U - V) w, which
-            // leaves an error of order mu^2 in w (Newton then contracts by
-            // about mu^2 instead of mu per iteration near the solution).
-            let q = &mut cm.u_w;
-            q.clear();
-            q.resize(r.len(), 0.0);
-            for (qi, c) in cols.iter().enumerate() {
-                for e in 0..c.len {
-                    q[c.idx[e]] += (c.val[e] - c.vval[e]) * w[pos[qi]];
-                }
-            }
-            apply_s_into(fr, s_platen, q, Rows::Near, &mut cm.s_u_w);
-            let mut dw = v_t(&cm.s_u_w);
-            chol.solve_in_place(&mut dw, &mut cm.ws);
-            for (wi, d) in w.iter_mut().zip(&dw) {
-                *wi -= d;
+    let result = (|| -> Result<KeptC> {
+        let chol = if symmetric {
+            let chol = crate::fem::sparse::analyse_in_order(&cmat)
+                .and_then(|sym| Cholesky::factorize_in(sym, &cmat, &mut cm.factor))
+                .map_err(|e| Error::Numerical(format!("contact matrix C is not positive definite ({e})")))?;
+            Some(chol)
+        } else {
+            cm.lu.factorize(&cmat)?;
+            None
+        };
+        let k = kept.get_or_insert_with(KeptC::default);
+        k.mode = mode;
+        k.cols.clear();
+        k.cols.extend_from_slice(cols);
+        k.pos.clone_from(&asm.pos);
+        k.on_block.iter_mut().for_each(Vec::clear);
+        k.on_block.resize_with(n_blocks, Vec::new);
+        for (q, key) in asm.keys.iter().enumerate() {
+            for &bl in key.iter().take_while(|&&bl| bl != usize::MAX) {
+                k.on_block[bl].push(q);
             }
         }
-        chol.recycle(&mut cm.factor);
-    } else {
-        cm.lu.solve(&cmat, &mut w)?;
-    }
-    let g = &mut cm.u_w;
-    g.clear();
-    g.resize(r.len(), 0.0);
-    for (q, c) in cols.iter().enumerate() {
-        for e in 0..c.len {
-            g[c.idx[e]] += c.val[e] * w[pos[q]];
-        }
-    }
-    apply_s_into(fr, s_platen, g, Rows::Near, &mut cm.s_u_w);
-    for (d, s) in delta.iter_mut().zip(&cm.s_u_w) {
-        *d += s;
-    }
+        k.chol = chol;
+        Ok(kept.take().expect("made above"))
+    })();
     let (pattern, values) = cmat.into_parts();
     let (_, _, col_ptr, _, row_idx) = pattern.into_parts();
     cm.assembly.csc = (col_ptr, row_idx, values);
-    Ok(())
+    result
+}
+
+/// What C's factorisation keeps for the Newton iterations after the one
+/// it was made in ([`KeptC`]): made for a Cholesky or an LU factorisation,
+/// assembled from `v` on both sides (below `SLIP_COUPLING_MU` with a
+/// sliding contact), the platen's compliance, the length of `z`.
+#[derive(Clone, Copy, PartialEq, Default)]
+struct CMode {
+    symmetric: bool,
+    /// Below `SLIP_COUPLING_MU`: C from `v` on both sides.
+    low: bool,
+    s_platen: u64,
+    nz: usize,
+}
+
+/// A factorised C and the tangent's terms it was assembled from, kept for
+/// the Newton iterations that follow: a later iteration's C differs from it
+/// by the terms that came or went with the active set (a few a step) and by
+/// the small change of every kept term's geometry over an iterate's move
+/// (micrometres against segments of 0.13 mm), which the kept tangent
+/// leaves out. Its increment is then that of a nearby tangent, solved
+/// exactly ([`Border`]); the residual is exact, so the solution is the
+/// same, and an iteration that does not contract enough is made again on
+/// a fresh tangent (see `KEPT_CONTRACTION`).
+#[derive(Default)]
+struct KeptC {
+    mode: CMode,
+    /// The terms, in their evaluation's order (by contact, a tangential
+    /// term before its normal one).
+    cols: Vec<Col>,
+    /// Each term's position in C's elimination order.
+    pos: Vec<usize>,
+    /// The terms touching each block (grain, then the platen).
+    on_block: Vec<Vec<usize>>,
+    /// The Cholesky factor (symmetric C); `None`: the LU in [`LuCache`].
+    chol: Option<Cholesky>,
+}
+
+/// A later iteration's C through a kept one's factorisation `C0` (terms
+/// `F`, kept or lost): the terms gained bordered on, the lost ones held at
+/// zero by multipliers,
+/// `[C0 B E_l; B_l C_gg 0; E_l^T 0 0] [w_F; w_g; mu] = [y_F; y_g; 0]`,
+/// solved by eliminating `w_F = x0 - X s` (`x0 = C0^-1 y_F`,
+/// `X = C0^-1 [B E_l]`) and the small dense system
+/// `Q s = [B_l; E_l^T] x0 - [y_g; 0]`, `Q = [B_l; E_l^T] X - [C_gg 0; 0 0]`.
+/// A term is kept where its contact, kind, nodes and symmetry are those of
+/// a kept term: its kept values stand for it (the tangent a little off, its
+/// inverse exact).
+#[derive(Default)]
+struct Border {
+    /// Each current term's kept term (`None`: gained).
+    slot: Vec<Option<usize>>,
+    /// The gained terms (current indices) and the lost ones (kept indices).
+    gained: Vec<usize>,
+    lost: Vec<usize>,
+    /// `X`, `m0 x p` column-major, rows in C0's elimination order.
+    x: Vec<f64>,
+    /// `B_l`, `p_g x m0` row-major, columns in C0's elimination order.
+    bl: Vec<f64>,
+    /// The LU factors of `Q` (`p x p`, row-major) and their row pivots.
+    q: Vec<f64>,
+    piv: Vec<usize>,
+    /// Scratch over C0's terms: right-hand sides, and a visit mark.
+    y0: Vec<f64>,
+    mark: Vec<usize>,
+    t: Vec<f64>,
+}
+
+impl CMemory {
+    /// The kept C, taken (its factor's memory recycled when dropped).
+    fn take_kept(&mut self) -> Option<KeptC> {
+        self.kept.take()
+    }
+
+    /// Drops the kept C (the next increment factorises afresh).
+    fn drop_kept(&mut self) {
+        if let Some(KeptC { chol: Some(c), .. }) = self.kept.take() {
+            c.recycle(&mut self.factor);
+        }
+    }
+}
+
+/// Terms `b` of C touch at most three blocks.
+fn col_blocks(fr: &Frame, c: &Col) -> ([usize; 3], usize) {
+    let (nb, zp) = (2 * fr.n_outer, fr.zp());
+    let mut key = [usize::MAX; 3];
+    let mut n = 0;
+    for &i in &c.idx[..c.len] {
+        let bl = if i >= zp { fr.n_grains } else { i / nb };
+        if !key[..n].contains(&bl) {
+            key[n] = bl;
+            n += 1;
+        }
+    }
+    (key, n)
+}
+
+/// `(V^T S U)_ab`: term `a`'s `v` against term `b`'s values `bu` through
+/// the blocks they share (without the diagonal's `W^-1`; dynamic mode:
+/// no rigid-mode compliance).
+fn c_entry(fr: &Frame, s_platen: f64, a: &Col, b: &Col, bu: &[f64; 7]) -> f64 {
+    let (nb, zp) = (2 * fr.n_outer, fr.zp());
+    let s = &fr.scene.design.compliance.s;
+    let mut v = 0.0;
+    for e in 0..a.len {
+        let i = a.idx[e];
+        for (&j, &bf) in b.idx[..b.len].iter().zip(bu) {
+            let sij = if i >= zp || j >= zp {
+                if i >= zp && j >= zp {
+                    s_platen
+                } else {
+                    continue;
+                }
+            } else if i / nb != j / nb {
+                continue;
+            } else {
+                s[(i % nb) * nb + j % nb]
+            };
+            v += a.vval[e] * sij * bf;
+        }
+    }
+    v
+}
+
+impl Border {
+    /// Matches the current terms `cols` against the kept C's and, where at
+    /// most `KEPT_MAX_CHANGES` differ, factors the border; `false`: C is
+    /// to be factorised afresh.
+    fn build(
+        &mut self,
+        fr: &Frame,
+        s_platen: f64,
+        cols: &[Col],
+        k: &KeptC,
+        lu: &mut LuCache,
+        ws: &mut SolveWorkspace,
+    ) -> bool {
+        let (m, m0) = (cols.len(), k.cols.len());
+        self.slot.clear();
+        self.gained.clear();
+        self.lost.clear();
+        let order = |c: &Col| (c.id, !c.tangential);
+        let (mut i, mut j) = (0, 0);
+        while i < m || j < m0 {
+            let ord = match (cols.get(i), k.cols.get(j)) {
+                (Some(a), Some(b)) => order(a).cmp(&order(b)),
+                (Some(_), None) => std::cmp::Ordering::Less,
+                _ => std::cmp::Ordering::Greater,
+            };
+            match ord {
+                std::cmp::Ordering::Equal => {
+                    if cols[i].same_term(&k.cols[j], k.mode.low) {
+                        self.slot.push(Some(j));
+                    } else {
+                        self.slot.push(None);
+                        self.gained.push(i);
+                        self.lost.push(j);
+                    }
+                    i += 1;
+                    j += 1;
+                }
+                std::cmp::Ordering::Less => {
+                    self.slot.push(None);
+                    self.gained.push(i);
+                    i += 1;
+                }
+                std::cmp::Ordering::Greater => {
+                    self.lost.push(j);
+                    j += 1;
+                }
+            }
+        }
+        let (pg, p) = (self.gained.len(), self.gained.len() + self.lost.len());
+        if p == 0 {
+            return true;
+        }
+        if p > KEPT_MAX_CHANGES.min(m0 / KEPT_MIN_SHARE) || fr.alpha_rigid() != 0.0 {
+            return false;
+        }
+        let u_of = |c: &Col| if k.mode.low { c.vval } else { c.val };
+        // P = [B E_l] and B_l, over the kept terms sharing a block.
+        self.x.clear();
+        self.x.resize(m0 * p, 0.0);
+        self.bl.clear();
+        self.bl.resize(m0 * pg, 0.0);
+        self.mark.clear();
+        self.mark.resize(m0, usize::MAX);
+        for (jj, &q) in self.gained.iter().enumerate() {
+            let b = &cols[q];
+            let bu = u_of(b);
+            let (blocks, nbl) = col_blocks(fr, b);
+            for &bl in &blocks[..nbl] {
+                for &a0 in &k.on_block[bl] {
+                    if self.mark[a0] == jj {
+                        continue;
+                    }
+                    self.mark[a0] = jj;
+                    let a = &k.cols[a0];
+                    let pa = k.pos[a0];
+                    self.x[jj * m0 + pa] = c_entry(fr, s_platen, a, b, &bu);
+                    self.bl[jj * m0 + pa] = c_entry(fr, s_platen, b, a, &u_of(a));
+                }
+            }
+        }
+        for (ii, &l) in self.lost.iter().enumerate() {
+            self.x[(pg + ii) * m0 + k.pos[l]] = 1.0;
+        }
+        k.solve(lu, ws, &mut self.x, p);
+        // Q, row-major.
+        self.q.clear();
+        self.q.resize(p * p, 0.0);
+        for jj in 0..pg {
+            let row = &self.bl[jj * m0..(jj + 1) * m0];
+            for col in 0..p {
+                let xc = &self.x[col * m0..(col + 1) * m0];
+                let mut v: f64 = row.iter().zip(xc).map(|(a, b)| a * b).sum();
+                if col < pg {
+                    let (a, b) = (&cols[self.gained[jj]], &cols[self.gained[col]]);
+                    v -= c_entry(fr, s_platen, a, b, &u_of(b));
+                    if jj == col {
+                        v -= 1.0 / a.weight;
+                    }
+                }
+                self.q[jj * p + col] = v;
+            }
+        }
+        for (ii, &l) in self.lost.iter().enumerate() {
+            for col in 0..p {
+                self.q[(pg + ii) * p + col] = self.x[col * m0 + k.pos[l]];
+            }
+        }
+        lu_in_place(&mut self.q, p, &mut self.piv)
+    }
+
+    /// `w = C^-1 y` over the current terms (`y`, `w` in their order), C
+    /// as [`Border::build`] made it.
+    fn solve(
+        &mut self,
+        k: &KeptC,
+        slot: &[Option<usize>],
+        lu: &mut LuCache,
+        ws: &mut SolveWorkspace,
+        y: &[f64],
+        w: &mut [f64],
+    ) {
+        let m0 = k.cols.len();
+        let (pg, p) = (self.gained.len(), self.gained.len() + self.lost.len());
+        self.y0.clear();
+        self.y0.resize(m0, 0.0);
+        for (q, slot) in slot.iter().enumerate() {
+            if let Some(q0) = slot {
+                self.y0[k.pos[*q0]] = y[q];
+            }
+        }
+        k.solve(lu, ws, &mut self.y0, 1);
+        if p > 0 {
+            self.t.clear();
+            for jj in 0..pg {
+                let row = &self.bl[jj * m0..(jj + 1) * m0];
+                let v: f64 = row.iter().zip(&self.y0).map(|(a, b)| a * b).sum();
+                self.t.push(v - y[self.gained[jj]]);
+            }
+            for &l in &self.lost {
+                self.t.push(self.y0[k.pos[l]]);
+            }
+            lu_solve(&self.q, p, &self.piv, &mut self.t);
+            for (col, &sv) in self.t.iter().enumerate() {
+                for (y0, x) in self.y0.iter_mut().zip(&self.x[col * m0..(col + 1) * m0]) {
+                    *y0 -= x * sv;
+                }
+            }
+            for (jj, &q) in self.gained.iter().enumerate() {
+                w[q] = self.t[jj];
+            }
+        }
+        for (q, slot) in slot.iter().enumerate() {
+            if let Some(q0) = slot {
+                w[q] = self.y0[k.pos[*q0]];
+            }
+        }
+    }
+}
+
+impl KeptC {
+    /// Solves `C0 x = b` in place for `k` right-hand sides (column-major,
+    /// in C0's elimination order).
+    fn solve(&self, lu: &mut LuCache, ws: &mut SolveWorkspace, x: &mut [f64], k: usize) {
+        match &self.chol {
+            Some(c) => c.solve_many_in_place(x, k, ws),
+            None => lu.solve_many(x, k),
+        }
+    }
+}
+
+/// LU factorisation with partial pivoting of the dense `n x n` row-major
+/// `a`, in place; `false` where a pivot is zero or not finite.
+fn lu_in_place(a: &mut [f64], n: usize, piv: &mut Vec<usize>) -> bool {
+    piv.clear();
+    for c in 0..n {
+        let p = (c..n)
+            .max_by(|&i, &j| a[i * n + c].abs().total_cmp(&a[j * n + c].abs()))
+            .expect("rows left");
+        let d = a[p * n + c];
+        if d == 0.0 || !d.is_finite() {
+            return false;
+        }
+        piv.push(p);
+        if p != c {
+            for k in 0..n {
+                a.swap(c * n + k, p * n + k);
+            }
+        }
+        for i in c + 1..n {
+            let l = a[i * n + c] / d;
+            a[i * n + c] = l;
+            for k in c + 1..n {
+                a[i * n + k] -= l * a[c * n + k];
+            }
+        }
+    }
+    true
+}
+
+/// Solves with [`lu_in_place`]'s factors, `b` in place.
+fn lu_solve(a: &[f64], n: usize, piv: &[usize], b: &mut [f64]) {
+    for (c, &p) in piv.iter().enumerate() {
+        b.swap(c, p);
+    }
+    for i in 0..n {
+        for k in 0..i {
+            b[i] -= a[i * n + k] * b[k];
+        }
+    }
+    for i in (0..n).rev() {
+        for k in i + 1..n {
+            b[i] -= a[i * n + k] * b[k];
+        }
+        b[i] /= a[i * n + i];
+    }
 }
 
 /// The entries `(V^T S U)_ab + pv_a . mq` of C's column of the part `b`
@@ -2743,6 +3309,112 @@ fn set_rows(fr: &mut Frame) {
 mod tests {
     use super::*;
     use faer::prelude::Solve;
+
+    thread_local! {
+        /// On: (increments checked, of them with terms gained or lost, the
+        /// worst relative difference).
+        static BORDER_CHECK: std::cell::Cell<Option<(usize, usize, f64)>> = const { std::cell::Cell::new(None) };
+    }
+
+    /// With the check on, solves `C w = y` for the terms `eff` as the
+    /// kept C's increment saw them (a kept term by its kept values) by a
+    /// fresh factorisation, and records how far the bordered solve's `w`
+    /// is from it.
+    pub(super) fn check_border(fr: &Frame, s_platen: f64, mode: CMode, eff: &[Col], y: &[f64], w: &[f64], p: usize) {
+        let Some((n, changed, worst)) = BORDER_CHECK.get() else {
+            return;
+        };
+        let mut cm = CMemory::default();
+        let fresh = factorise_c(fr, s_platen, eff, &mut cm, mode, None).expect("fresh C");
+        let mut y0 = vec![0.0; eff.len()];
+        for (q, &p) in fresh.pos.iter().enumerate() {
+            y0[p] = y[q];
+        }
+        fresh.solve(&mut cm.lu, &mut cm.ws, &mut y0, 1);
+        let scale = y0.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        let diff = (fresh.pos.iter().enumerate()).fold(0.0f64, |a, (q, &p)| a.max((w[q] - y0[p]).abs()));
+        BORDER_CHECK.set(Some((n + 1, changed + usize::from(p > 0), worst.max(diff / scale))));
+    }
+
+    /// Newton iterations, factorisations, platen height and force, and
+    /// the bordered solves' check.
+    type FiveGrains = (usize, usize, f64, f64, Option<(usize, usize, f64)>);
+
+    /// Five coarse grains compressed and sheared by 0.3 % (`mu_p`), with
+    /// the kept C (`keep_c`) and the bordered solves checked or not:
+    /// Newton iterations, factorisations, the platen's final height and
+    /// horizontal force.
+    fn five_grains(lobes: u32, amplitude: f64, mu: f64, keep_c: bool, check: bool) -> FiveGrains {
+        let mut p = SimulationParams::new(crate::geometry::Design::new(lobes, amplitude).unwrap(), 2, 3);
+        p.mesh.size_m = 1e-3;
+        p.contact.friction = mu;
+        p.validate().unwrap();
+        let mut scene = Scene::new(
+            &p,
+            std::sync::Arc::new(crate::experiment::DesignData::build(&p).unwrap()),
+        )
+        .unwrap();
+        let mut solver = StepSolver::new();
+        solver.keep_c = keep_c;
+        BORDER_CHECK.set(check.then_some((0, 0, 0.0)));
+        let (mut records, mut flags) = (Vec::new(), Vec::new());
+        crate::experiment::compress(&p, &mut scene, &mut solver, &mut records, &mut flags, &mut |_| {}).unwrap();
+        let mut its: usize = records.iter().map(|r| r.newton_iterations).sum();
+        let mut fx = 0.0;
+        let dx = 0.003 * scene.layout.height_m() / 40.0;
+        for k in 0..40 {
+            let rep = solver
+                .step(
+                    &mut scene,
+                    &p,
+                    PlatenDrive::Prescribed { dx },
+                    &format!("shear step {k}"),
+                )
+                .unwrap();
+            its += rep.newton_iterations;
+            fx = rep.fx;
+        }
+        let checked = BORDER_CHECK.get();
+        BORDER_CHECK.set(None);
+        (its, solver.factorisations(), scene.platen.y, fx, checked)
+    }
+
+    /// The kept C's increments (MODEL_VERSION 17) solve the bordered
+    /// system exactly: each one's `C w = y` against a fresh factorisation
+    /// of the same terms, at the default friction (Cholesky, one step of
+    /// refinement for the sliding contacts' coupling) and at `mu_p = 0.5`
+    /// (LU). And the steps they make converge where fresh factorisations
+    /// would: the same platen height and force within the Newton
+    /// tolerance's reach, in about as many iterations, with fewer
+    /// factorisations (five grains mostly converge in one iteration a
+    /// step: 0.79 of them at the default friction).
+    #[test]
+    fn a_kept_contact_factorisation_solves_the_later_iterations_exactly() {
+        // Measured: the bordered solves 1.7e-12 and 8.0e-12 at worst from
+        // fresh ones; the platen 1.6e-10 and 3.8e-7 apart, F_x 5.9e-6 and
+        // 5.7e-5 (at mu_p = 0.5 a step can end in more than one state
+        // within the stick/slip hysteresis: the paths part within the
+        // Newton tolerance, as version 16's predictor moved G 4.8e-5 there).
+        for (lobes, amplitude, mu, tol_fx) in [(2, 0.16, 0.001, 3e-5), (4, 0.10, 0.5, 3e-4)] {
+            let (its, facts, y, fx, checked) = five_grains(lobes, amplitude, mu, true, true);
+            let (n, changed, worst) = checked.expect("checked");
+            println!("mu {mu}: {n} increments through the kept C ({changed} bordered), worst {worst:.2e}");
+            assert!(n > 20 && changed > 10, "{n} kept increments, {changed} bordered");
+            assert!(worst < 1e-9, "bordered solve {worst:.2e} from a fresh factorisation");
+            let (its0, facts0, y0, fx0, _) = five_grains(lobes, amplitude, mu, false, false);
+            println!("mu {mu}: {its} iterations, {facts} factorisations against {its0}, {facts0}; platen y {y} / {y0}, F_x {fx} / {fx0}");
+            assert!((y - y0).abs() < 2e-6 * y0.abs(), "platen height {y} against {y0}");
+            assert!((fx - fx0).abs() < tol_fx * fx0.abs(), "F_x {fx} against {fx0}");
+            assert!(
+                its as f64 <= 1.1 * its0 as f64,
+                "{its} Newton iterations against {its0}"
+            );
+            assert!(
+                facts as f64 <= 0.85 * facts0 as f64,
+                "{facts} factorisations against {facts0}"
+            );
+        }
+    }
 
     /// A non-symmetric, structurally symmetric test matrix of size `n`
     /// (a tridiagonal band plus a coupling of the ends), its values varied by
