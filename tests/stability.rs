@@ -125,18 +125,21 @@ fn a_high_friction_packing_at_a_nearly_singular_tangent_runs_through() {
     // compression: the packing's own equilibrium, reached by another path),
     // 0.905878 at versions 13 to 15 (the narrower penalty band, the
     // compression held until the platen's force balances the load),
-    // 0.911122 since version 16 (each step's Newton iteration from the last
-    // step's increments: another state within the stick/slip hysteresis).
+    // 0.911122 at version 16 (each step's Newton iteration from the last
+    // step's increments: another state within the stick/slip hysteresis),
+    // 0.911275 since version 17 (a step's later iterations through the
+    // kept factorisation of C: another path within the tolerance).
     assert!(
-        (o.g_pa / 0.911122e6 - 1.0).abs() < 1e-4,
+        (o.g_pa / 0.911275e6 - 1.0).abs() < 1e-4,
         "G = {} Pa, flags {:?}",
         o.g_pa,
         o.flags
     );
     // Against the time step halved (an independent reference for which of
-    // those states the protocol's step should find): 0.911366 MPa at
-    // version 16 and 0.911359 at version 15, so version 16's G at the
-    // protocol's step is 2.7e-4 from it, version 15's 6.0e-3.
+    // those states the protocol's step should find): 0.911376 MPa at
+    // version 17, 0.911366 at version 16 and 0.911359 at version 15, so
+    // version 17's G at the protocol's step is 1.1e-4 from it, version
+    // 16's 2.7e-4, version 15's 6.0e-3.
     let Mode::Dynamic { dt_s } = p.mode else {
         unreachable!("the protocol's mode is dynamic")
     };
@@ -153,27 +156,35 @@ fn a_high_friction_packing_at_a_nearly_singular_tangent_runs_through() {
 
 #[test]
 #[ignore = "heavy: 39 grains of N = 11, A = 0.30, about a minute"]
-fn a_packing_that_collapses_in_shear_ends_flagged_collapsed() {
+fn a_packing_that_collapses_in_shear_ends_flagged() {
     // Seed 5 of this design failed with a Newton failure at shear step 282
     // up to version 11 (its residuals of centimetres: local strains of
     // 59 %, the voids crossing themselves). A shear step that fails on a
-    // collapsed packing now ends the run flagged, with no G.
+    // collapsed packing now ends the run flagged, with no G: so it did up
+    // to version 16 (a strain of 58 %). Since version 17 (a step's later
+    // iterations through the kept factorisation of C) every step of it
+    // converges, along another path of the collapsing packing (a strain of
+    // 42 %, the voids crossing themselves): the run ends with a G flagged
+    // not valid (void self-contact, beyond small strain). Either way the
+    // run ends with an outcome, its G never reported as sound, and a
+    // Collapsed run carries no G (the failing-step path itself: the
+    // quasi-static check below).
+    use metagrain::experiment::Flag;
     let l = CellLayout::named(39, DEFAULT_RADIUS_M).unwrap();
     let mut p = SimulationParams::new(Design::new(11, 0.30).unwrap(), l.columns, l.rows);
     p.orientation = metagrain::geometry::OrientationProtocol::Random { seed: 5 };
     let o = simulate(&p, &mut |_| {}).expect("the run ends with an outcome");
     sound_or_flagged(&o, "39 grains, N = 11, A = 0.30, seed 5");
+    assert!(!o.valid, "{:?}", o.flags);
     assert!(
-        o.flags.contains(&metagrain::experiment::Flag::Collapsed),
-        "{:?}",
-        o.flags
-    );
-    assert!(
-        o.g_pa.is_nan() && o.max_strain > 0.5,
-        "G = {}, max strain {}",
-        o.g_pa,
+        o.flags.contains(&Flag::VoidSelfContact) && o.max_strain > 0.3,
+        "flags {:?}, max strain {}",
+        o.flags,
         o.max_strain
     );
+    if o.flags.contains(&Flag::Collapsed) {
+        assert!(o.g_pa.is_nan(), "collapsed with G = {}", o.g_pa);
+    }
 }
 
 #[test]
