@@ -229,7 +229,7 @@ impl Job {
 /// the same, on one grain 1.05 times the Newton iterations), interpolated
 /// as a power law between those sizes (and extended from the nearest
 /// pair), scaled by the steps (time step, or increments), the friction,
-/// and the grain's size: a 39-grain step costs about `7.7 b + 0.0014 D` ms
+/// and the grain's size: a 39-grain step costs about `7.7 b + 0.0014 D` ms (since version 17 `7.0 b`)
 /// with `D` the DOFs of one grain (`dofs_per_grain`) and `b` the
 /// outer-boundary node count relative to the default (element order over
 /// mesh size), fitted to the 31 low-friction 39-grain jobs of a campaign
@@ -247,8 +247,10 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     // 133.9 s, its compression 120 steps longer to come into balance;
     // five 1247 -> 1234 iterations; one grain 633 -> 664), and by version
     // 16's against version 15's, side by side (39 peanuts 0.93, the median
-    // of four pairs; 137 peanuts 0.92, two pairs).
-    const BENCH: [(f64, f64); 4] = [(1.0, 0.18), (5.0, 0.70), (39.0, 9.0), (137.0, 80.5)];
+    // of four pairs; 137 peanuts 0.92, two pairs), and by version 17's
+    // against version 16's (39 peanuts 0.94, four pairs; 137 peanuts 0.92,
+    // two pairs; one and five grains within the noise).
+    const BENCH: [(f64, f64); 4] = [(1.0, 0.18), (5.0, 0.70), (39.0, 8.5), (137.0, 74.0)];
     let k = BENCH.windows(2).position(|w| n <= w[1].0).unwrap_or(BENCH.len() - 2);
     let ((n0, t0), (n1, t1)) = (BENCH[k], BENCH[k + 1]);
     let base = t0 * (n / n0).powf((t1 / t0).ln() / (n1 / n0).ln());
@@ -267,7 +269,11 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
         ElementOrder::Quadratic => 2.0,
     };
     let boundary = order * crate::mesh::DEFAULT_SIZE_M / p.mesh.size_m;
-    let size = (7.7 * boundary + 0.0014 * dofs_per_grain as f64) / (7.7 + 0.0014 * 2562.0);
+    // Version 17 made the contact part of a step 0.91 times as dear (the
+    // peanut's step 0.94 times): 7.7 -> 7.0, which puts 39 grains of
+    // `N_lobe = 42` (16 500 DOFs) at 0.978 of version 16's time, measured
+    // 0.976 (two pairs side by side).
+    let size = (7.0 * boundary + 0.0014 * dofs_per_grain as f64) / (7.0 + 0.0014 * 2562.0);
     // Friction from 0.05 on (LU of C, more Newton iterations and rounds):
     // version 9's slice's five 39-grain jobs at mu = 0.5 and 0.9 took 1.9
     // to 3.0 times the low-friction fit's time (2.35); version 10 made
@@ -278,8 +284,10 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     // (42.54 -> 39.12 s side by side) against 0.95 at low friction;
     // version 16 0.60 times version 15's time there (39 grains of `N_lobe =
     // 4`, seed 1, at mu 0.5 and 0.9, two pairs each side by side: 4165 ->
-    // 2165 and 4209 -> 2146 Newton iterations) against 0.93.
-    let friction = if p.contact.friction >= 0.05 { 1.35 } else { 1.0 };
+    // 2165 and 4209 -> 2146 Newton iterations) against 0.93; version 17
+    // 0.80 times version 16's there (the same runs, 0.80 and 0.79, two
+    // pairs each: the LU factorisations it saves are dear) against 0.94.
+    let friction = if p.contact.friction >= 0.05 { 1.15 } else { 1.0 };
     base * steps * size * friction
 }
 
