@@ -2149,7 +2149,7 @@ fn tangent_increment(
         s_platen: s_platen.to_bits(),
         nz: r.len(),
     };
-    let mut kept = cm.take_kept();
+    let mut kept = cm.kept.take();
     let reused = reuse
         && kept.as_ref().is_some_and(|k| k.mode == mode)
         && cm.border.build(
@@ -2161,7 +2161,7 @@ fn tangent_increment(
             &mut cm.ws,
         );
     if !reused {
-        if let Some(KeptC { chol: Some(c), .. }) = kept.as_mut().map(std::mem::take) {
+        if let Some(c) = kept.as_mut().and_then(|k| k.chol.take()) {
             c.recycle(&mut cm.factor);
         }
         let fresh = factorise_c(fr, s_platen, cols, cm, mode, kept.take())?;
@@ -2525,11 +2525,6 @@ struct Border {
 }
 
 impl CMemory {
-    /// The kept C, taken (its factor's memory recycled when dropped).
-    fn take_kept(&mut self) -> Option<KeptC> {
-        self.kept.take()
-    }
-
     /// Drops the kept C (the next increment factorises afresh).
     fn drop_kept(&mut self) {
         if let Some(KeptC { chol: Some(c), .. }) = self.kept.take() {
