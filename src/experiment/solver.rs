@@ -2458,10 +2458,10 @@ fn factorise_c(
     result
 }
 
-/// What C's factorisation keeps for the Newton iterations after the one
-/// it was made in ([`KeptC`]): made for a Cholesky or an LU factorisation,
-/// assembled from `v` on both sides (below `SLIP_COUPLING_MU` with a
-/// sliding contact), the platen's compliance, the length of `z`.
+/// What a kept C was made for ([`KeptC`]): a Cholesky or an LU
+/// factorisation, assembled from `v` on both sides or not (below
+/// `SLIP_COUPLING_MU` it always is), the platen's compliance, the length
+/// of `z`. Another mode factorises afresh.
 #[derive(Clone, Copy, PartialEq, Default)]
 struct CMode {
     symmetric: bool,
@@ -2501,9 +2501,9 @@ struct KeptC {
 /// solved by eliminating `w_F = x0 - X s` (`x0 = C0^-1 y_F`,
 /// `X = C0^-1 [B E_l]`) and the small dense system
 /// `Q s = [B_l; E_l^T] x0 - [y_g; 0]`, `Q = [B_l; E_l^T] X - [C_gg 0; 0 0]`.
-/// A term is kept where its contact, kind, nodes and symmetry are those of
-/// a kept term: its kept values stand for it (the tangent a little off, its
-/// inverse exact).
+/// A term is kept where its contact, kind and nodes (and, from
+/// `SLIP_COUPLING_MU` on, its symmetry) are those of a kept term: its kept
+/// values stand for it (the tangent a little off, its inverse exact).
 #[derive(Default)]
 struct Border {
     /// Each current term's kept term (`None`: gained).
@@ -2533,7 +2533,8 @@ impl CMemory {
     }
 }
 
-/// Terms `b` of C touch at most three blocks.
+/// The blocks (grains, then the platen) a term of C touches, at most
+/// three, and how many.
 fn col_blocks(fr: &Frame, c: &Col) -> ([usize; 3], usize) {
     let (nb, zp) = (2 * fr.n_outer, fr.zp());
     let mut key = [usize::MAX; 3];
