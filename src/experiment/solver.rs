@@ -182,14 +182,14 @@ pub struct StepSolver {
     pub qs_increment: Option<Vec<f64>>,
     /// Quasi-static mode: the next solve's Newton tolerance as a multiple
     /// of the parameters' (1 but while the proximal iteration solves its
-    /// repetitions far from equilibrium loosely, see [`super::advance`]).
+    /// repetitions far from equilibrium loosely, see `experiment::advance`).
     /// Ignored in dynamic mode.
     pub newton_tolerance_scale: f64,
     /// Quasi-static mode: the solve commits each contact's elastic trial
     /// tangential force instead of its return-mapped one, so that the next
     /// solve's trial is the increment's whole slip's (the proximal
     /// repetitions of one increment are one backward-Euler step of the
-    /// friction law; [`super::advance`] sets it at friction of
+    /// friction law; `experiment::advance` sets it at friction of
     /// `SLIP_COUPLING_MU` and above). Ignored in dynamic mode.
     pub commit_trial: bool,
     /// The grains' contact-free increments `du_free` of the step, one
@@ -210,7 +210,7 @@ pub struct StepSolver {
     anderson: Anderson,
     /// Dynamic mode: a step's later Newton iterations solve through the
     /// factorisation of C made in an earlier one, bordered with the terms
-    /// the active set gained and lost (see [`KeptC`]); default `true`.
+    /// the active set gained and lost (see the module docs); default `true`.
     /// `false`: every increment factorises C afresh, as up to version 16
     /// (the same converged steps within the Newton tolerance).
     pub keep_c: bool,
