@@ -2513,8 +2513,11 @@ struct Border {
     lost: Vec<usize>,
     /// `X`, `m0 x p` column-major, rows in C0's elimination order.
     x: Vec<f64>,
-    /// `B_l`, `p_g x m0` row-major, columns in C0's elimination order.
-    bl: Vec<f64>,
+    /// `B_l`'s rows (`p_g` of them over C0's elimination order): their
+    /// non-zeros (a gained term couples only to the kept terms on its
+    /// grains, some 70 of 2400 at 137 grains), and where each row starts.
+    bl: Vec<(usize, f64)>,
+    bl_start: Vec<usize>,
     /// The LU factors of `Q` (`p x p`, row-major) and their row pivots.
     q: Vec<f64>,
     piv: Vec<usize>,
@@ -2636,10 +2639,11 @@ impl Border {
         self.x.clear();
         self.x.resize(m0 * p, 0.0);
         self.bl.clear();
-        self.bl.resize(m0 * pg, 0.0);
+        self.bl_start.clear();
         self.mark.clear();
         self.mark.resize(m0, usize::MAX);
         for (jj, &q) in self.gained.iter().enumerate() {
+            self.bl_start.push(self.bl.len());
             let b = &cols[q];
             let bu = u_of(b);
             let (blocks, nbl) = col_blocks(fr, b);
@@ -2652,10 +2656,15 @@ impl Border {
                     let a = &k.cols[a0];
                     let pa = k.pos[a0];
                     self.x[jj * m0 + pa] = c_entry(fr, s_platen, a, b, &bu);
-                    self.bl[jj * m0 + pa] = c_entry(fr, s_platen, b, a, &u_of(a));
+                    self.bl.push((pa, c_entry(fr, s_platen, b, a, &u_of(a))));
                 }
             }
+            // In C0's order: the sums below add what a dense row would, in
+            // its order (the same rounding).
+            let start = self.bl_start[jj];
+            self.bl[start..].sort_unstable_by_key(|&(t, _)| t);
         }
+        self.bl_start.push(self.bl.len());
         for (ii, &l) in self.lost.iter().enumerate() {
             self.x[(pg + ii) * m0 + k.pos[l]] = 1.0;
         }
@@ -2664,10 +2673,10 @@ impl Border {
         self.q.clear();
         self.q.resize(p * p, 0.0);
         for jj in 0..pg {
-            let row = &self.bl[jj * m0..(jj + 1) * m0];
+            let row = &self.bl[self.bl_start[jj]..self.bl_start[jj + 1]];
             for col in 0..p {
                 let xc = &self.x[col * m0..(col + 1) * m0];
-                let mut v: f64 = row.iter().zip(xc).map(|(a, b)| a * b).sum();
+                let mut v: f64 = row.iter().map(|&(t, a)| a * xc[t]).sum();
                 if col < pg {
                     let (a, b) = (&cols[self.gained[jj]], &cols[self.gained[col]]);
                     v -= c_entry(fr, s_platen, a, b, &u_of(b));
@@ -2710,8 +2719,8 @@ impl Border {
         if p > 0 {
             self.t.clear();
             for jj in 0..pg {
-                let row = &self.bl[jj * m0..(jj + 1) * m0];
-                let v: f64 = row.iter().zip(&self.y0).map(|(a, b)| a * b).sum();
+                let row = &self.bl[self.bl_start[jj]..self.bl_start[jj + 1]];
+                let v: f64 = row.iter().map(|&(t, a)| a * self.y0[t]).sum();
                 self.t.push(v - y[self.gained[jj]]);
             }
             for &l in &self.lost {
