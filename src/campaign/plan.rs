@@ -249,8 +249,9 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     // 16's against version 15's, side by side (39 peanuts 0.93, the median
     // of four pairs; 137 peanuts 0.92, two pairs), and by version 17's
     // against version 16's (39 peanuts 0.94, four pairs; 137 peanuts 0.92,
-    // two pairs; one and five grains within the noise).
-    const BENCH: [(f64, f64); 4] = [(1.0, 0.18), (5.0, 0.70), (39.0, 8.5), (137.0, 74.0)];
+    // two pairs, and 0.98 more from the border's sparse rows; one and five
+    // grains within the noise).
+    const BENCH: [(f64, f64); 4] = [(1.0, 0.18), (5.0, 0.70), (39.0, 8.5), (137.0, 72.5)];
     let k = BENCH.windows(2).position(|w| n <= w[1].0).unwrap_or(BENCH.len() - 2);
     let ((n0, t0), (n1, t1)) = (BENCH[k], BENCH[k + 1]);
     let base = t0 * (n / n0).powf((t1 / t0).ln() / (n1 / n0).ln());
