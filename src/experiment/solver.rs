@@ -760,7 +760,6 @@ impl StepSolver {
         self.candidates = c.candidates;
         self.qs_predictor = None;
         self.qs_increment = None;
-        self.c_memory.drop_kept();
     }
 
     /// Advances the scene by one step with the platen driven by `drive`.
@@ -1015,16 +1014,12 @@ impl StepSolver {
                         held.friction.entry(c.contact.id).or_insert(c.friction_state());
                     }
                 }
-                // Newton increment by Woodbury.
-                let mut reused = newton_increment(
-                    &frame,
-                    s_platen,
-                    &evaluation.cols,
-                    &r,
-                    &mut self.c_memory,
-                    &mut delta,
-                    dynamic && self.keep_c,
-                )?;
+                // Newton increment by Woodbury (`reuse`: through the kept C
+                // where it still serves).
+                let increment = |cm: &mut CMemory, delta: &mut Vec<f64>, reuse: bool| {
+                    newton_increment(&frame, s_platen, &evaluation.cols, &r, cm, delta, reuse)
+                };
+                let mut reused = increment(&mut self.c_memory, &mut delta, dynamic && self.keep_c)?;
                 let mut mixed = false;
                 if !dynamic && low_friction {
                     if mixed_set != Some(set) {
@@ -1071,15 +1066,7 @@ impl StepSolver {
                             eprintln!("it {it} kept C: rnorm {rnorm:.3e} rtn {rtn:.3e}, made afresh");
                         }
                         self.c_memory.drop_kept();
-                        reused = newton_increment(
-                            &frame,
-                            s_platen,
-                            &evaluation.cols,
-                            &r,
-                            &mut self.c_memory,
-                            &mut delta,
-                            false,
-                        )?;
+                        reused = increment(&mut self.c_memory, &mut delta, false)?;
                         dnorm = limit(&mut delta);
                         continue;
                     }
@@ -2142,9 +2129,10 @@ fn tangent_increment(
     // symmetric C0 = W^-1 + V^T S V) and the friction coupling `U - V`
     // (order mu) enters by one step of refinement below.
     let low = fr.params.contact.friction < SLIP_COUPLING_MU;
-    let coupled = low && !cols.iter().all(Col::symmetric);
+    let all_symmetric = cols.iter().all(Col::symmetric);
+    let coupled = low && !all_symmetric;
     let mode = CMode {
-        symmetric: low || cols.iter().all(Col::symmetric),
+        symmetric: low || all_symmetric,
         low,
         s_platen: s_platen.to_bits(),
         nz: r.len(),
@@ -2164,11 +2152,9 @@ fn tangent_increment(
         if let Some(c) = kept.as_mut().and_then(|k| k.chol.take()) {
             c.recycle(&mut cm.factor);
         }
-        let fresh = factorise_c(fr, s_platen, cols, cm, mode, kept.take())?;
+        kept = Some(factorise_c(fr, s_platen, cols, cm, mode, kept.take())?);
         cm.factorisations += 1;
-        let built = cm.border.build(fr, s_platen, cols, &fresh, &mut cm.lu, &mut cm.ws);
-        debug_assert!(built && cm.border.gained.is_empty() && cm.border.lost.is_empty());
-        kept = Some(fresh);
+        cm.border.identity(m);
     }
     let k = kept.as_ref().expect("kept or made");
     let border = &mut cm.border;
@@ -2275,18 +2261,7 @@ fn factorise_c(
     // The blocks each column touches (at most 3), in the order its entries
     // meet them.
     asm.keys.clear();
-    asm.keys.extend(cols.iter().map(|c| {
-        let mut key = [usize::MAX; 3];
-        let mut n = 0;
-        for e in 0..c.len {
-            let bl = block(c.idx[e]).0;
-            if !key[..n].contains(&bl) {
-                key[n] = bl;
-                n += 1;
-            }
-        }
-        key
-    }));
+    asm.keys.extend(cols.iter().map(|c| col_blocks(fr, c).0));
     // C is sparse: two columns couple only through a grain (or the platen)
     // they both touch. It is assembled column by column straight into
     // compressed-column form in its elimination order (column `k` of the
@@ -2537,7 +2512,8 @@ impl CMemory {
 }
 
 /// The blocks (grains, then the platen) a term of C touches, at most
-/// three, and how many.
+/// three, in the order its entries meet them (`usize::MAX` after), and
+/// how many.
 fn col_blocks(fr: &Frame, c: &Col) -> ([usize; 3], usize) {
     let (nb, zp) = (2 * fr.n_outer, fr.zp());
     let mut key = [usize::MAX; 3];
@@ -2580,6 +2556,14 @@ fn c_entry(fr: &Frame, s_platen: f64, a: &Col, b: &Col, bu: &[f64; 7]) -> f64 {
 }
 
 impl Border {
+    /// No border: the current terms are the kept C's, in its order.
+    fn identity(&mut self, m: usize) {
+        self.slot.clear();
+        self.slot.extend((0..m).map(Some));
+        self.gained.clear();
+        self.lost.clear();
+    }
+
     /// Matches the current terms `cols` against the kept C's and, where at
     /// most `KEPT_MAX_CHANGES` differ, factors the border; `false`: C is
     /// to be factorised afresh.
