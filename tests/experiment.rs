@@ -456,30 +456,54 @@ fn peanuts(columns: usize, rows: usize, coarse: bool) -> SimulationParams {
 
 #[test]
 fn the_condensed_and_the_direct_solver_give_the_same_g_on_one_and_five_grains() {
-    // Measured: 8e-13 (one peanut), 1.1e-7 (five, coarse, at the Newton
-    // tolerance 1e-8 h), 4e-11 (one at mu = 0.5, the non-symmetric system
-    // through LU). Five grains are compared at 1e-8 h: at the default 1e-7 h
-    // the two paths' iterates differ within the tolerance (since version 9)
-    // and the compression of version 12 amplifies that to 1.6e-6 in `G`
-    // (2e-11 at version 11), a path difference, not the linear algebra's:
-    // at 1e-8 h 1.1e-7 with the same 844 Newton iterations, at 1e-9 h 2.9e-8.
-    for (name, p) in [
-        ("one peanut", peanuts(1, 1, false)),
-        ("five peanuts, coarse", {
-            let mut p = peanuts(2, 3, true);
-            p.newton.tolerance_rel = 1e-8;
-            p
-        }),
-        ("one peanut at mu = 0.5", {
-            let mut p = peanuts(1, 1, true);
-            p.contact.friction = 0.5;
-            p
-        }),
+    // Up to version 17 one peanut was compared at the default tolerance
+    // (8e-13 apart) and five coarse ones at 1e-8 h (1.1e-7; at the default
+    // 1e-7 h the paths' iterates differ within the tolerance and the
+    // compression amplified that to 1.6e-6 in G). Since version 18 the
+    // compression steps at twice the shear's time step (below mu = 0.05),
+    // where such differences grow further through a small packing's
+    // compression (one peanut, rolling almost freely between the platens:
+    // 1e-6 of F_y at step 20, 2e-4 at step 140 at 1e-8 h, the compressions
+    // ending at other steps, G 1.4e-4 apart at 1e-7 and 1e-8 h; five
+    // coarse peanuts 1e-4 at 1e-8 h). At 1e-10 h the two stay within 3e-8
+    // of F_y through one peanut's compression and end it at the same step:
+    // both packings are compared there, the linear algebra and not two
+    // paths. Measured: 1.9e-10 (one peanut), 5.7e-10 (five), 6.0e-7 (one
+    // at mu = 0.5, the non-symmetric system through LU, at the default
+    // tolerance).
+    for (name, p, bound) in [
+        (
+            "one peanut",
+            {
+                let mut p = peanuts(1, 1, false);
+                p.newton.tolerance_rel = 1e-10;
+                p
+            },
+            1e-8,
+        ),
+        (
+            "five peanuts, coarse",
+            {
+                let mut p = peanuts(2, 3, true);
+                p.newton.tolerance_rel = 1e-10;
+                p
+            },
+            1e-8,
+        ),
+        (
+            "one peanut at mu = 0.5",
+            {
+                let mut p = peanuts(1, 1, true);
+                p.contact.friction = 0.5;
+                p
+            },
+            1e-6,
+        ),
     ] {
         let (fast, direct, its_fast, its_direct) = both_paths(p);
         let rel = (fast - direct).abs() / direct.abs();
         assert!(
-            rel < 1e-6,
+            rel < bound,
             "{name}: condensed G {fast} against direct {direct}: {rel:.2e}"
         );
         // The same tangent: the direct path factors the friction coupling
@@ -492,7 +516,8 @@ fn the_condensed_and_the_direct_solver_give_the_same_g_on_one_and_five_grains() 
         // step's later iterations on the condensed path solve through the
         // kept factorisation of C, a tangent a little off: one peanut 559
         // against 549, five 787 against 778, one at mu = 0.5 458 against
-        // 445 (2.9 %).
+        // 445 (2.9 %); version 18, at 1e-10 h: one peanut 702 against 694,
+        // five 938 against 907 (3.4 %).
         let dits = its_fast.abs_diff(its_direct) as f64 / its_direct as f64;
         println!("{name}: condensed {its_fast} Newton iterations against direct {its_direct}");
         assert!(
@@ -537,7 +562,11 @@ fn a_dynamic_step_starts_from_the_last_steps_increments() {
     // iteration. Measured on five coarse peanuts: 1.30 iterations a step
     // and 59 of 108 shear steps in one; with the forces-held predictor of
     // version 15, 1.68 and 10 of 108.
-    let p = peanuts(2, 3, true);
+    // At the shear's time step throughout (the compression's longer
+    // steps of version 18 need more iterations each: 1.76 a step, 56 of
+    // 108 shear steps in one).
+    let mut p = peanuts(2, 3, true);
+    p.protocol.compression_dt_factor = Some(1.0);
     let o = simulate(&p, &mut |_| {}).expect("five coarse peanuts");
     let per_step = o.newton_iterations as f64 / o.steps as f64;
     assert!(per_step < 1.45, "{per_step:.3} Newton iterations a step");
@@ -648,4 +677,64 @@ fn the_platen_dashpot_damps_the_packings_vertical_mode_and_moves_no_equilibrium(
         .iter()
         .fold((f64::MAX, 0.0f64), |(l, h), &s| (l.min(s), h.max(s)));
     assert!(hi - lo < 5e-3 * lo, "compression strains {strains:?}");
+}
+
+#[test]
+fn the_compression_at_twice_the_time_step_reaches_the_same_packing() {
+    // Version 18: below mu = 0.05 the dynamic compression steps at twice
+    // the shear's time step (its own factorisation of the design); its
+    // ramp, dashpot and equilibrium criteria are the same, and so is the
+    // equilibrium it ends in, to the path's sensitivity. Measured: one
+    // donut 335 -> 160 compression steps, strains 2.2e-4 apart, G 2.9e-5;
+    // five peanuts (default mesh) 345 -> 180, 5.9e-5 and 4.8e-5.
+    use metagrain::experiment::{run_with, DesignData};
+    use std::sync::Arc;
+    for (name, p) in [
+        ("one donut", SimulationParams::new(Design::DONUT, 1, 1)),
+        ("five peanuts", peanuts(2, 3, false)),
+    ] {
+        let design = Arc::new(DesignData::build(&p).expect("design"));
+        assert!(
+            design.compression.is_some(),
+            "{name}: one factorisation for the compression"
+        );
+        let mut at_dt = p.clone();
+        at_dt.protocol.compression_dt_factor = Some(1.0);
+        let (steps_2, _, _, o2) = compression_path(&p);
+        let (steps_1, _, _, o1) = compression_path(&at_dt);
+        let strain = (o2.compression_strain - o1.compression_strain).abs() / o1.compression_strain;
+        let g = (o2.g_pa - o1.g_pa).abs() / o1.g_pa;
+        eprintln!("{name}: {steps_1} -> {steps_2} compression steps, strain {strain:.1e} apart, G {g:.1e}");
+        assert!(
+            steps_2 * 10 <= steps_1 * 7,
+            "{name}: {steps_1} -> {steps_2} compression steps"
+        );
+        // Each ends once the packing's force is within 1e-4 of the load (and
+        // the platen and grains at rest), on its way down the creep tail.
+        assert!(strain < 5e-4, "{name}: compression strains {strain:.1e} apart");
+        assert!(
+            g < 2e-4,
+            "{name}: G {} against {} at the shear's step: {g:.1e}",
+            o2.g_pa,
+            o1.g_pa
+        );
+        assert!(!o2.flags.contains(&Flag::NotEquilibrated), "{name}: {:?}", o2.flags);
+        // Data factorised for other parameters are refused, not used.
+        let other = Arc::new(DesignData::build(&at_dt).expect("design"));
+        assert!(other.compression.is_none());
+        let err = run_with(&p, other, &mut |_| {}).expect_err("refused").to_string();
+        assert!(err.contains("compression"), "{err}");
+    }
+    // At high friction the compression keeps the shear's step.
+    let mut p = peanuts(1, 1, true);
+    p.contact.friction = 0.5;
+    assert_eq!(p.compression_dt_s(), Some(4e-5));
+    assert!(DesignData::build(&p).expect("design").compression.is_none());
+    // A factor out of range is refused before any work, by name.
+    p.protocol.compression_dt_factor = Some(0.0);
+    let err = simulate(&p, &mut |_| {}).expect_err("refused").to_string();
+    assert!(
+        err.contains("compression_dt_factor") && err.contains("[0.1, 10]"),
+        "{err}"
+    );
 }

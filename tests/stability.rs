@@ -165,7 +165,10 @@ fn a_packing_that_collapses_in_shear_ends_flagged() {
     // iterations through the kept factorisation of C) every step of it
     // converges, along another path of the collapsing packing (a strain of
     // 42 %, the voids crossing themselves): the run ends with a G flagged
-    // not valid (void self-contact, beyond small strain). Either way the
+    // not valid (void self-contact, beyond small strain). Since version 18
+    // (its compression at twice the time step) its compression runs out of
+    // hold time unsettled and the shear collapses at its step 249 (a
+    // strain of 60 %): flagged Collapsed, with no G. Either way the
     // run ends with an outcome, its G never reported as sound, and a
     // Collapsed run carries no G (the failing-step path itself: the
     // quasi-static check below).

@@ -229,7 +229,8 @@ impl Job {
 /// the same, on one grain 1.05 times the Newton iterations), interpolated
 /// as a power law between those sizes (and extended from the nearest
 /// pair), scaled by the steps (time step, or increments), the friction,
-/// and the grain's size: a 39-grain step costs about `7.7 b + 0.0014 D` ms (since version 17 `7.0 b`)
+/// and the grain's size: a 39-grain step costs about `7.7 b + 0.0014 D` ms (since version 17 `7.0 b`;
+/// the proportion kept since version 18, whose 39 grains of `N_lobe = 42` took 0.75 of version 17's time)
 /// with `D` the DOFs of one grain (`dofs_per_grain`) and `b` the
 /// outer-boundary node count relative to the default (element order over
 /// mesh size), fitted to the 31 low-friction 39-grain jobs of a campaign
@@ -250,8 +251,11 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     // of four pairs; 137 peanuts 0.92, two pairs), and by version 17's
     // against version 16's (39 peanuts 0.94, four pairs; 137 peanuts 0.92,
     // two pairs, and 0.98 more from the border's sparse rows; one and five
-    // grains within the noise).
-    const BENCH: [(f64, f64); 4] = [(1.0, 0.18), (5.0, 0.70), (39.0, 8.5), (137.0, 72.5)];
+    // grains within the noise), and by version 18's against version 17's
+    // (the compression at twice the time step: 39 peanuts 0.79, the median
+    // of four pairs side by side; 137 peanuts 0.85, two pairs; one and
+    // five grains 0.86 and 0.81, medians of three).
+    const BENCH: [(f64, f64); 4] = [(1.0, 0.155), (5.0, 0.57), (39.0, 6.7), (137.0, 61.5)];
     let k = BENCH.windows(2).position(|w| n <= w[1].0).unwrap_or(BENCH.len() - 2);
     let ((n0, t0), (n1, t1)) = (BENCH[k], BENCH[k + 1]);
     let base = t0 * (n / n0).powf((t1 / t0).ln() / (n1 / n0).ln());
@@ -287,8 +291,10 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     // 4`, seed 1, at mu 0.5 and 0.9, two pairs each side by side: 4165 ->
     // 2165 and 4209 -> 2146 Newton iterations) against 0.93; version 17
     // 0.80 times version 16's there (the same runs, 0.80 and 0.79, two
-    // pairs each: the LU factorisations it saves are dear) against 0.94.
-    let friction = if p.contact.friction >= 0.05 { 1.15 } else { 1.0 };
+    // pairs each: the LU factorisations it saves are dear) against 0.94;
+    // version 18 left them as they were (their compression at the shear's
+    // time step: the same records, bit for bit) against 0.79: 1.15 / 0.79.
+    let friction = if p.contact.friction >= 0.05 { 1.46 } else { 1.0 };
     base * steps * size * friction
 }
 

@@ -81,6 +81,9 @@ pub struct SimulateArgs {
     /// Dashpot on the force-driven top platen during a dynamic compression, as a fraction of critical damping of the packing's vertical mode (the platen's mass and half the grains'; 0: none).
     #[arg(long, value_name = "RATIO", default_value_t = 0.5)]
     platen_damping: f64,
+    /// The dynamic compression's time step as a multiple of --dt (default: 2 below a friction of 0.05, 1 at and above it; README, "Compression time step").
+    #[arg(long, value_name = "FACTOR")]
+    compression_dt: Option<f64>,
     /// Newton tolerance on the boundary residual, as a fraction of the element size.
     #[arg(long, value_name = "REL", default_value_t = 1e-7)]
     newton_tolerance: f64,
@@ -156,6 +159,7 @@ impl SimulateArgs {
         p.protocol.gamma_max = self.gamma_max;
         p.protocol.shear_speed_m_s = self.shear_speed;
         p.protocol.platen_damping_ratio = self.platen_damping;
+        p.protocol.compression_dt_factor = self.compression_dt;
         p.newton.tolerance_rel = self.newton_tolerance;
         p.newton.linear_solver = self.solver.solver();
         p.damping = crate::fem::Damping {

@@ -15,6 +15,7 @@ pub use scene::{scheme, DesignData, Scene};
 pub use solver::{ContactForce, PlatenDrive, StepReport, StepSolver};
 
 use solver::SLIP_COUPLING_MU;
+use std::sync::Arc;
 use std::time::Instant;
 
 /// The version of the model's numbers: bumped by every change that alters
@@ -122,7 +123,13 @@ use std::time::Instant;
 /// `N_lobe = 4` at `mu_p = 0.5` in 0.83; `G` within 1e-5 (the same
 /// converged steps within the Newton tolerance). Quasi-static mode
 /// unchanged.
-pub const MODEL_VERSION: u32 = 17;
+/// 18: below a friction of 0.05 the dynamic compression steps at twice the
+/// shear's time step (`Protocol::compression_dt_factor`), with a second
+/// factorisation of the design: 39 peanuts 1036 -> 776 steps (compression
+/// 520 -> 260) in 0.82 of the time, 137 peanuts 1705 -> 1305; `G` the same
+/// to six digits on 39 and 137 grains at the default friction (1 and 5
+/// grains within 4e-5). At and above 0.05 unchanged, and quasi-static mode.
+pub const MODEL_VERSION: u32 = 18;
 
 use crate::error::Result;
 
@@ -163,18 +170,39 @@ pub fn simulate(params: &SimulationParams, progress: &mut dyn FnMut(Progress)) -
 /// from a cache across jobs).
 pub fn run_with(
     params: &SimulationParams,
-    design: std::sync::Arc<DesignData>,
+    design: Arc<DesignData>,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<Outcome> {
     params.validate()?;
     let start = Instant::now();
-    let mut scene = Scene::new(params, design)?;
+    // The compression steps with its own time step (and factorisation)
+    // where it differs from the shear's.
+    let compression = design.for_compression(params)?;
+    let mut scene = Scene::new(params, compression)?;
     let mut solver = StepSolver::new();
     let mut records: Vec<StepRecord> = Vec::new();
     let mut flags: Vec<Flag> = Vec::new();
     let h0 = scene.layout.height_m();
     let p = params.protocol;
-    let (mut t, mut steps) = compress(params, &mut scene, &mut solver, &mut records, &mut flags, progress)?;
+    let compression_params = params.for_compression();
+    let (mut t, mut steps) = compress(
+        &compression_params,
+        &mut scene,
+        &mut solver,
+        &mut records,
+        &mut flags,
+        progress,
+    )?;
+    if !Arc::ptr_eq(&scene.design, &design) {
+        // The shear's factorisation from here: each grain's next
+        // right-hand side, prepared with the compression's step, is made
+        // again from its state (the first shear step's predictor is no
+        // increment: its platen is driven otherwise).
+        scene.design = design;
+        for g in &mut scene.grains {
+            g.prepared = None;
+        }
+    }
     let compression_strain = -scene.platen.y / h0;
     if flags.contains(&Flag::Collapsed) {
         let fx = records.last().map(|r| r.fx).unwrap_or(0.0);

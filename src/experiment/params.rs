@@ -130,7 +130,25 @@ pub struct Protocol {
     /// frozen). Default 0.5. Up to model version 11 the mass was the
     /// platen's alone.
     pub platen_damping_ratio: f64,
+    /// Dynamic compression: its time step as a multiple of `dt` (the
+    /// shear's). `None` (default): 2 below a friction of
+    /// `COMPRESSION_DT_MU` (0.05), 1 at and above it. The compression only
+    /// prepares the packing: what the shear starts from is its static
+    /// equilibrium under `P Lx`, reached over the same ramp, dashpot and
+    /// criteria in about the same physical time (some 21 ms for 39
+    /// peanuts) in half the steps. At low friction the sheared `G` is the
+    /// same to its sixth digit on 39- and 137-grain packings (1 and 5
+    /// grains within 4e-5; README, "Compression time step"); at high
+    /// friction the longer steps made some compressions and shears fail
+    /// (39 grains of `N_lobe = 4` at 0.5 and 0.9), so there it stays at
+    /// `dt`. Added in model version 18 (up to 17: always `dt`).
+    #[serde(default)]
+    pub compression_dt_factor: Option<f64>,
 }
+
+/// At and above this friction the dynamic compression's default time step
+/// is the shear's (see [`Protocol::compression_dt_factor`]).
+pub const COMPRESSION_DT_MU: f64 = 0.05;
 
 fn default_equilibrium_force_rel() -> f64 {
     1e-4
@@ -151,6 +169,7 @@ impl Default for Protocol {
             fit_gamma_min: 0.005,
             platen_mass_kg_m: None,
             platen_damping_ratio: 0.5,
+            compression_dt_factor: None,
         }
     }
 }
@@ -255,6 +274,31 @@ impl SimulationParams {
         }
     }
 
+    /// The dynamic compression's time step (s): `dt` times
+    /// [`Protocol::compression_dt_factor`] or its default; `None` in
+    /// quasi-static mode.
+    pub fn compression_dt_s(&self) -> Option<f64> {
+        let Mode::Dynamic { dt_s } = self.mode else {
+            return None;
+        };
+        let default = if self.contact.friction < COMPRESSION_DT_MU {
+            2.0
+        } else {
+            1.0
+        };
+        Some(dt_s * self.protocol.compression_dt_factor.unwrap_or(default))
+    }
+
+    /// These parameters with the compression's time step as the dynamic
+    /// mode's (the same in quasi-static mode).
+    pub fn for_compression(&self) -> SimulationParams {
+        let mut p = self.clone();
+        if let Some(dt_s) = self.compression_dt_s() {
+            p.mode = Mode::Dynamic { dt_s };
+        }
+        p
+    }
+
     /// The cell layout.
     pub fn layout(&self) -> Result<CellLayout> {
         CellLayout::new(self.columns, self.rows, self.radius_m)
@@ -311,6 +355,15 @@ impl SimulationParams {
                 p.platen_damping_ratio,
                 "a fraction of critical damping in [0, 100]",
             ));
+        }
+        if let Some(f) = p.compression_dt_factor {
+            if !(f.is_finite() && (0.1..=10.0).contains(&f)) {
+                return Err(Error::invalid(
+                    "compression_dt_factor",
+                    f,
+                    "a multiple of dt in [0.1, 10], or null for the default (2 below friction 0.05, else 1)",
+                ));
+            }
         }
         if let Some(m) = p.platen_mass_kg_m {
             positive("platen mass", m, "a finite mass > 0 in kg/m")?;

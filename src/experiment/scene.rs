@@ -31,6 +31,11 @@ pub struct DesignData {
     pub tributary_m: Vec<f64>,
     /// Mass of one grain (kg per metre of depth), from its mass matrix.
     pub mass_kg_m: f64,
+    /// Dynamic mode, where the compression's time step differs from the
+    /// shear's ([`SimulationParams::compression_dt_s`]): the design's data
+    /// at the compression's step (the same model, its own factorisation
+    /// and compliance). `None`: the compression uses these.
+    pub compression: Option<Arc<DesignData>>,
 }
 
 impl DesignData {
@@ -46,6 +51,7 @@ impl DesignData {
             params.material,
             params.mass,
             scheme(params),
+            params.compression_dt_s(),
         ))
         .expect("parameters serialise")
     }
@@ -56,7 +62,29 @@ impl DesignData {
         let mesh = GrainMesh::reference(&shape, &params.mesh)?;
         let model = GrainModel::with_mass(&mesh, params.order, &params.material, params.mass)?;
         let factor = model.step_factor(scheme(params))?;
-        Self::from_parts(Arc::new(model), Arc::new(factor))
+        let compression_scheme = scheme(&params.for_compression());
+        let model = Arc::new(model);
+        let mut data = Self::from_parts(model.clone(), Arc::new(factor))?;
+        if compression_scheme != data.factor.scheme {
+            let factor = model.step_factor(compression_scheme)?;
+            data.compression = Some(Arc::new(Self::from_parts(model, Arc::new(factor))?));
+        }
+        Ok(data)
+    }
+
+    /// The data the compression of a run with `params` steps with (this
+    /// design's own or its [`DesignData::compression`]); an error where
+    /// neither was factorised for the compression's time step.
+    pub fn for_compression(self: &Arc<Self>, params: &SimulationParams) -> Result<Arc<DesignData>> {
+        let wanted = scheme(&params.for_compression());
+        let stage = self.compression.as_ref().unwrap_or(self);
+        if stage.factor.scheme != wanted {
+            return Err(crate::error::Error::Numerical(format!(
+                "the design data were factorised for {:?}, the compression steps with {wanted:?}: build them from the run's parameters (DesignData::build)",
+                stage.factor.scheme
+            )));
+        }
+        Ok(stage.clone())
     }
 
     /// From an existing model and factorisation (e.g. from a cache).
@@ -92,6 +120,7 @@ impl DesignData {
             outer_angle,
             tributary_m,
             mass_kg_m,
+            compression: None,
         })
     }
 
