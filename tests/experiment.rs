@@ -725,6 +725,17 @@ fn the_compression_at_twice_the_time_step_reaches_the_same_packing() {
         let err = run_with(&p, other, &mut |_| {}).expect_err("refused").to_string();
         assert!(err.contains("compression"), "{err}");
     }
+    // Twice the shear's step, at most 8e-5 s unless dt is longer (at 1.6e-4
+    // s one donut's compression did not come to rest within the hold).
+    let mut p = peanuts(1, 1, true);
+    for (dt, compression) in [(2e-5, 4e-5), (4e-5, 8e-5), (6e-5, 8e-5), (8e-5, 8e-5), (1e-4, 1e-4)] {
+        p.mode = metagrain::experiment::Mode::Dynamic { dt_s: dt };
+        assert_eq!(p.compression_dt_s(), Some(compression), "dt {dt}");
+    }
+    p.protocol.compression_dt_factor = Some(3.0);
+    assert_eq!(p.compression_dt_s(), Some(3.0 * 1e-4), "the factor as given");
+    p.mode = metagrain::experiment::Mode::quasi_static(20);
+    assert_eq!(p.compression_dt_s(), None);
     // At high friction the compression keeps the shear's step.
     let mut p = peanuts(1, 1, true);
     p.contact.friction = 0.5;

@@ -81,7 +81,7 @@ pub struct SimulateArgs {
     /// Dashpot on the force-driven top platen during a dynamic compression, as a fraction of critical damping of the packing's vertical mode (the platen's mass and half the grains'; 0: none).
     #[arg(long, value_name = "RATIO", default_value_t = 0.5)]
     platen_damping: f64,
-    /// The dynamic compression's time step as a multiple of --dt (default: 2 below a friction of 0.05, 1 at and above it; README, "Compression time step").
+    /// The dynamic compression's time step as a multiple of --dt (default: 2, at most 8e-5 s unless --dt is longer, below a friction of 0.05; 1 at and above it; README, "Compression time step").
     #[arg(long, value_name = "FACTOR")]
     compression_dt: Option<f64>,
     /// Newton tolerance on the boundary residual, as a fraction of the element size.

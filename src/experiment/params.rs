@@ -131,8 +131,9 @@ pub struct Protocol {
     /// platen's alone.
     pub platen_damping_ratio: f64,
     /// Dynamic compression: its time step as a multiple of `dt` (the
-    /// shear's). `None` (default): 2 below a friction of
-    /// `COMPRESSION_DT_MU` (0.05), 1 at and above it. The compression only
+    /// shear's). `None` (default): twice `dt` below a friction of
+    /// `COMPRESSION_DT_MU` (0.05), but not above `COMPRESSION_DT_MAX_S`
+    /// (8e-5 s) unless `dt` is; `dt` at and above that friction. The compression only
     /// prepares the packing: what the shear starts from is its static
     /// equilibrium under `P Lx`, reached over the same ramp, dashpot and
     /// criteria in about the same physical time (some 21 ms for 39
@@ -149,6 +150,12 @@ pub struct Protocol {
 /// At and above this friction the dynamic compression's default time step
 /// is the shear's (see [`Protocol::compression_dt_factor`]).
 pub const COMPRESSION_DT_MU: f64 = 0.05;
+
+/// The dynamic compression's default time step is at most this (s), or
+/// `dt` where that is longer: at 1.6e-4 s (four times the protocol's `dt`,
+/// twice the `fast` preset's) one donut's compression did not come to rest
+/// within the hold time; at 8e-5 and 1.2e-4 s it did.
+pub const COMPRESSION_DT_MAX_S: f64 = 8e-5;
 
 fn default_equilibrium_force_rel() -> f64 {
     1e-4
@@ -281,12 +288,11 @@ impl SimulationParams {
         let Mode::Dynamic { dt_s } = self.mode else {
             return None;
         };
-        let default = if self.contact.friction < COMPRESSION_DT_MU {
-            2.0
-        } else {
-            1.0
-        };
-        Some(dt_s * self.protocol.compression_dt_factor.unwrap_or(default))
+        Some(match self.protocol.compression_dt_factor {
+            Some(k) => k * dt_s,
+            None if self.contact.friction < COMPRESSION_DT_MU => (2.0 * dt_s).min(COMPRESSION_DT_MAX_S.max(dt_s)),
+            None => dt_s,
+        })
     }
 
     /// These parameters with the compression's time step as the dynamic
@@ -361,7 +367,7 @@ impl SimulationParams {
                 return Err(Error::invalid(
                     "compression_dt_factor",
                     f,
-                    "a multiple of dt in [0.1, 10], or null for the default (2 below friction 0.05, else 1)",
+                    "a multiple of dt in [0.1, 10], or null for the default (2 dt, at most 8e-5 s, below friction 0.05; else dt)",
                 ));
             }
         }
