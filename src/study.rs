@@ -3,7 +3,7 @@
 //! candidate settings) against `accurate`, which defines the presets;
 //! `metagrain study pressure`: `G` and `G~` over three decades of pressure.
 //! One knob at a time is varied around the protocol's defaults (mesh size,
-//! element order, time step, mode and quasi-static increments, penalty) for
+//! element order, time step, compression time step, mode and quasi-static increments, penalty) for
 //! a few designs and system sizes; each run's `G`, its difference from the
 //! finest setting of that knob and its wall time are tabulated, and the
 //! mesh levels give a Richardson estimate of the default mesh's
@@ -91,6 +91,19 @@ fn levels() -> Vec<(&'static str, Vec<Level>)> {
             .map(|dt: f64| {
                 let f: Box<dyn Fn(&mut SimulationParams)> = Box::new(move |p| p.mode = Mode::Dynamic { dt_s: dt });
                 (format!("{dt:e} s"), dt == 4e-5, f)
+            })
+            .collect(),
+    ));
+    // The dynamic compression's own step (version 18: twice the shear's
+    // below a friction of 0.05), the shear's held at its default.
+    knobs.push((
+        "compression time step",
+        [4.0, 2.0, 1.0]
+            .into_iter()
+            .map(|k: f64| {
+                let f: Box<dyn Fn(&mut SimulationParams)> =
+                    Box::new(move |p| p.protocol.compression_dt_factor = Some(k));
+                (format!("{k} dt"), k == 2.0, f)
             })
             .collect(),
     ));
