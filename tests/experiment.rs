@@ -723,7 +723,12 @@ fn the_compression_at_twice_the_time_step_reaches_the_same_packing() {
         let other = Arc::new(DesignData::build(&at_dt).expect("design"));
         assert!(other.compression.is_none());
         let err = run_with(&p, other, &mut |_| {}).expect_err("refused").to_string();
-        assert!(err.contains("compression"), "{err}");
+        assert!(err.contains("the compression steps with"), "{err}");
+        let mut other_dt = p.clone();
+        other_dt.mode = metagrain::experiment::Mode::Dynamic { dt_s: 2e-5 };
+        let other = Arc::new(DesignData::build(&other_dt).expect("design"));
+        let err = run_with(&p, other, &mut |_| {}).expect_err("refused").to_string();
+        assert!(err.contains("the shear steps with"), "{err}");
     }
     // Twice the shear's step, at most 8e-5 s unless dt is longer (at 1.6e-4
     // s one donut's compression did not come to rest within the hold).

@@ -125,10 +125,12 @@ use std::time::Instant;
 /// unchanged.
 /// 18: below a friction of 0.05 the dynamic compression steps at twice the
 /// shear's time step (`Protocol::compression_dt_factor`), with a second
-/// factorisation of the design: 39 peanuts 1036 -> 776 steps (compression
-/// 520 -> 260) in 0.82 of the time, 137 peanuts 1705 -> 1305; `G` the same
-/// to six digits on 39 and 137 grains at the default friction (1 and 5
-/// grains within 4e-5). At and above 0.05 unchanged, and quasi-static mode.
+/// factorisation of the design, at most 8e-5 s unless `dt` is longer: 39
+/// peanuts 1036 -> 776 steps (compression 520 -> 260) in 0.79 of the time,
+/// 137 peanuts 1705 -> 1305 in 0.85; `G` the same to six digits on 39
+/// grains and to 6e-5 on 137 at the default friction (1 and 5 grains
+/// within 5e-5). At and above 0.05 unchanged, and quasi-static mode and
+/// runs at `dt = 8e-5 s`.
 pub const MODEL_VERSION: u32 = 18;
 
 use crate::error::Result;
@@ -177,7 +179,7 @@ pub fn run_with(
     let start = Instant::now();
     // The compression steps with its own time step (and factorisation)
     // where it differs from the shear's.
-    let compression = design.for_compression(params)?;
+    let (compression, design) = design.stages(params)?;
     let mut scene = Scene::new(params, compression)?;
     let mut solver = StepSolver::new();
     let mut records: Vec<StepRecord> = Vec::new();

@@ -72,19 +72,28 @@ impl DesignData {
         Ok(data)
     }
 
-    /// The data the compression of a run with `params` steps with (this
-    /// design's own or its [`DesignData::compression`]); an error where
-    /// neither was factorised for the compression's time step.
-    pub fn for_compression(self: &Arc<Self>, params: &SimulationParams) -> Result<Arc<DesignData>> {
-        let wanted = scheme(&params.for_compression());
-        let stage = self.compression.as_ref().unwrap_or(self);
-        if stage.factor.scheme != wanted {
-            return Err(crate::error::Error::Numerical(format!(
-                "the design data were factorised for {:?}, the compression steps with {wanted:?}: build them from the run's parameters (DesignData::build)",
-                stage.factor.scheme
-            )));
-        }
-        Ok(stage.clone())
+    /// The data the compression and the shear of a run with `params` step
+    /// with, in that order (the compression's: this design's own or its
+    /// [`DesignData::compression`]); an error where either was factorised
+    /// for other parameters.
+    pub fn stages(self: &Arc<Self>, params: &SimulationParams) -> Result<(Arc<DesignData>, Arc<DesignData>)> {
+        let check = |stage: &Arc<DesignData>, wanted: Scheme, what: &str| {
+            if stage.factor.scheme == wanted {
+                Ok(stage.clone())
+            } else {
+                Err(crate::error::Error::Numerical(format!(
+                    "the design data were factorised for {:?}, {what} steps with {wanted:?}: build them from the run's parameters (DesignData::build)",
+                    stage.factor.scheme
+                )))
+            }
+        };
+        let shear = check(self, scheme(params), "the shear")?;
+        let compression = check(
+            self.compression.as_ref().unwrap_or(self),
+            scheme(&params.for_compression()),
+            "the compression",
+        )?;
+        Ok((compression, shear))
     }
 
     /// From an existing model and factorisation (e.g. from a cache).
