@@ -446,13 +446,18 @@ pub fn compress(
     Ok((t, steps))
 }
 
-/// [`advance`], and in quasi-static mode an increment that fails is cut
-/// back: the scene and the solver's history restored, then the increment
-/// done as two halves (of the platen's displacement, or from the last
-/// vertical force `from_force` to the new one), each cut again where it
-/// fails, at most `MAX_CUTS` times deep; the report is the last half's,
-/// with the Newton iterations of all. Dynamic steps are never cut (the
-/// time step is the protocol's).
+/// [`advance`], and a step or increment that fails is cut back: the
+/// solver's history restored (and in quasi-static mode the scene), then
+/// the step done as two halves (of the platen's displacement, or from the
+/// last vertical force `from_force` to the new one), each cut again where
+/// it fails. Quasi-static: at most `MAX_CUTS` times deep. Dynamic (version
+/// 18): the halves step at half the time step, with the design's data at
+/// that step ([`DesignData::halved`], made on first use), at most
+/// `MAX_DYNAMIC_CUTS` times deep; a step that fails on a packing already
+/// collapsed or with a void crossing itself ([`broken`]) is not cut (the
+/// caller flags it). A failed dynamic step changes no grain's state or the
+/// platen (they advance once a step has converged). The report is the
+/// last half's, with the Newton iterations and cuts of all.
 #[allow(clippy::too_many_arguments)]
 fn advance_cut(
     solver: &mut StepSolver,
@@ -463,18 +468,34 @@ fn advance_cut(
     label: &str,
     depth: usize,
 ) -> Result<StepReport> {
-    if matches!(params.mode, Mode::Dynamic { .. }) {
-        return advance(solver, scene, params, drive, label);
-    }
-    let states: Vec<crate::fem::NewmarkState> = scene.grains.iter().map(|g| g.state.clone()).collect();
+    let dynamic = matches!(params.mode, Mode::Dynamic { .. });
+    let states: Vec<crate::fem::NewmarkState> = if dynamic {
+        Vec::new()
+    } else {
+        scene.grains.iter().map(|g| g.state.clone()).collect()
+    };
     let platen = scene.platen.clone();
     let checkpoint = solver.checkpoint();
-    match advance(solver, scene, params, drive, label) {
+    let max_depth = if dynamic { MAX_DYNAMIC_CUTS } else { MAX_CUTS };
+    #[cfg(test)]
+    let injected = tests::INJECT_FAILURE.with(|f| f.replace(false));
+    #[cfg(not(test))]
+    let injected = false;
+    let attempt = if injected {
+        Err(crate::error::Error::Numerical(
+            "a step failure injected by a test".into(),
+        ))
+    } else {
+        advance(solver, scene, params, drive, label)
+    };
+    match attempt {
         Ok(rep) => Ok(rep),
-        Err(e) if depth >= MAX_CUTS => Err(e),
+        Err(e) if depth >= max_depth || (dynamic && broken(scene)) => Err(e),
         Err(_) => {
             for (g, s) in scene.grains.iter_mut().zip(states) {
                 g.state = s;
+            }
+            for g in &mut scene.grains {
                 g.prepared = None;
             }
             scene.platen = platen;
@@ -490,34 +511,61 @@ fn advance_cut(
                     (PlatenDrive::Force { force_y: mid }, drive, mid)
                 }
             };
-            let a = advance_cut(
+            // Dynamic: the halves with the data and the parameters at half
+            // the time step, and the step's own back after them.
+            let (full, halves) = match params.mode {
+                Mode::Dynamic { dt_s } => {
+                    let full = scene.design.clone();
+                    scene.design = full.halved()?;
+                    let mut p = params.clone();
+                    p.mode = Mode::Dynamic { dt_s: 0.5 * dt_s };
+                    (Some(full), p)
+                }
+                Mode::QuasiStatic { .. } => (None, params.clone()),
+            };
+            let both = advance_cut(
                 solver,
                 scene,
-                params,
+                &halves,
                 first,
                 from_force,
                 &format!("{label}, first half"),
                 depth + 1,
-            )?;
-            let mut b = advance_cut(
-                solver,
-                scene,
-                params,
-                second,
-                mid,
-                &format!("{label}, second half"),
-                depth + 1,
-            )?;
-            b.newton_iterations += a.newton_iterations;
-            b.proximal_iterations += a.proximal_iterations;
-            b.cuts += a.cuts + 1;
-            Ok(b)
+            )
+            .and_then(|a| {
+                let mut b = advance_cut(
+                    solver,
+                    scene,
+                    &halves,
+                    second,
+                    mid,
+                    &format!("{label}, second half"),
+                    depth + 1,
+                )?;
+                b.newton_iterations += a.newton_iterations;
+                b.proximal_iterations += a.proximal_iterations;
+                b.cuts += a.cuts + 1;
+                Ok(b)
+            });
+            if let Some(full) = full {
+                scene.design = full;
+                for g in &mut scene.grains {
+                    g.prepared = None;
+                }
+            }
+            both
         }
     }
 }
 
 /// How many times a quasi-static increment may be halved ([`advance_cut`]).
 const MAX_CUTS: usize = 4;
+
+/// How many times a dynamic step may be halved ([`advance_cut`]): twice,
+/// to a quarter of the time step (a 39-grain packing at `mu_p = 0.9` whose
+/// compression stepped at `2 dt` failed two shear steps that halves
+/// completed).
+const MAX_DYNAMIC_CUTS: usize = 2;
 
 /// One step (dynamic) or one load or strain increment (quasi-static).
 ///
@@ -754,4 +802,113 @@ fn strain(scene: &Scene) -> f64 {
             None => m.strain_energy(&g.state.u),
         })
         .sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::Design;
+    use std::cell::Cell;
+
+    thread_local! {
+        /// Makes the next [`advance_cut`] attempt fail before it starts.
+        pub(super) static INJECT_FAILURE: Cell<bool> = const { Cell::new(false) };
+    }
+
+    /// Five coarse peanuts after `k` compression steps at the shear's data.
+    fn compressed(p: &SimulationParams, design: &Arc<DesignData>, k: usize) -> (Scene, StepSolver) {
+        let mut scene = Scene::new(p, design.clone()).unwrap();
+        let mut solver = StepSolver::new();
+        let load = p.protocol.pressure_pa * scene.layout.width_m();
+        for i in 1..=k {
+            let force_y = -load * i as f64 / k as f64;
+            advance_cut(
+                &mut solver,
+                &mut scene,
+                p,
+                PlatenDrive::Force { force_y },
+                0.0,
+                "step",
+                0,
+            )
+            .unwrap();
+        }
+        (scene, solver)
+    }
+
+    #[test]
+    fn a_failed_dynamic_step_is_made_again_as_two_steps_at_half_the_time_step() {
+        let mut p = SimulationParams::new(Design::new(2, 0.16).unwrap(), 2, 3);
+        p.mesh.size_m = 1e-3;
+        let (_, design) = Arc::new(DesignData::build(&p).unwrap()).stages(&p).unwrap();
+        let half = design.halved().unwrap();
+        assert!(Arc::ptr_eq(&half, &design.halved().unwrap()), "made once, then kept");
+        let Mode::Dynamic { dt_s } = p.mode else { unreachable!() };
+        assert_eq!(
+            half.factor.scheme,
+            scheme(&SimulationParams {
+                mode: Mode::Dynamic { dt_s: 0.5 * dt_s },
+                ..p.clone()
+            })
+        );
+        let load = p.protocol.pressure_pa * 2.0 * 2.0 * p.radius_m;
+        let (from, to) = (-0.5 * load, -0.6 * load);
+        // A: the step fails once and is cut back.
+        let (mut a, mut sa) = compressed(&p, &design, 10);
+        INJECT_FAILURE.with(|f| f.set(true));
+        let ra = advance_cut(&mut sa, &mut a, &p, PlatenDrive::Force { force_y: to }, from, "cut", 0).unwrap();
+        assert_eq!(ra.cuts, 1);
+        assert!(
+            Arc::ptr_eq(&a.design, &design),
+            "the step's own data back after the halves"
+        );
+        // B: the same two half steps by hand.
+        let (mut b, mut sb) = compressed(&p, &design, 10);
+        b.design = half.clone();
+        b.grains.iter_mut().for_each(|g| g.prepared = None);
+        let hp = SimulationParams {
+            mode: Mode::Dynamic { dt_s: 0.5 * dt_s },
+            ..p.clone()
+        };
+        let mid = 0.5 * (from + to);
+        let r1 = advance(&mut sb, &mut b, &hp, PlatenDrive::Force { force_y: mid }, "first").unwrap();
+        let r2 = advance(&mut sb, &mut b, &hp, PlatenDrive::Force { force_y: to }, "second").unwrap();
+        b.design = design.clone();
+        b.grains.iter_mut().for_each(|g| g.prepared = None);
+        assert_eq!(ra.newton_iterations, r1.newton_iterations + r2.newton_iterations);
+        assert_eq!((ra.fx, ra.fy), (r2.fx, r2.fy));
+        assert_eq!((a.platen.y, a.platen.vy), (b.platen.y, b.platen.vy));
+        for (ga, gb) in a.grains.iter().zip(&b.grains) {
+            assert_eq!(
+                (&ga.state.u, &ga.state.v, &ga.state.a),
+                (&gb.state.u, &gb.state.v, &gb.state.a)
+            );
+        }
+        // And the next step, at the full step again, the same on both.
+        let na = advance_cut(
+            &mut sa,
+            &mut a,
+            &p,
+            PlatenDrive::Force { force_y: -0.7 * load },
+            to,
+            "next",
+            0,
+        )
+        .unwrap();
+        let nb = advance_cut(
+            &mut sb,
+            &mut b,
+            &p,
+            PlatenDrive::Force { force_y: -0.7 * load },
+            to,
+            "next",
+            0,
+        )
+        .unwrap();
+        assert_eq!(
+            (na.fx, na.fy, na.newton_iterations),
+            (nb.fx, nb.fy, nb.newton_iterations)
+        );
+        assert!(a.platen.y < 0.0 && ra.cuts == 1 && na.cuts == 0);
+    }
 }

@@ -36,6 +36,9 @@ pub struct DesignData {
     /// at the compression's step (the same model, its own factorisation
     /// and compliance). `None`: the compression uses these.
     pub compression: Option<Arc<DesignData>>,
+    /// Dynamic mode: the design's data at half this time step, made when a
+    /// step first needs to be cut back ([`DesignData::halved`]).
+    halved: std::sync::OnceLock<std::result::Result<Arc<DesignData>, String>>,
 }
 
 impl DesignData {
@@ -130,7 +133,33 @@ impl DesignData {
             tributary_m,
             mass_kg_m,
             compression: None,
+            halved: std::sync::OnceLock::new(),
         })
+    }
+
+    /// The design's data at half this time step (dynamic mode), factorised
+    /// on first use and kept (several workers asking at once build it
+    /// once); an error in quasi-static mode.
+    pub fn halved(&self) -> Result<Arc<DesignData>> {
+        let Scheme::Newmark { dt_s, damping } = self.factor.scheme else {
+            return Err(crate::error::Error::Numerical(
+                "a quasi-static increment has no time step to halve".into(),
+            ));
+        };
+        self.halved
+            .get_or_init(|| {
+                let half = Scheme::Newmark {
+                    dt_s: 0.5 * dt_s,
+                    damping,
+                };
+                self.model
+                    .step_factor(half)
+                    .and_then(|f| Self::from_parts(self.model.clone(), Arc::new(f)))
+                    .map(Arc::new)
+                    .map_err(|e| e.to_string())
+            })
+            .clone()
+            .map_err(crate::error::Error::Numerical)
     }
 
     /// Number of outer-loop nodes.
