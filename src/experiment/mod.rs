@@ -885,26 +885,11 @@ mod tests {
             );
         }
         // And the next step, at the full step again, the same on both.
-        let na = advance_cut(
-            &mut sa,
-            &mut a,
-            &p,
-            PlatenDrive::Force { force_y: -0.7 * load },
-            to,
-            "next",
-            0,
-        )
-        .unwrap();
-        let nb = advance_cut(
-            &mut sb,
-            &mut b,
-            &p,
-            PlatenDrive::Force { force_y: -0.7 * load },
-            to,
-            "next",
-            0,
-        )
-        .unwrap();
+        let next = |solver: &mut StepSolver, scene: &mut Scene| {
+            let drive = PlatenDrive::Force { force_y: -0.7 * load };
+            advance_cut(solver, scene, &p, drive, to, "next", 0).unwrap()
+        };
+        let (na, nb) = (next(&mut sa, &mut a), next(&mut sb, &mut b));
         assert_eq!(
             (na.fx, na.fy, na.newton_iterations),
             (nb.fx, nb.fy, nb.newton_iterations)
