@@ -196,14 +196,9 @@ pub fn run_with(
         progress,
     )?;
     if !Arc::ptr_eq(&scene.design, &design) {
-        // The shear's factorisation from here: each grain's next
-        // right-hand side, prepared with the compression's step, is made
-        // again from its state (the first shear step's predictor is no
-        // increment: its platen is driven otherwise).
-        scene.design = design;
-        for g in &mut scene.grains {
-            g.prepared = None;
-        }
+        // The shear's factorisation from here (the first shear step's
+        // predictor is no increment: its platen is driven otherwise).
+        scene.switch_design(design);
     }
     let compression_strain = -scene.platen.y / h0;
     if flags.contains(&Flag::Collapsed) {
@@ -494,8 +489,6 @@ fn advance_cut(
         Err(_) => {
             for (g, s) in scene.grains.iter_mut().zip(states) {
                 g.state = s;
-            }
-            for g in &mut scene.grains {
                 g.prepared = None;
             }
             scene.platen = platen;
@@ -515,8 +508,8 @@ fn advance_cut(
             // the time step, and the step's own back after them.
             let (full, halves) = match params.mode {
                 Mode::Dynamic { dt_s } => {
-                    let full = scene.design.clone();
-                    scene.design = full.halved()?;
+                    let half = scene.design.halved()?;
+                    let full = scene.switch_design(half);
                     let mut p = params.clone();
                     p.mode = Mode::Dynamic { dt_s: 0.5 * dt_s };
                     (Some(full), p)
@@ -548,10 +541,7 @@ fn advance_cut(
                 Ok(b)
             });
             if let Some(full) = full {
-                scene.design = full;
-                for g in &mut scene.grains {
-                    g.prepared = None;
-                }
+                scene.switch_design(full);
             }
             both
         }
@@ -864,8 +854,7 @@ mod tests {
         );
         // B: the same two half steps by hand.
         let (mut b, mut sb) = compressed(&p, &design, 10);
-        b.design = half.clone();
-        b.grains.iter_mut().for_each(|g| g.prepared = None);
+        b.switch_design(half.clone());
         let hp = SimulationParams {
             mode: Mode::Dynamic { dt_s: 0.5 * dt_s },
             ..p.clone()
@@ -873,8 +862,7 @@ mod tests {
         let mid = 0.5 * (from + to);
         let r1 = advance(&mut sb, &mut b, &hp, PlatenDrive::Force { force_y: mid }, "first").unwrap();
         let r2 = advance(&mut sb, &mut b, &hp, PlatenDrive::Force { force_y: to }, "second").unwrap();
-        b.design = design.clone();
-        b.grains.iter_mut().for_each(|g| g.prepared = None);
+        b.switch_design(design.clone());
         assert_eq!(ra.newton_iterations, r1.newton_iterations + r2.newton_iterations);
         assert_eq!((ra.fx, ra.fy), (r2.fx, r2.fy));
         assert_eq!((a.platen.y, a.platen.vy), (b.platen.y, b.platen.vy));

@@ -64,15 +64,18 @@ impl DesignData {
         let shape = GrainShape::new(params.design, params.radius_m)?;
         let mesh = GrainMesh::reference(&shape, &params.mesh)?;
         let model = GrainModel::with_mass(&mesh, params.order, &params.material, params.mass)?;
-        let factor = model.step_factor(scheme(params))?;
-        let compression_scheme = scheme(&params.for_compression());
         let model = Arc::new(model);
-        let mut data = Self::from_parts(model.clone(), Arc::new(factor))?;
-        if compression_scheme != data.factor.scheme {
-            let factor = model.step_factor(compression_scheme)?;
-            data.compression = Some(Arc::new(Self::from_parts(model, Arc::new(factor))?));
+        let mut data = Self::stepping(&model, scheme(params))?;
+        let compression = scheme(&params.for_compression());
+        if compression != data.factor.scheme {
+            data.compression = Some(Arc::new(Self::stepping(&model, compression)?));
         }
         Ok(data)
+    }
+
+    /// `model` factorised for `scheme`, and condensed.
+    fn stepping(model: &Arc<GrainModel>, scheme: Scheme) -> Result<Self> {
+        Self::from_parts(model.clone(), Arc::new(model.step_factor(scheme)?))
     }
 
     /// The data the compression and the shear of a run with `params` step
@@ -152,9 +155,7 @@ impl DesignData {
                     dt_s: 0.5 * dt_s,
                     damping,
                 };
-                self.model
-                    .step_factor(half)
-                    .and_then(|f| Self::from_parts(self.model.clone(), Arc::new(f)))
+                Self::stepping(&self.model, half)
                     .map(Arc::new)
                     .map_err(|e| e.to_string())
             })
@@ -259,6 +260,17 @@ pub struct Scene {
 }
 
 impl Scene {
+    /// Steps on with `design`'s data (the same model factorised for
+    /// another time step): each grain's next right-hand side, prepared
+    /// with the data before, is made again from its state. Returns the
+    /// data before.
+    pub fn switch_design(&mut self, design: Arc<DesignData>) -> Arc<DesignData> {
+        for g in &mut self.grains {
+            g.prepared = None;
+        }
+        std::mem::replace(&mut self.design, design)
+    }
+
     /// The undeformed, unloaded cell.
     pub fn new(params: &SimulationParams, design: Arc<DesignData>) -> Result<Self> {
         let layout = params.layout()?;
