@@ -94,16 +94,24 @@ fn levels() -> Vec<(&'static str, Vec<Level>)> {
             })
             .collect(),
     ));
-    // The dynamic compression's own step (version 18: twice the shear's
-    // below a friction of 0.05), the shear's held at its default.
+    // The dynamic compression's own step and rule (version 19: four times
+    // the shear's, Newmark's gamma_N = 0.6), the shear's held at its
+    // default; the finest level is the shear's step and rule.
     knobs.push((
         "compression time step",
-        [4.0, 2.0, 1.0]
+        [(8.0, 0.6), (4.0, 0.6), (2.0, 0.6), (1.0, 0.6), (1.0, 0.5)]
             .into_iter()
-            .map(|k: f64| {
-                let f: Box<dyn Fn(&mut SimulationParams)> =
-                    Box::new(move |p| p.protocol.compression_dt_factor = Some(k));
-                (format!("{k} dt"), k == 2.0, f)
+            .map(|(k, gamma): (f64, f64)| {
+                let f: Box<dyn Fn(&mut SimulationParams)> = Box::new(move |p| {
+                    p.protocol.compression_dt_factor = Some(k);
+                    p.protocol.compression_gamma_n = Some(gamma);
+                });
+                let label = if gamma == 0.5 {
+                    format!("{k} dt, average acceleration")
+                } else {
+                    format!("{k} dt, gamma_N {gamma}")
+                };
+                (label, k == 4.0 && gamma == 0.6, f)
             })
             .collect(),
     ));

@@ -460,8 +460,8 @@ fn the_condensed_and_the_direct_solver_give_the_same_g_on_one_and_five_grains() 
     // (8e-13 apart) and five coarse ones at 1e-8 h (1.1e-7; at the default
     // 1e-7 h the paths' iterates differ within the tolerance and the
     // compression amplified that to 1.6e-6 in G). Since version 18 the
-    // compression steps at twice the shear's time step (below mu = 0.05),
-    // where such differences grow further through a small packing's
+    // compression steps at twice the shear's time step (below mu = 0.05;
+    // version 19: four times, at every friction), where such differences grow further through a small packing's
     // compression (one peanut, rolling almost freely between the platens:
     // 1e-6 of F_y at step 20, 2e-4 at step 140 at 1e-8 h, the compressions
     // ending at other steps, G 1.4e-4 apart at 1e-7 and 1e-8 h; five
@@ -470,7 +470,7 @@ fn the_condensed_and_the_direct_solver_give_the_same_g_on_one_and_five_grains() 
     // both packings are compared there, the linear algebra and not two
     // paths. Measured: 1.9e-10 (one peanut), 5.7e-10 (five), 6.0e-7 (one
     // at mu = 0.5, the non-symmetric system through LU, at the default
-    // tolerance).
+    // tolerance); version 19: 1.7e-10, 2.8e-10 and 4.1e-8.
     for (name, p, bound) in [
         (
             "one peanut",
@@ -502,6 +502,7 @@ fn the_condensed_and_the_direct_solver_give_the_same_g_on_one_and_five_grains() 
     ] {
         let (fast, direct, its_fast, its_direct) = both_paths(p);
         let rel = (fast - direct).abs() / direct.abs();
+        println!("{name}: condensed G {fast} against direct {direct}: {rel:.2e}");
         assert!(
             rel < bound,
             "{name}: condensed G {fast} against direct {direct}: {rel:.2e}"
@@ -517,11 +518,13 @@ fn the_condensed_and_the_direct_solver_give_the_same_g_on_one_and_five_grains() 
         // kept factorisation of C, a tangent a little off: one peanut 559
         // against 549, five 787 against 778, one at mu = 0.5 458 against
         // 445 (2.9 %); version 18, at 1e-10 h: one peanut 702 against 694,
-        // five 938 against 907 (3.4 %).
+        // five 938 against 907 (3.4 %); version 19 (the compression's four
+        // times longer steps, more iterations each, where the kept C serves
+        // more of them): 567 against 559, 754 against 720 (4.7 %).
         let dits = its_fast.abs_diff(its_direct) as f64 / its_direct as f64;
         println!("{name}: condensed {its_fast} Newton iterations against direct {its_direct}");
         assert!(
-            dits < 0.04,
+            dits < 0.06,
             "{name}: condensed {its_fast} Newton iterations against direct {its_direct}"
         );
     }
@@ -680,13 +683,17 @@ fn the_platen_dashpot_damps_the_packings_vertical_mode_and_moves_no_equilibrium(
 }
 
 #[test]
-fn the_compression_at_twice_the_time_step_reaches_the_same_packing() {
-    // Version 18: below mu = 0.05 the dynamic compression steps at twice
-    // the shear's time step (its own factorisation of the design); its
-    // ramp, dashpot and equilibrium criteria are the same, and so is the
-    // equilibrium it ends in, to the path's sensitivity. Measured: one
-    // donut 335 -> 160 compression steps, strains 2.2e-4 apart, G 2.9e-5;
-    // five peanuts (default mesh) 345 -> 180, 5.9e-5 and 4.8e-5.
+fn the_compression_at_four_times_the_time_step_reaches_the_same_packing() {
+    // Version 19: the dynamic compression steps at four times the shear's
+    // time step (its own factorisation of the design) by Newmark's rule
+    // with gamma_N = 0.6; its ramp, dashpot and equilibrium criteria are
+    // the same, and so is the equilibrium it ends in, to the path's
+    // sensitivity: against the compression at the shear's step and rule
+    // (version 17's). Measured: one donut 335 -> 85 compression steps,
+    // strains 5.1e-5 apart, G 6.6e-6; five peanuts (default mesh) 345 ->
+    // 90, 7.6e-5 and 6.8e-5. At four times the step by average
+    // acceleration the donut's compression does not come to rest within the
+    // hold (its grains' stiff modes alternate from step to step, undamped).
     use metagrain::experiment::{run_with, DesignData};
     use std::sync::Arc;
     for (name, p) in [
@@ -700,14 +707,15 @@ fn the_compression_at_twice_the_time_step_reaches_the_same_packing() {
         );
         let mut at_dt = p.clone();
         at_dt.protocol.compression_dt_factor = Some(1.0);
-        let (steps_2, _, _, o2) = compression_path(&p);
+        at_dt.protocol.compression_gamma_n = Some(0.5);
+        let (steps_4, _, _, o4) = compression_path(&p);
         let (steps_1, _, _, o1) = compression_path(&at_dt);
-        let strain = (o2.compression_strain - o1.compression_strain).abs() / o1.compression_strain;
-        let g = (o2.g_pa - o1.g_pa).abs() / o1.g_pa;
-        eprintln!("{name}: {steps_1} -> {steps_2} compression steps, strain {strain:.1e} apart, G {g:.1e}");
+        let strain = (o4.compression_strain - o1.compression_strain).abs() / o1.compression_strain;
+        let g = (o4.g_pa - o1.g_pa).abs() / o1.g_pa;
+        eprintln!("{name}: {steps_1} -> {steps_4} compression steps, strain {strain:.1e} apart, G {g:.1e}");
         assert!(
-            steps_2 * 10 <= steps_1 * 7,
-            "{name}: {steps_1} -> {steps_2} compression steps"
+            steps_4 * 10 <= steps_1 * 4,
+            "{name}: {steps_1} -> {steps_4} compression steps"
         );
         // Each ends once the packing's force is within 1e-4 of the load (and
         // the platen and grains at rest), on its way down the creep tail.
@@ -715,13 +723,18 @@ fn the_compression_at_twice_the_time_step_reaches_the_same_packing() {
         assert!(
             g < 2e-4,
             "{name}: G {} against {} at the shear's step: {g:.1e}",
-            o2.g_pa,
+            o4.g_pa,
             o1.g_pa
         );
-        assert!(!o2.flags.contains(&Flag::NotEquilibrated), "{name}: {:?}", o2.flags);
+        assert!(!o4.flags.contains(&Flag::NotEquilibrated), "{name}: {:?}", o4.flags);
         // Data factorised for other parameters are refused, not used.
         let other = Arc::new(DesignData::build(&at_dt).expect("design"));
         assert!(other.compression.is_none());
+        let err = run_with(&p, other, &mut |_| {}).expect_err("refused").to_string();
+        assert!(err.contains("the compression steps with"), "{err}");
+        let mut other_rule = p.clone();
+        other_rule.protocol.compression_gamma_n = Some(0.5);
+        let other = Arc::new(DesignData::build(&other_rule).expect("design"));
         let err = run_with(&p, other, &mut |_| {}).expect_err("refused").to_string();
         assert!(err.contains("the compression steps with"), "{err}");
         let mut other_dt = p.clone();
@@ -730,27 +743,44 @@ fn the_compression_at_twice_the_time_step_reaches_the_same_packing() {
         let err = run_with(&p, other, &mut |_| {}).expect_err("refused").to_string();
         assert!(err.contains("the shear steps with"), "{err}");
     }
-    // Twice the shear's step, at most 8e-5 s unless dt is longer (at 1.6e-4
-    // s one donut's compression did not come to rest within the hold).
+    // Without the rule's damping the long steps do not settle.
+    let mut average = SimulationParams::new(Design::DONUT, 1, 1);
+    average.protocol.compression_gamma_n = Some(0.5);
+    let o = simulate(&average, &mut |_| {}).expect("the run completes");
+    assert!(o.flags.contains(&Flag::NotEquilibrated), "{:?}", o.flags);
+    // Four times the shear's step, at most 1.6e-4 s unless dt is longer, at
+    // every friction.
     let mut p = peanuts(1, 1, true);
-    for (dt, compression) in [(2e-5, 4e-5), (4e-5, 8e-5), (6e-5, 8e-5), (8e-5, 8e-5), (1e-4, 1e-4)] {
+    for (dt, compression) in [
+        (2e-5, 8e-5),
+        (4e-5, 1.6e-4),
+        (6e-5, 1.6e-4),
+        (1e-4, 1.6e-4),
+        (2e-4, 2e-4),
+    ] {
         p.mode = metagrain::experiment::Mode::Dynamic { dt_s: dt };
         assert_eq!(p.compression_dt_s(), Some(compression), "dt {dt}");
     }
     p.protocol.compression_dt_factor = Some(3.0);
-    assert_eq!(p.compression_dt_s(), Some(3.0 * 1e-4), "the factor as given");
+    assert_eq!(p.compression_dt_s(), Some(3.0 * 2e-4), "the factor as given");
     p.mode = metagrain::experiment::Mode::quasi_static(20);
     assert_eq!(p.compression_dt_s(), None);
-    // At high friction the compression keeps the shear's step.
     let mut p = peanuts(1, 1, true);
-    p.contact.friction = 0.5;
-    assert_eq!(p.compression_dt_s(), Some(4e-5));
-    assert!(DesignData::build(&p).expect("design").compression.is_none());
-    // A factor out of range is refused before any work, by name.
+    p.contact.friction = 0.9;
+    assert_eq!(p.compression_dt_s(), Some(1.6e-4));
+    assert_eq!(p.compression_gamma_n(), 0.6);
+    assert!(DesignData::build(&p).expect("design").compression.is_some());
+    // Values out of range are refused before any work, by name.
     p.protocol.compression_dt_factor = Some(0.0);
     let err = simulate(&p, &mut |_| {}).expect_err("refused").to_string();
     assert!(
         err.contains("compression_dt_factor") && err.contains("[0.1, 10]"),
         "{err}"
     );
+    p.protocol.compression_dt_factor = None;
+    for gamma in [0.4, 1.5, f64::NAN] {
+        p.protocol.compression_gamma_n = Some(gamma);
+        let err = simulate(&p, &mut |_| {}).expect_err("refused").to_string();
+        assert!(err.contains("compression_gamma_n") && err.contains("[0.5, 1]"), "{err}");
+    }
 }

@@ -116,6 +116,93 @@ fn rayleigh_damped_mode_decays_as_the_closed_form_of_the_scheme() {
     assert!(zeta > 0.01, "test must exercise real damping: zeta = {zeta}");
 }
 
+/// One mode `q'' + 2 zeta omega q' + omega^2 q = 0` stepped by Newmark's
+/// update as textbooks write it (`u_(n+1) = u_n + dt v_n + dt^2 ((1/2 -
+/// beta) a_n + beta a_(n+1))`, `v_(n+1) = v_n + dt ((1 - gamma) a_n +
+/// gamma a_(n+1))`, the equation of motion at `n + 1` solved for `a_(n+1)`):
+/// the closed form of the scheme on that mode, written independently of
+/// the code's incremental coefficients.
+fn newmark_mode_step(q: [f64; 3], omega: f64, zeta: f64, dt: f64, gamma: f64) -> [f64; 3] {
+    let beta = 0.25 * (gamma + 0.5) * (gamma + 0.5);
+    let [u, v, a] = q;
+    let (k, c) = (omega * omega, 2.0 * zeta * omega);
+    let u_pred = u + dt * v + dt * dt * (0.5 - beta) * a;
+    let v_pred = v + dt * (1.0 - gamma) * a;
+    let a_next = -(c * v_pred + k * u_pred) / (1.0 + c * gamma * dt + k * beta * dt * dt);
+    [u_pred + beta * dt * dt * a_next, v_pred + gamma * dt * a_next, a_next]
+}
+
+/// The dissipative rule of the dynamic compression (`gamma_N = 0.6`,
+/// `beta_N = (gamma_N + 1/2)^2 / 4`, model version 19) on a grain's mode
+/// follows the scheme's closed form, at the protocol's step with Rayleigh
+/// damping and at 100 times it undamped; there, far above the mode's
+/// frequency, it damps the mode by `(3/2 - gamma_N) / (gamma_N + 1/2)` a
+/// step (0.818), where average acceleration keeps its amplitude.
+#[test]
+fn the_dissipative_rule_follows_its_closed_form_on_a_mode() {
+    let model = donut_model(1.5e-3, ElementOrder::Linear);
+    let modes = lowest_modes(&model, 5, 1e6).unwrap();
+    let mode = &modes[3];
+    let omega = mode.omega2.sqrt();
+    let n = model.n_dofs();
+    let zero = vec![0.0; n];
+    let modal = |u: &[f64]| {
+        let mut mu = vec![0.0; n];
+        sparse::matvec(model.mass(), u, &mut mu);
+        mode.shape.iter().zip(&mu).map(|(x, y)| x * y).sum::<f64>()
+    };
+    let damped = Damping {
+        alpha_per_s: 20.0,
+        beta_s: 3e-5,
+    };
+    for (dt, damping, gamma) in [
+        (4e-5, damped, 0.6),
+        (4e-3, Damping::NONE, 0.6),
+        (4e-3, Damping::NONE, 0.5),
+    ] {
+        let zeta = damping.ratio(omega);
+        let scheme = Scheme::Newmark {
+            dt_s: dt,
+            damping,
+            gamma_n: gamma,
+        };
+        let factor = model.step_factor(scheme).unwrap();
+        let mut state = NewmarkState::balanced(&model, damping, mode.shape.clone(), zero.clone(), &zero).unwrap();
+        let mut q = [1.0, 0.0, -omega * omega];
+        let mut stepper = GrainStepper::new(&model, &factor);
+        let mut worst: f64 = 0.0;
+        let steps = 60;
+        for _ in 0..steps {
+            stepper.step(&mut state, &zero);
+            q = newmark_mode_step(q, omega, zeta, dt, gamma);
+            worst = worst.max((modal(&state.u) - q[0]).abs());
+        }
+        assert!(
+            worst < 1e-8,
+            "dt {dt}, gamma {gamma}: modal amplitude differs from the closed form by {worst:e}"
+        );
+        if damping == Damping::NONE {
+            // The energy a step, from the last steps of the closed form.
+            let e = |q: [f64; 3]| q[1] * q[1] + omega * omega * q[0] * q[0];
+            let (a, mut b) = (q, q);
+            for _ in 0..20 {
+                b = newmark_mode_step(b, omega, 0.0, dt, gamma);
+            }
+            let per_step = (e(b) / e(a)).powf(1.0 / 40.0);
+            let expected = (1.5 - gamma) / (gamma + 0.5);
+            assert!(
+                omega * dt > 20.0,
+                "the step must be far above the mode: omega dt {}",
+                omega * dt
+            );
+            assert!(
+                (per_step / expected - 1.0).abs() < 0.02,
+                "gamma {gamma}: amplitude {per_step} a step, (3/2 - gamma) / (gamma + 1/2) = {expected}"
+            );
+        }
+    }
+}
+
 #[test]
 fn a_step_100_times_the_default_stays_stable() {
     let model = donut_model(1.0e-3, ElementOrder::Linear);
@@ -275,7 +362,7 @@ fn state_images_follow_the_state_over_a_long_loaded_run() {
             NewmarkState::balanced(&model, damping, initial_field(&model), zero.clone(), &zero).unwrap();
         let mut tracked = reference.clone();
         let mut reordered = reference.clone();
-        let mut images = StateImages::of(&model, &tracked);
+        let mut images = StateImages::of(&model, &tracked, &NewmarkRule::new(dt, 0.5));
         let mut ws = sparse::SolveWorkspace::new(&factor.cholesky, 1);
         let (mut worst_rhs, mut worst_u, mut worst_ke, mut envelope) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
         let cv = 4.0 / dt + damping.alpha_per_s;

@@ -254,8 +254,12 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     // grains within the noise), and by version 18's against version 17's
     // (the compression at twice the time step: 39 peanuts 0.79, the median
     // of four pairs side by side; 137 peanuts 0.85, two pairs; one and
-    // five grains 0.86 and 0.81, medians of three).
-    const BENCH: [(f64, f64); 4] = [(1.0, 0.155), (5.0, 0.57), (39.0, 6.7), (137.0, 61.5)];
+    // five grains 0.86 and 0.81, medians of three), and by version 19's
+    // against version 18's (the compression at four times the time step by
+    // a dissipative Newmark rule: 39 peanuts 0.91, the median of four
+    // pairs side by side; 137 peanuts 0.945, two pairs; one and five
+    // grains 0.67 and 0.84, `bench` medians of three).
+    const BENCH: [(f64, f64); 4] = [(1.0, 0.104), (5.0, 0.48), (39.0, 6.1), (137.0, 58.1)];
     let k = BENCH.windows(2).position(|w| n <= w[1].0).unwrap_or(BENCH.len() - 2);
     let ((n0, t0), (n1, t1)) = (BENCH[k], BENCH[k + 1]);
     let base = t0 * (n / n0).powf((t1 / t0).ln() / (n1 / n0).ln());
@@ -293,8 +297,12 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     // 0.80 times version 16's there (the same runs, 0.80 and 0.79, two
     // pairs each: the LU factorisations it saves are dear) against 0.94;
     // version 18 left them as they were (their compression at the shear's
-    // time step: the same records, bit for bit) against 0.79: 1.15 / 0.79.
-    let friction = if p.contact.friction >= 0.05 { 1.46 } else { 1.0 };
+    // time step: the same records, bit for bit) against 0.79: 1.15 / 0.79;
+    // version 19 0.74 and 0.83 times version 18's there (39 grains of
+    // `N_lobe = 4`, seed 1, at mu 0.5, two pairs, and at 0.9, one pair:
+    // their compression at four times the step too) against 0.91: 1.46 x
+    // 0.77 / 0.91.
+    let friction = if p.contact.friction >= 0.05 { 1.24 } else { 1.0 };
     base * steps * size * friction
 }
 

@@ -81,9 +81,12 @@ pub struct SimulateArgs {
     /// Dashpot on the force-driven top platen during a dynamic compression, as a fraction of critical damping of the packing's vertical mode (the platen's mass and half the grains'; 0: none).
     #[arg(long, value_name = "RATIO", default_value_t = 0.5)]
     platen_damping: f64,
-    /// The dynamic compression's time step as a multiple of --dt (default: 2, at most 8e-5 s unless --dt is longer, below a friction of 0.05; 1 at and above it; README, "Compression time step").
+    /// The dynamic compression's time step as a multiple of --dt (default: 4, at most 1.6e-4 s unless --dt is longer; README, "Compression time step").
     #[arg(long, value_name = "FACTOR")]
     compression_dt: Option<f64>,
+    /// Newmark's gamma_N of the dynamic compression's steps, in [0.5, 1] (beta_N = (gamma_N + 1/2)^2 / 4; default 0.6; 0.5 is average acceleration, the shear's rule).
+    #[arg(long, value_name = "GAMMA")]
+    compression_gamma: Option<f64>,
     /// Newton tolerance on the boundary residual, as a fraction of the element size.
     #[arg(long, value_name = "REL", default_value_t = 1e-7)]
     newton_tolerance: f64,
@@ -160,6 +163,7 @@ impl SimulateArgs {
         p.protocol.shear_speed_m_s = self.shear_speed;
         p.protocol.platen_damping_ratio = self.platen_damping;
         p.protocol.compression_dt_factor = self.compression_dt;
+        p.protocol.compression_gamma_n = self.compression_gamma;
         p.newton.tolerance_rel = self.newton_tolerance;
         p.newton.linear_solver = self.solver.solver();
         p.damping = crate::fem::Damping {

@@ -131,7 +131,14 @@ use std::time::Instant;
 /// grains and to 6e-5 on 137 at the default friction (1 and 5 grains
 /// within 5e-5). At and above 0.05 unchanged, and quasi-static mode and
 /// runs at `dt = 8e-5 s`.
-pub const MODEL_VERSION: u32 = 18;
+/// 19: the dynamic compression steps at four times the shear's time step
+/// (at most 1.6e-4 s unless `dt` is longer) at every friction, by
+/// Newmark's rule with numerical damping, `gamma_N = 0.6` and `beta_N =
+/// 0.3025` (`Protocol::compression_gamma_n`); the shear steps as before
+/// by average acceleration. 39 peanuts 776 -> 646 steps, 137 peanuts
+/// 1305 -> 1105, 39 grains at mu_p 0.5 889 -> 614; `G` within 1.5e-4 on
+/// every packing measured (README, "Compression time step").
+pub const MODEL_VERSION: u32 = 19;
 
 use crate::error::Result;
 

@@ -131,31 +131,40 @@ pub struct Protocol {
     /// platen's alone.
     pub platen_damping_ratio: f64,
     /// Dynamic compression: its time step as a multiple of `dt` (the
-    /// shear's). `None` (default): twice `dt` below a friction of
-    /// `COMPRESSION_DT_MU` (0.05), but not above `COMPRESSION_DT_MAX_S`
-    /// (8e-5 s) unless `dt` is; `dt` at and above that friction. The compression only
-    /// prepares the packing: what the shear starts from is its static
-    /// equilibrium under `P Lx`, reached over the same ramp, dashpot and
-    /// criteria in about the same physical time (some 21 ms for 39
-    /// peanuts) in half the steps. At low friction the sheared `G` is the
-    /// same to its sixth digit on 39- and 137-grain packings (1 and 5
-    /// grains within 4e-5; README, "Compression time step"); at high
-    /// friction the longer steps made some compressions and shears fail
-    /// (39 grains of `N_lobe = 4` at 0.5 and 0.9), so there it stays at
-    /// `dt`. Added in model version 18 (up to 17: always `dt`).
+    /// shear's). `None` (default): `COMPRESSION_DT_FACTOR` (4) times `dt`,
+    /// but not above `COMPRESSION_DT_MAX_S` (1.6e-4 s) unless `dt` is. The
+    /// compression only prepares the packing: what the shear starts from is
+    /// its static equilibrium under `P Lx`, reached over the same ramp,
+    /// dashpot and criteria in about the same physical time (some 21 ms for
+    /// 39 peanuts) in fewer steps. Its steps are Newmark's with numerical
+    /// damping ([`Protocol::compression_gamma_n`]), without which steps
+    /// longer than `2 dt` did not come to rest or failed at high friction
+    /// (model version 18). README, "Compression time step". Added in model
+    /// version 18 (up to 17: always `dt`; 18: `2 dt` at most 8e-5 s below
+    /// a friction of 0.05, else `dt`, average acceleration).
     #[serde(default)]
     pub compression_dt_factor: Option<f64>,
+    /// Dynamic compression: Newmark's `gamma_N` of its steps
+    /// ([`crate::fem::NewmarkRule`], `beta_N = (gamma_N + 1/2)^2 / 4`).
+    /// `None` (default): `COMPRESSION_GAMMA_N` (0.6), which damps what a
+    /// step does not resolve, where average acceleration (1/2, the shear's
+    /// rule, the protocol's) keeps the grains' stiff overdamped modes
+    /// alternating from step to step, undamped. Model version 19.
+    #[serde(default)]
+    pub compression_gamma_n: Option<f64>,
 }
 
-/// At and above this friction the dynamic compression's default time step
-/// is the shear's (see [`Protocol::compression_dt_factor`]).
-pub const COMPRESSION_DT_MU: f64 = 0.05;
+/// The dynamic compression's default time step as a multiple of `dt`
+/// (see [`Protocol::compression_dt_factor`]).
+pub const COMPRESSION_DT_FACTOR: f64 = 4.0;
 
 /// The dynamic compression's default time step is at most this (s), or
-/// `dt` where that is longer: at 1.6e-4 s (four times the protocol's `dt`,
-/// twice the `fast` preset's) one donut's compression did not come to rest
-/// within the hold time; at 8e-5 and 1.2e-4 s it did.
-pub const COMPRESSION_DT_MAX_S: f64 = 8e-5;
+/// `dt` where that is longer (four times the protocol's `dt`).
+pub const COMPRESSION_DT_MAX_S: f64 = 1.6e-4;
+
+/// Newmark's `gamma_N` of the dynamic compression's steps by default (see
+/// [`Protocol::compression_gamma_n`]).
+pub const COMPRESSION_GAMMA_N: f64 = 0.6;
 
 fn default_equilibrium_force_rel() -> f64 {
     1e-4
@@ -177,6 +186,7 @@ impl Default for Protocol {
             platen_mass_kg_m: None,
             platen_damping_ratio: 0.5,
             compression_dt_factor: None,
+            compression_gamma_n: None,
         }
     }
 }
@@ -290,9 +300,14 @@ impl SimulationParams {
         };
         Some(match self.protocol.compression_dt_factor {
             Some(k) => k * dt_s,
-            None if self.contact.friction < COMPRESSION_DT_MU => (2.0 * dt_s).min(COMPRESSION_DT_MAX_S.max(dt_s)),
-            None => dt_s,
+            None => (COMPRESSION_DT_FACTOR * dt_s).min(COMPRESSION_DT_MAX_S.max(dt_s)),
         })
+    }
+
+    /// Newmark's `gamma_N` of the dynamic compression's steps (see
+    /// [`Protocol::compression_gamma_n`]).
+    pub fn compression_gamma_n(&self) -> f64 {
+        self.protocol.compression_gamma_n.unwrap_or(COMPRESSION_GAMMA_N)
     }
 
     /// These parameters with the compression's time step as the dynamic
@@ -367,7 +382,16 @@ impl SimulationParams {
                 return Err(Error::invalid(
                     "compression_dt_factor",
                     f,
-                    "a multiple of dt in [0.1, 10], or null for the default (2 dt, at most 8e-5 s, below friction 0.05; else dt)",
+                    "a multiple of dt in [0.1, 10], or null for the default (4 dt, at most 1.6e-4 s unless dt is longer)",
+                ));
+            }
+        }
+        if let Some(g) = p.compression_gamma_n {
+            if !(g.is_finite() && (0.5..=1.0).contains(&g)) {
+                return Err(Error::invalid(
+                    "compression_gamma_n",
+                    g,
+                    "Newmark's gamma_N in [0.5, 1] (0.5: average acceleration), or null for the default",
                 ));
             }
         }

@@ -54,7 +54,7 @@ impl DesignData {
             params.material,
             params.mass,
             scheme(params),
-            params.compression_dt_s(),
+            compression_scheme(params),
         ))
         .expect("parameters serialise")
     }
@@ -66,7 +66,7 @@ impl DesignData {
         let model = GrainModel::with_mass(&mesh, params.order, &params.material, params.mass)?;
         let model = Arc::new(model);
         let mut data = Self::stepping(&model, scheme(params))?;
-        let compression = scheme(&params.for_compression());
+        let compression = compression_scheme(params);
         if compression != data.factor.scheme {
             data.compression = Some(Arc::new(Self::stepping(&model, compression)?));
         }
@@ -96,7 +96,7 @@ impl DesignData {
         let shear = check(self, scheme(params), "the shear")?;
         let compression = check(
             self.compression.as_ref().unwrap_or(self),
-            scheme(&params.for_compression()),
+            compression_scheme(params),
             "the compression",
         )?;
         Ok((compression, shear))
@@ -144,7 +144,7 @@ impl DesignData {
     /// on first use and kept (several workers asking at once build it
     /// once); an error in quasi-static mode.
     pub fn halved(&self) -> Result<Arc<DesignData>> {
-        let Scheme::Newmark { dt_s, damping } = self.factor.scheme else {
+        let Scheme::Newmark { dt_s, damping, gamma_n } = self.factor.scheme else {
             return Err(crate::error::Error::Numerical(
                 "a quasi-static increment has no time step to halve".into(),
             ));
@@ -154,6 +154,7 @@ impl DesignData {
                 let half = Scheme::Newmark {
                     dt_s: 0.5 * dt_s,
                     damping,
+                    gamma_n,
                 };
                 Self::stepping(&self.model, half)
                     .map(Arc::new)
@@ -169,16 +170,32 @@ impl DesignData {
     }
 }
 
-/// The step scheme of a simulation's mode.
+/// The step scheme of a simulation's mode (the shear's: average
+/// acceleration, the protocol's rule).
 pub fn scheme(params: &SimulationParams) -> Scheme {
     match params.mode {
         Mode::Dynamic { dt_s } => Scheme::Newmark {
             dt_s,
             damping: params.damping,
+            gamma_n: crate::fem::AVERAGE_ACCELERATION,
         },
         Mode::QuasiStatic {
             regularisation_per_s2, ..
         } => Scheme::QuasiStatic { regularisation_per_s2 },
+    }
+}
+
+/// The step scheme of a simulation's compression: in dynamic mode at
+/// [`SimulationParams::compression_dt_s`] with the rule of
+/// [`SimulationParams::compression_gamma_n`].
+pub fn compression_scheme(params: &SimulationParams) -> Scheme {
+    match scheme(&params.for_compression()) {
+        Scheme::Newmark { dt_s, damping, .. } => Scheme::Newmark {
+            dt_s,
+            damping,
+            gamma_n: params.compression_gamma_n(),
+        },
+        quasi_static => quasi_static,
     }
 }
 

@@ -850,10 +850,16 @@ impl StepSolver {
             let (k_p, rhs) = match factor.scheme {
                 // m a + c v = F + f, average acceleration:
                 // (4 m / dt^2 + 2 c / dt) dy = F + f + m (4 v / dt + a) + c v.
-                Scheme::Newmark { dt_s, .. } => (
-                    4.0 * p.mass_kg_m / (dt_s * dt_s) + 2.0 * p.damping_n_s_m2 / dt_s,
-                    force_y + p.mass_kg_m * (4.0 / dt_s * p.vy + p.ay) + p.damping_n_s_m2 * p.vy,
-                ),
+                // (a1 m + g1 c) dy = F + f + m (a2 v + a3 a) - c (g2 v + g3 a)
+                // in general (NewmarkRule).
+                Scheme::Newmark { dt_s, gamma_n, .. } => {
+                    let rule = crate::fem::NewmarkRule::new(dt_s, gamma_n);
+                    let (a2, a3, g2, g3) = rule.history();
+                    (
+                        rule.inv_beta * p.mass_kg_m / (dt_s * dt_s) + rule.gamma_over_beta * p.damping_n_s_m2 / dt_s,
+                        force_y + p.mass_kg_m * (a2 * p.vy + a3 * p.ay) - p.damping_n_s_m2 * (g2 * p.vy + g3 * p.ay),
+                    )
+                }
                 Scheme::QuasiStatic { .. } => (c_rigid * p.mass_kg_m, force_y),
             };
             s_platen = 1.0 / k_p;
@@ -908,7 +914,10 @@ impl StepSolver {
         // its compliance multiplies the round-off of the contact forces, so
         // the tolerance is never set below that floor.
         let rigid_compliance = match factor.scheme {
-            Scheme::Newmark { dt_s, .. } => dt_s * dt_s / (4.0 * scene.design.mass_kg_m.max(1e-300)),
+            Scheme::Newmark { dt_s, gamma_n, .. } => {
+                dt_s * dt_s
+                    / (crate::fem::NewmarkRule::new(dt_s, gamma_n).inv_beta * scene.design.mass_kg_m.max(1e-300))
+            }
             Scheme::QuasiStatic { .. } => 1.0 / (c_rigid * scene.design.mass_kg_m.max(1e-300)),
         };
         let compliance = s_platen.max(rigid_compliance);
@@ -1553,8 +1562,9 @@ impl StepSolver {
                     *prepared = Some(super::scene::Prepared {
                         rhs: rhs.to_vec(),
                         kinetic,
-                        images: matches!(scheme, Scheme::Newmark { .. })
-                            .then(|| crate::fem::StateImages::of(&model, &grain.state)),
+                        images: matches!(scheme, Scheme::Newmark { .. }).then(|| {
+                            crate::fem::StateImages::of(&model, &grain.state, &scheme.newmark_rule().expect("Newmark"))
+                        }),
                     });
                 }
             }
@@ -1564,7 +1574,9 @@ impl StepSolver {
             PlatenDrive::Force { .. } => {
                 let dy = z[2 * n_outer * n_grains];
                 match factor.scheme {
-                    Scheme::Newmark { dt_s: dt, .. } => (p.vy, p.ay) = crate::fem::newmark_rates(dt, dy, p.vy, p.ay),
+                    Scheme::Newmark { .. } => {
+                        (p.vy, p.ay) = factor.scheme.newmark_rule().expect("Newmark").rates(dy, p.vy, p.ay)
+                    }
                     Scheme::QuasiStatic { .. } => {
                         p.vy = 0.0;
                         p.ay = 0.0;

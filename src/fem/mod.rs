@@ -22,8 +22,10 @@ pub mod sparse;
 pub mod statics;
 
 pub use material::{Material, Plane};
-pub use model::{Boundary, Damping, FactorKey, GrainModel, MassTreatment, ModelKey, Scheme, StepFactor};
-pub use newmark::{rates as newmark_rates, GrainStepper, NewmarkState, StateImages};
+pub use model::{
+    Boundary, Damping, FactorKey, GrainModel, MassTreatment, ModelKey, Scheme, StepFactor, AVERAGE_ACCELERATION,
+};
+pub use newmark::{GrainStepper, NewmarkRule, NewmarkState, StateImages};
 pub use space::{ElementOrder, FeSpace};
 pub use statics::StaticSolver;
 

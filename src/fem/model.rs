@@ -7,6 +7,7 @@ use faer::sparse::Triplet;
 
 use super::element::{self, MAX_ELEMENT_DOFS};
 use super::material::{Material, Plane};
+use super::newmark::NewmarkRule;
 use super::quadrature::SEGMENT_GAUSS_3;
 use super::space::{ElementOrder, FeSpace};
 use super::sparse::{self, Cholesky, Csc, Symbolic};
@@ -144,6 +145,11 @@ pub enum Scheme {
         dt_s: f64,
         /// Rayleigh damping.
         damping: Damping,
+        /// Newmark's `gamma_N` ([`NewmarkRule`]): 1/2 (the default) is
+        /// average acceleration, the protocol's rule; the dynamic
+        /// compression may step with a dissipative one (model version 19).
+        #[serde(default = "average_acceleration")]
+        gamma_n: f64,
     },
     /// Quasi-static increments `K du + c M du = F - K u_n`: no inertia, no
     /// damping; the small pseudo-inertia `c M du` (`c` in 1/s^2) only
@@ -155,13 +161,23 @@ pub enum Scheme {
     },
 }
 
+/// Newmark's `gamma_N` of average acceleration.
+pub const AVERAGE_ACCELERATION: f64 = 0.5;
+
+fn average_acceleration() -> f64 {
+    AVERAGE_ACCELERATION
+}
+
 impl Scheme {
     /// Checks the parameters.
     pub fn validate(&self) -> Result<()> {
         match *self {
-            Scheme::Newmark { dt_s, damping } => {
+            Scheme::Newmark { dt_s, damping, gamma_n } => {
                 if !dt_s.is_finite() || dt_s <= 0.0 {
                     return Err(Error::invalid("time step dt", dt_s, "a finite time > 0 in s"));
+                }
+                if !(0.5..=1.0).contains(&gamma_n) {
+                    return Err(Error::invalid("Newmark gamma_N", gamma_n, "a value in [0.5, 1]"));
                 }
                 damping.validate()
             }
@@ -183,23 +199,37 @@ impl Scheme {
     /// `(c_k, c_m)` of `K_eff = c_k K + c_m M`.
     pub fn coefficients(&self) -> (f64, f64) {
         match *self {
-            Scheme::Newmark { dt_s, damping } => (
-                1.0 + 2.0 * damping.beta_s / dt_s,
-                4.0 / (dt_s * dt_s) + 2.0 * damping.alpha_per_s / dt_s,
-            ),
+            // K_eff = K + g1 C + a1 M (at average acceleration, to the
+            // last bit: 1 + 2 beta / dt and 4 / dt^2 + 2 alpha / dt).
+            Scheme::Newmark { dt_s, damping, gamma_n } => {
+                let r = NewmarkRule::new(dt_s, gamma_n);
+                (
+                    1.0 + r.gamma_over_beta * damping.beta_s / dt_s,
+                    r.inv_beta / (dt_s * dt_s) + r.gamma_over_beta * damping.alpha_per_s / dt_s,
+                )
+            }
             Scheme::QuasiStatic { regularisation_per_s2 } => (1.0, regularisation_per_s2),
         }
     }
 
-    fn key_bits(&self) -> [u64; 4] {
+    /// The Newmark rule of a Newmark scheme.
+    pub fn newmark_rule(&self) -> Option<NewmarkRule> {
         match *self {
-            Scheme::Newmark { dt_s, damping } => [
+            Scheme::Newmark { dt_s, gamma_n, .. } => Some(NewmarkRule::new(dt_s, gamma_n)),
+            Scheme::QuasiStatic { .. } => None,
+        }
+    }
+
+    fn key_bits(&self) -> [u64; 5] {
+        match *self {
+            Scheme::Newmark { dt_s, damping, gamma_n } => [
                 1,
                 dt_s.to_bits(),
                 damping.alpha_per_s.to_bits(),
                 damping.beta_s.to_bits(),
+                gamma_n.to_bits(),
             ],
-            Scheme::QuasiStatic { regularisation_per_s2 } => [2, regularisation_per_s2.to_bits(), 0, 0],
+            Scheme::QuasiStatic { regularisation_per_s2 } => [2, regularisation_per_s2.to_bits(), 0, 0, 0],
         }
     }
 }
@@ -210,7 +240,7 @@ pub struct FactorKey {
     /// The model.
     pub model: ModelKey,
     /// The scheme: a tag (1 Newmark, 2 quasi-static) and its parameters' bits.
-    pub scheme: [u64; 4],
+    pub scheme: [u64; 5],
 }
 
 /// The factorised effective matrix `K_eff = c_k K + c_m M` of one design
@@ -485,7 +515,11 @@ impl GrainModel {
 
     /// The Newmark factorisation for time step `dt_s` (s) and `damping`.
     pub fn newmark_factor(&self, dt_s: f64, damping: Damping) -> Result<StepFactor> {
-        self.step_factor(Scheme::Newmark { dt_s, damping })
+        self.step_factor(Scheme::Newmark {
+            dt_s,
+            damping,
+            gamma_n: AVERAGE_ACCELERATION,
+        })
     }
 
     /// Strain energy `u^T K u / 2` (J per metre of depth).

@@ -1,6 +1,8 @@
 //! Newmark average acceleration (`gamma_N = 1/2`, `beta_N = 1/4`: implicit,
 //! unconditionally stable, no numerical damping) for one grain,
-//! `M a + C v + K u = F`, in incremental form:
+//! `M a + C v + K u = F`, and the dissipative members of Newmark's family
+//! (`gamma_N > 1/2`, [`NewmarkRule`]; the dynamic compression's since model
+//! version 19). Average acceleration in incremental form:
 //!
 //! `K_eff du = F_{n+1} - K (u_n - beta v_n) + M ((4/dt + alpha) v_n + a_n)`,
 //! then `u_{n+1} = u_n + du`, `v_{n+1} = 2 du / dt - v_n`,
@@ -78,11 +80,15 @@ pub struct StateImages {
     pub mv: Vec<f64>,
     /// `M a`.
     pub ma: Vec<f64>,
+    /// `K a` where the scheme's rule uses the acceleration
+    /// ([`NewmarkRule::uses_acceleration`]); empty otherwise.
+    pub ka: Vec<f64>,
 }
 
 impl StateImages {
-    /// The images of `state`, by four products.
-    pub fn of(model: &GrainModel, state: &NewmarkState) -> Self {
+    /// The images of `state` for a step with `rule`, by four products (five
+    /// where the rule uses the acceleration).
+    pub fn of(model: &GrainModel, state: &NewmarkState, rule: &NewmarkRule) -> Self {
         let n = model.n_dofs();
         let product = |a: &sparse::Csc, x: &[f64]| {
             let mut y = vec![0.0; n];
@@ -94,47 +100,138 @@ impl StateImages {
             kv: product(model.stiffness(), &state.v),
             mv: product(model.mass(), &state.v),
             ma: product(model.mass(), &state.a),
+            ka: if rule.uses_acceleration() {
+                product(model.stiffness(), &state.a)
+            } else {
+                Vec::new()
+            },
         }
     }
 }
 
-/// The velocity and acceleration after an increment `d` over a step
-/// `dt_s` from the velocity `v0` and acceleration `a0`, by average
-/// acceleration: `(2 d / dt - v0, 4 d / dt^2 - 4 v0 / dt - a0)`. Per DOF
-/// of a grain's state or of its images, and for a rigid body (the platen).
-#[inline]
-pub fn rates(dt_s: f64, d: f64, v0: f64, a0: f64) -> (f64, f64) {
-    (2.0 / dt_s * d - v0, 4.0 / (dt_s * dt_s) * d - 4.0 / dt_s * v0 - a0)
+/// One step of the Newmark family, `u_(n+1) = u_n + dt v_n + dt^2 ((1/2 -
+/// beta_N) a_n + beta_N a_(n+1))`, `v_(n+1) = v_n + dt ((1 - gamma_N) a_n +
+/// gamma_N a_(n+1))`, with `beta_N = (gamma_N + 1/2)^2 / 4`: at `gamma_N =
+/// 1/2` average acceleration (`beta_N = 1/4`, the protocol's rule, no
+/// numerical damping), above it a rule that damps the modes a step does
+/// not resolve: an undamped one by the factor `(3/2 - gamma_N) / (gamma_N +
+/// 1/2)` a step at infinite frequency (0.82 at `gamma_N = 0.6`), an
+/// overdamped stiff one (Rayleigh `beta K`) at its physical creep rate
+/// `exp(-dt / beta)`, where average acceleration keeps it alternating in
+/// sign, undamped. In incremental form, from the increment `d = u_(n+1) - u_n`:
+/// `a_(n+1) = a1 d - a2 v_n - a3 a_n`, `v_(n+1) = g1 d + g2 v_n + g3 a_n`.
+/// At `gamma_N = 1/2` every coefficient is the average acceleration one to
+/// the last bit (`4 / dt^2`, `4 / dt`, 1, `2 / dt`, -1, 0), so that the
+/// rule's results are its results bit for bit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NewmarkRule {
+    /// Time step (s).
+    pub dt: f64,
+    /// `1 / beta_N`.
+    pub inv_beta: f64,
+    /// `gamma_N / beta_N`.
+    pub gamma_over_beta: f64,
+    a1: f64,
+    a2: f64,
+    a3: f64,
+    g1: f64,
+    g2: f64,
+    g3: f64,
 }
 
-/// The Newmark scheme's coefficients as the image recursions use them.
+impl NewmarkRule {
+    /// The rule at time step `dt` (s) with `gamma_N = gamma`.
+    pub fn new(dt: f64, gamma: f64) -> Self {
+        let beta = 0.25 * (gamma + 0.5) * (gamma + 0.5);
+        let inv_beta = 1.0 / beta;
+        let gamma_over_beta = gamma / beta;
+        NewmarkRule {
+            dt,
+            inv_beta,
+            gamma_over_beta,
+            a1: inv_beta / (dt * dt),
+            a2: inv_beta / dt,
+            a3: 0.5 * inv_beta - 1.0,
+            g1: gamma_over_beta / dt,
+            g2: 1.0 - gamma_over_beta,
+            g3: dt * (1.0 - 0.5 * gamma_over_beta),
+        }
+    }
+
+    /// The velocity and acceleration after an increment `d` from the
+    /// velocity `v0` and acceleration `a0`. Per DOF of a grain's state or
+    /// of its images, and for a rigid body (the platen).
+    #[inline]
+    pub fn rates(&self, d: f64, v0: f64, a0: f64) -> (f64, f64) {
+        (
+            self.g1 * d + self.g2 * v0 + self.g3 * a0,
+            self.a1 * d - self.a2 * v0 - self.a3 * a0,
+        )
+    }
+
+    /// Whether the velocity update depends on the acceleration (`g3 != 0`;
+    /// not for average acceleration): then a state's images carry `K a`.
+    pub fn uses_acceleration(&self) -> bool {
+        self.g3 != 0.0
+    }
+
+    /// The coefficients of `v_n` and `a_n` in what the step's equation of
+    /// motion leaves on its right-hand side: `M (a2 v_n + a3 a_n) - C (g2
+    /// v_n + g3 a_n)`, with `(K_eff = K + g1 C + a1 M) d = F - K u_n + ...`.
+    /// `(a2, a3, g2, g3)`.
+    pub fn history(&self) -> (f64, f64, f64, f64) {
+        (self.a2, self.a3, self.g2, self.g3)
+    }
+}
+
+/// A Newmark scheme's coefficients as the right-hand side and the image
+/// recursions use them: the right-hand side is `f - K (u + beta (g2 v +
+/// g3 a)) + M (cv v + ca a)` with `cv = a2 - alpha g2`, `ca = a3 - alpha
+/// g3` (Rayleigh `C = alpha M + beta K`); at average acceleration `f - K
+/// (u - beta v) + M ((4/dt + alpha) v + a)`, to the last bit.
 struct Coefficients {
     c_k: f64,
     inv_c_m: f64,
-    dt: f64,
+    rule: NewmarkRule,
     beta: f64,
+    g2: f64,
+    g3: f64,
     cv: f64,
+    ca: f64,
 }
 
 impl Coefficients {
     fn of(factor: &StepFactor) -> Self {
-        let Scheme::Newmark { dt_s: dt, damping: d } = factor.scheme else {
+        let Scheme::Newmark { damping: d, .. } = factor.scheme else {
             panic!("state images are for the Newmark scheme");
         };
+        let rule = factor.scheme.newmark_rule().expect("a Newmark scheme");
+        let (a2, a3, g2, g3) = rule.history();
         Coefficients {
             c_k: factor.c_k,
             inv_c_m: 1.0 / factor.c_m,
-            dt,
+            rule,
             beta: d.beta_s,
-            cv: 4.0 / dt + d.alpha_per_s,
+            g2,
+            g3,
+            cv: a2 - d.alpha_per_s * g2,
+            ca: a3 - d.alpha_per_s * g3,
         }
     }
 
-    /// One entry of the effective right-hand side,
-    /// `f - K (u - beta v) + M ((4/dt + alpha) v + a)`, from the images.
+    /// The displacement-like vector `u + beta (g2 v + g3 a)` whose `K`
+    /// image, and the velocity-like `cv v + ca a` whose `M` image, make the
+    /// right-hand side.
     #[inline]
-    fn rhs(&self, f: f64, ku: f64, kv: f64, mv: f64, ma: f64) -> f64 {
-        f - (ku - self.beta * kv) + (self.cv * mv + ma)
+    fn combinations(&self, u: f64, v: f64, a: f64) -> (f64, f64) {
+        (u + self.beta * (self.g2 * v + self.g3 * a), self.cv * v + self.ca * a)
+    }
+
+    /// One entry of the effective right-hand side from the images (`ka`
+    /// 0 where the rule does not use the acceleration).
+    #[inline]
+    fn rhs(&self, f: f64, ku: f64, kv: f64, ka: f64, mv: f64, ma: f64) -> f64 {
+        f - (ku + self.beta * (self.g2 * kv + self.g3 * ka)) + (self.cv * mv + self.ca * ma)
     }
 }
 
@@ -178,8 +275,8 @@ impl<'a> GrainStepper<'a> {
     pub fn effective_rhs_and_kinetic(&mut self, state: &NewmarkState, f_next: &[f64]) -> (&[f64], f64) {
         self.rhs.copy_from_slice(f_next);
         let kinetic = match self.factor.scheme {
-            Scheme::Newmark { dt_s: dt, damping: d } => {
-                let cv = 4.0 / dt + d.alpha_per_s;
+            Scheme::Newmark { .. } => {
+                let c = Coefficients::of(self.factor);
                 for ((((t, t2), u), v), a) in self
                     .tmp
                     .iter_mut()
@@ -188,8 +285,7 @@ impl<'a> GrainStepper<'a> {
                     .zip(&state.v)
                     .zip(&state.a)
                 {
-                    *t = u - d.beta_s * v;
-                    *t2 = cv * v + a;
+                    (*t, *t2) = c.combinations(*u, *v, *a);
                 }
                 self.model
                     .newmark_products(&self.tmp, &self.tmp2, &state.v, &mut self.rhs)
@@ -210,8 +306,10 @@ impl<'a> GrainStepper<'a> {
     pub fn effective_rhs_from_images(&mut self, img: &StateImages, v: &[f64], f_next: &[f64]) -> (&[f64], f64) {
         let c = Coefficients::of(self.factor);
         let mut kinetic = 0.0;
+        let with_ka = !img.ka.is_empty();
         for (i, r) in self.rhs.iter_mut().enumerate() {
-            *r = c.rhs(f_next[i], img.ku[i], img.kv[i], img.mv[i], img.ma[i]);
+            let ka = if with_ka { img.ka[i] } else { 0.0 };
+            *r = c.rhs(f_next[i], img.ku[i], img.kv[i], ka, img.mv[i], img.ma[i]);
             kinetic += v[i] * img.mv[i];
         }
         (&self.rhs, 0.5 * kinetic)
@@ -236,16 +334,25 @@ impl<'a> GrainStepper<'a> {
         let kdu = &mut self.tmp;
         self.model.stiffness_product(du, kdu);
         let NewmarkState { u, v, a } = state;
+        let rule = &c.rule;
+        let with_ka = !img.ka.is_empty();
         let mut kinetic = 0.0;
         for i in 0..du.len() {
             let (d, kd) = (du[i], kdu[i]);
             let md = (r[i] - c.c_k * kd) * c.inv_c_m;
             u[i] += d;
-            (v[i], a[i]) = rates(c.dt, d, v[i], a[i]);
+            (v[i], a[i]) = rule.rates(d, v[i], a[i]);
             img.ku[i] += kd;
-            img.kv[i] = rates(c.dt, kd, img.kv[i], 0.0).0;
-            (img.mv[i], img.ma[i]) = rates(c.dt, md, img.mv[i], img.ma[i]);
-            r[i] = c.rhs(f_next[i], img.ku[i], img.kv[i], img.mv[i], img.ma[i]);
+            let ka = if with_ka {
+                let (kv, ka) = rule.rates(kd, img.kv[i], img.ka[i]);
+                (img.kv[i], img.ka[i]) = (kv, ka);
+                ka
+            } else {
+                img.kv[i] = rule.rates(kd, img.kv[i], 0.0).0;
+                0.0
+            };
+            (img.mv[i], img.ma[i]) = rule.rates(md, img.mv[i], img.ma[i]);
+            r[i] = c.rhs(f_next[i], img.ku[i], img.kv[i], ka, img.mv[i], img.ma[i]);
             kinetic += v[i] * img.mv[i];
         }
         0.5 * kinetic
@@ -255,10 +362,11 @@ impl<'a> GrainStepper<'a> {
     pub fn advance(&self, state: &mut NewmarkState, du: &[f64]) {
         let NewmarkState { u, v, a } = state;
         match self.factor.scheme {
-            Scheme::Newmark { dt_s: dt, .. } => {
+            Scheme::Newmark { .. } => {
+                let rule = self.factor.scheme.newmark_rule().expect("a Newmark scheme");
                 for (((d, u), v), a) in du.iter().zip(u.iter_mut()).zip(v.iter_mut()).zip(a.iter_mut()) {
                     *u += d;
-                    (*v, *a) = rates(dt, *d, *v, *a);
+                    (*v, *a) = rule.rates(*d, *v, *a);
                 }
             }
             Scheme::QuasiStatic { .. } => {
@@ -281,5 +389,54 @@ impl<'a> GrainStepper<'a> {
     /// Total mechanical energy `v^T M v / 2 + u^T K u / 2` (J per metre of depth).
     pub fn energy(&self, state: &NewmarkState) -> f64 {
         self.model.kinetic_energy(&state.v) + self.model.strain_energy(&state.u)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// At `gamma_N = 1/2` the rule is average acceleration to the last bit
+    /// (the shear's steps, and every run of model version 18 and before):
+    /// the same coefficients, and the same rates for awkward values.
+    #[test]
+    fn the_rule_at_one_half_is_average_acceleration_bit_for_bit() {
+        for dt in [4e-5, 8e-5, 1.0 / 3.0 * 1e-4, 2.5e-5, 1e-3] {
+            let r = NewmarkRule::new(dt, 0.5);
+            assert_eq!(r.history(), (4.0 / dt, 1.0, -1.0, 0.0), "dt {dt}");
+            assert!(!r.uses_acceleration());
+            for (d, v, a) in [(1.234e-7, -3.1e-3, 7.7), (-5.5e-9, 2.0e-4, -1.3e2), (0.0, 1.0, -1.0)] {
+                let average = (2.0 / dt * d - v, 4.0 / (dt * dt) * d - 4.0 / dt * v - a);
+                let (rv, ra) = r.rates(d, v, a);
+                assert_eq!(
+                    (rv.to_bits(), ra.to_bits()),
+                    (average.0.to_bits(), average.1.to_bits()),
+                    "dt {dt}"
+                );
+            }
+        }
+    }
+
+    /// The incremental coefficients are Newmark's update written out: from
+    /// `u_(n+1) = u_n + dt v_n + dt^2 ((1/2 - beta) a_n + beta a_(n+1))` and
+    /// `v_(n+1) = v_n + dt ((1 - gamma) a_n + gamma a_(n+1))`.
+    #[test]
+    fn the_rates_are_newmarks_update() {
+        let (dt, d, v, a) = (1.6e-4, 3.0e-7, -2.0e-3, 5.0);
+        for gamma in [0.5, 0.6, 0.75, 1.0] {
+            let beta = 0.25 * (gamma + 0.5) * (gamma + 0.5);
+            let a_next = (d - dt * v - dt * dt * (0.5 - beta) * a) / (beta * dt * dt);
+            let v_next = v + dt * ((1.0 - gamma) * a + gamma * a_next);
+            let (rv, ra) = NewmarkRule::new(dt, gamma).rates(d, v, a);
+            assert!(
+                (ra - a_next).abs() <= 1e-12 * a_next.abs(),
+                "gamma {gamma}: a {ra} vs {a_next}"
+            );
+            assert!(
+                (rv - v_next).abs() <= 1e-12 * v_next.abs(),
+                "gamma {gamma}: v {rv} vs {v_next}"
+            );
+            assert_eq!(NewmarkRule::new(dt, gamma).uses_acceleration(), gamma != 0.5);
+        }
     }
 }
