@@ -749,7 +749,7 @@ fn the_compression_at_four_times_the_time_step_reaches_the_same_packing() {
     let o = simulate(&average, &mut |_| {}).expect("the run completes");
     assert!(o.flags.contains(&Flag::NotEquilibrated), "{:?}", o.flags);
     // Four times the shear's step, at most 1.6e-4 s unless dt is longer, at
-    // every friction.
+    // every friction (at the default pressure).
     let mut p = peanuts(1, 1, true);
     for (dt, compression) in [
         (2e-5, 8e-5),
@@ -761,6 +761,13 @@ fn the_compression_at_four_times_the_time_step_reaches_the_same_packing() {
         p.mode = metagrain::experiment::Mode::Dynamic { dt_s: dt };
         assert_eq!(p.compression_dt_s(), Some(compression), "dt {dt}");
     }
+    // Above 10 kPa a factor smaller in proportion to the pressure, at least 1.
+    p.mode = metagrain::experiment::Mode::Dynamic { dt_s: 4e-5 };
+    for (pa, compression) in [(1e3, 1.6e-4), (2e4, 8e-5), (1e5, 4e-5), (1e6, 4e-5)] {
+        p.protocol.pressure_pa = pa;
+        assert_eq!(p.compression_dt_s(), Some(compression), "P {pa}");
+    }
+    p.mode = metagrain::experiment::Mode::Dynamic { dt_s: 2e-4 };
     p.protocol.compression_dt_factor = Some(3.0);
     assert_eq!(p.compression_dt_s(), Some(3.0 * 2e-4), "the factor as given");
     p.mode = metagrain::experiment::Mode::quasi_static(20);

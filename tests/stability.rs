@@ -66,13 +66,21 @@ fn a_nearly_circular_void_gives_g_tilde_near_one_and_tends_to_it_linearly() {
     }
 }
 
+/// Every run of a pressure sweep ends with an outcome, valid or flagged (a
+/// packing that collapses under 1 MPa is flagged, not failed): version 19
+/// as first made, its compression at four times the step at every
+/// pressure, failed five donuts at 1 MPa in a compression step at a strain
+/// of 26 %, before the collapse (hence the shorter step above 10 kPa).
 fn pressure_sweep(n_grains: usize) {
     for design in [Design::DONUT, Design::new(2, 0.16).unwrap()] {
         for pa in [1e3, 1e4, 1e5, 1e6] {
             let what = format!("{} grains, {}, {pa:e} Pa", n_grains, design.label());
             match run(design, n_grains, pa) {
                 Ok(o) => sound_or_flagged(&o, &what),
-                Err(e) => diagnosed(&e, &what),
+                Err(e) => {
+                    diagnosed(&e, &what);
+                    panic!("{what}: failed where it should end flagged: {e}");
+                }
             }
         }
     }
@@ -168,7 +176,10 @@ fn a_packing_that_collapses_in_shear_ends_flagged() {
     // not valid (void self-contact, beyond small strain). Since version 18
     // (its compression at twice the time step) its compression runs out of
     // hold time unsettled and the shear collapses at its step 249 (a
-    // strain of 60 %): flagged Collapsed, with no G. Either way the
+    // strain of 60 %): flagged Collapsed, with no G. Since version 19 (its
+    // compression at four times the step, Newmark's gamma_N = 0.6) it
+    // collapses in its compression, at step 82 (a strain above 50 %):
+    // flagged Collapsed, with no G. Either way the
     // run ends with an outcome, its G never reported as sound, and a
     // Collapsed run carries no G (the failing-step path itself: the
     // quasi-static check below).

@@ -81,7 +81,7 @@ pub struct SimulateArgs {
     /// Dashpot on the force-driven top platen during a dynamic compression, as a fraction of critical damping of the packing's vertical mode (the platen's mass and half the grains'; 0: none).
     #[arg(long, value_name = "RATIO", default_value_t = 0.5)]
     platen_damping: f64,
-    /// The dynamic compression's time step as a multiple of --dt (default: 4, at most 1.6e-4 s unless --dt is longer; README, "Compression time step").
+    /// The dynamic compression's time step as a multiple of --dt (default: 4, at most 1.6e-4 s unless --dt is longer, and above 10 kPa a factor smaller in proportion to the pressure, at least 1; README, "Compression time step and rule").
     #[arg(long, value_name = "FACTOR")]
     compression_dt: Option<f64>,
     /// Newmark's gamma_N of the dynamic compression's steps, in [0.5, 1] (beta_N = (gamma_N + 1/2)^2 / 4; default 0.6; 0.5 is average acceleration, the shear's rule).

@@ -132,7 +132,9 @@ pub struct Protocol {
     pub platen_damping_ratio: f64,
     /// Dynamic compression: its time step as a multiple of `dt` (the
     /// shear's). `None` (default): `COMPRESSION_DT_FACTOR` (4) times `dt`,
-    /// but not above `COMPRESSION_DT_MAX_S` (1.6e-4 s) unless `dt` is. The
+    /// but not above `COMPRESSION_DT_MAX_S` (1.6e-4 s) unless `dt` is, and
+    /// above `COMPRESSION_DT_PRESSURE_PA` (10 kPa, the default pressure) a
+    /// factor smaller in proportion to the pressure, at least 1. The
     /// compression only prepares the packing: what the shear starts from is
     /// its static equilibrium under `P Lx`, reached over the same ramp,
     /// dashpot and criteria in about the same physical time (some 21 ms for
@@ -157,6 +159,16 @@ pub struct Protocol {
 /// The dynamic compression's default time step as a multiple of `dt`
 /// (see [`Protocol::compression_dt_factor`]).
 pub const COMPRESSION_DT_FACTOR: f64 = 4.0;
+
+/// Above this confining pressure (Pa) the dynamic compression's default
+/// factor shrinks in proportion to the pressure, down to 1 (`dt`): the
+/// packing moves about in proportion to `P` a step, and so no further a
+/// step than at the default pressure. At 1 MPa five donuts' compression
+/// at `4 dt` failed a step that halves and quarters did not complete (at a
+/// strain of 26 %, before the collapse that at `dt` and `2 dt` is
+/// flagged); at 0.3 MPa it took 21 Newton iterations a step against 3.8
+/// at `dt` (10.7 against 5.7 s), collapsing either way.
+pub const COMPRESSION_DT_PRESSURE_PA: f64 = 1e4;
 
 /// The dynamic compression's default time step is at most this (s), or
 /// `dt` where that is longer (four times the protocol's `dt`).
@@ -300,7 +312,11 @@ impl SimulationParams {
         };
         Some(match self.protocol.compression_dt_factor {
             Some(k) => k * dt_s,
-            None => (COMPRESSION_DT_FACTOR * dt_s).min(COMPRESSION_DT_MAX_S.max(dt_s)),
+            None => {
+                let pressure = (COMPRESSION_DT_PRESSURE_PA / self.protocol.pressure_pa).min(1.0);
+                let factor = (COMPRESSION_DT_FACTOR * pressure).max(1.0);
+                (factor * dt_s).min(COMPRESSION_DT_MAX_S.max(dt_s))
+            }
         })
     }
 
@@ -382,7 +398,7 @@ impl SimulationParams {
                 return Err(Error::invalid(
                     "compression_dt_factor",
                     f,
-                    "a multiple of dt in [0.1, 10], or null for the default (4 dt, at most 1.6e-4 s unless dt is longer)",
+                    "a multiple of dt in [0.1, 10], or null for the default (4 dt, at most 1.6e-4 s unless dt is longer, less above 10 kPa)",
                 ));
             }
         }
