@@ -137,7 +137,9 @@ use std::time::Instant;
 /// 0.3025` (`Protocol::compression_gamma_n`); the shear steps as before
 /// by average acceleration. 39 peanuts 776 -> 646 steps, 137 peanuts
 /// 1305 -> 1105, 39 grains at mu_p 0.5 889 -> 614; `G` within 1.5e-4 on
-/// every packing measured (README, "Compression time step").
+/// every packing measured (README, "Compression time step and rule").
+/// Above 10 kPa the compression's factor shrinks in proportion to the
+/// pressure, to 1 (`COMPRESSION_DT_PRESSURE_PA`).
 pub const MODEL_VERSION: u32 = 19;
 
 use crate::error::Result;

@@ -849,16 +849,12 @@ impl StepSolver {
             let p = &scene_ref.platen;
             let (k_p, rhs) = match factor.scheme {
                 // m a + c v = F + f, average acceleration:
-                // (4 m / dt^2 + 2 c / dt) dy = F + f + m (4 v / dt + a) + c v.
-                // (a1 m + g1 c) dy = F + f + m (a2 v + a3 a) - c (g2 v + g3 a)
-                // in general (NewmarkRule).
+                // (4 m / dt^2 + 2 c / dt) dy = F + f + m (4 v / dt + a) + c v
+                // (NewmarkRule's in general).
                 Scheme::Newmark { dt_s, gamma_n, .. } => {
                     let rule = crate::fem::NewmarkRule::new(dt_s, gamma_n);
-                    let (a2, a3, g2, g3) = rule.history();
-                    (
-                        rule.inv_beta * p.mass_kg_m / (dt_s * dt_s) + rule.gamma_over_beta * p.damping_n_s_m2 / dt_s,
-                        force_y + p.mass_kg_m * (a2 * p.vy + a3 * p.ay) - p.damping_n_s_m2 * (g2 * p.vy + g3 * p.ay),
-                    )
+                    let (m, c) = (p.mass_kg_m, p.damping_n_s_m2);
+                    (rule.effective_mass(m, c), rule.step_force(force_y, m, c, p.vy, p.ay))
                 }
                 Scheme::QuasiStatic { .. } => (c_rigid * p.mass_kg_m, force_y),
             };

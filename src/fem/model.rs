@@ -204,8 +204,8 @@ impl Scheme {
             Scheme::Newmark { dt_s, damping, gamma_n } => {
                 let r = NewmarkRule::new(dt_s, gamma_n);
                 (
-                    1.0 + r.gamma_over_beta * damping.beta_s / dt_s,
-                    r.inv_beta / (dt_s * dt_s) + r.gamma_over_beta * damping.alpha_per_s / dt_s,
+                    1.0 + r.effective_mass(0.0, damping.beta_s),
+                    r.effective_mass(1.0, damping.alpha_per_s),
                 )
             }
             Scheme::QuasiStatic { regularisation_per_s2 } => (1.0, regularisation_per_s2),

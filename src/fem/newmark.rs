@@ -169,6 +169,24 @@ impl NewmarkRule {
         )
     }
 
+    /// The effective stiffness of a body of mass `m` under a dashpot `c`
+    /// over the step: `a1 m + g1 c` (`4 m / dt^2 + 2 c / dt` at average
+    /// acceleration, to the last bit). Per unit of a grain's `M` with
+    /// `c = alpha` the mass coefficient of `K_eff`.
+    #[inline]
+    pub fn effective_mass(&self, m: f64, c: f64) -> f64 {
+        self.inv_beta * m / (self.dt * self.dt) + self.gamma_over_beta * c / self.dt
+    }
+
+    /// The right-hand side of the step of a body of mass `m` under a
+    /// dashpot `c` and the force `f`, from its velocity `v` and acceleration
+    /// `a`: `f + m (a2 v + a3 a) - c (g2 v + g3 a)` (`f + m (4 v / dt + a) +
+    /// c v` at average acceleration, to the last bit).
+    #[inline]
+    pub fn step_force(&self, f: f64, m: f64, c: f64, v: f64, a: f64) -> f64 {
+        f + m * (self.a2 * v + self.a3 * a) - c * (self.g2 * v + self.g3 * a)
+    }
+
     /// Whether the velocity update depends on the acceleration (`g3 != 0`;
     /// not for average acceleration): then a state's images carry `K a`.
     pub fn uses_acceleration(&self) -> bool {
