@@ -30,15 +30,6 @@ fn sound_or_flagged(o: &Outcome, what: &str) {
     }
 }
 
-/// A failed run must say where and why (step label and residual history).
-fn diagnosed(e: &metagrain::Error, what: &str) {
-    let m = e.to_string();
-    assert!(
-        m.contains("residual history") || m.contains("did not settle") || m.contains("collapse"),
-        "{what}: failure without a diagnostic: {m}"
-    );
-}
-
 #[test]
 fn a_nearly_circular_void_gives_g_tilde_near_one_and_tends_to_it_linearly() {
     let g0 = run(Design::DONUT, 1, 1e4).unwrap().g_pa;
@@ -77,10 +68,7 @@ fn pressure_sweep(n_grains: usize) {
             let what = format!("{} grains, {}, {pa:e} Pa", n_grains, design.label());
             match run(design, n_grains, pa) {
                 Ok(o) => sound_or_flagged(&o, &what),
-                Err(e) => {
-                    diagnosed(&e, &what);
-                    panic!("{what}: failed where it should end flagged: {e}");
-                }
+                Err(e) => panic!("{what}: failed where it should end flagged: {e}"),
             }
         }
     }

@@ -403,7 +403,7 @@ impl SimulationParams {
             }
         }
         if let Some(g) = p.compression_gamma_n {
-            if !(g.is_finite() && (0.5..=1.0).contains(&g)) {
+            if !crate::fem::NewmarkRule::GAMMA_N.contains(&g) {
                 return Err(Error::invalid(
                     "compression_gamma_n",
                     g,

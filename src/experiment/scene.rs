@@ -189,13 +189,13 @@ pub fn scheme(params: &SimulationParams) -> Scheme {
 /// [`SimulationParams::compression_dt_s`] with the rule of
 /// [`SimulationParams::compression_gamma_n`].
 pub fn compression_scheme(params: &SimulationParams) -> Scheme {
-    match scheme(&params.for_compression()) {
-        Scheme::Newmark { dt_s, damping, .. } => Scheme::Newmark {
+    match params.compression_dt_s() {
+        Some(dt_s) => Scheme::Newmark {
             dt_s,
-            damping,
+            damping: params.damping,
             gamma_n: params.compression_gamma_n(),
         },
-        quasi_static => quasi_static,
+        None => scheme(params),
     }
 }
 

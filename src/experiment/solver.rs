@@ -847,16 +847,13 @@ impl StepSolver {
         let mut s_platen = 0.0;
         if let PlatenDrive::Force { force_y } = drive {
             let p = &scene_ref.platen;
-            let (k_p, rhs) = match factor.scheme {
+            let (m, c) = (p.mass_kg_m, p.damping_n_s_m2);
+            let (k_p, rhs) = match factor.scheme.newmark_rule() {
                 // m a + c v = F + f, average acceleration:
                 // (4 m / dt^2 + 2 c / dt) dy = F + f + m (4 v / dt + a) + c v
                 // (NewmarkRule's in general).
-                Scheme::Newmark { dt_s, gamma_n, .. } => {
-                    let rule = crate::fem::NewmarkRule::new(dt_s, gamma_n);
-                    let (m, c) = (p.mass_kg_m, p.damping_n_s_m2);
-                    (rule.effective_mass(m, c), rule.step_force(force_y, m, c, p.vy, p.ay))
-                }
-                Scheme::QuasiStatic { .. } => (c_rigid * p.mass_kg_m, force_y),
+                Some(rule) => (rule.effective_mass(m, c), rule.step_force(force_y, m, c, p.vy, p.ay)),
+                None => (c_rigid * m, force_y),
             };
             s_platen = 1.0 / k_p;
             b[frame.zp()] = rhs / k_p;
@@ -909,12 +906,10 @@ impl StepSolver {
         // force-driven platen, a grain's rigid motion in quasi-static mode)
         // its compliance multiplies the round-off of the contact forces, so
         // the tolerance is never set below that floor.
-        let rigid_compliance = match factor.scheme {
-            Scheme::Newmark { dt_s, gamma_n, .. } => {
-                dt_s * dt_s
-                    / (crate::fem::NewmarkRule::new(dt_s, gamma_n).inv_beta * scene.design.mass_kg_m.max(1e-300))
-            }
-            Scheme::QuasiStatic { .. } => 1.0 / (c_rigid * scene.design.mass_kg_m.max(1e-300)),
+        let mass = scene.design.mass_kg_m.max(1e-300);
+        let rigid_compliance = match factor.scheme.newmark_rule() {
+            Some(rule) => rule.dt * rule.dt / (rule.inv_beta * mass),
+            None => 1.0 / (c_rigid * mass),
         };
         let compliance = s_platen.max(rigid_compliance);
         let floor = 100.0 * f64::EPSILON * frame_eps(params) * h * params.radius_m * compliance;
@@ -1558,9 +1553,8 @@ impl StepSolver {
                     *prepared = Some(super::scene::Prepared {
                         rhs: rhs.to_vec(),
                         kinetic,
-                        images: matches!(scheme, Scheme::Newmark { .. }).then(|| {
-                            crate::fem::StateImages::of(&model, &grain.state, &scheme.newmark_rule().expect("Newmark"))
-                        }),
+                        images: (scheme.newmark_rule())
+                            .map(|rule| crate::fem::StateImages::of(&model, &grain.state, &rule)),
                     });
                 }
             }
@@ -1569,15 +1563,10 @@ impl StepSolver {
         match drive {
             PlatenDrive::Force { .. } => {
                 let dy = z[2 * n_outer * n_grains];
-                match factor.scheme {
-                    Scheme::Newmark { .. } => {
-                        (p.vy, p.ay) = factor.scheme.newmark_rule().expect("Newmark").rates(dy, p.vy, p.ay)
-                    }
-                    Scheme::QuasiStatic { .. } => {
-                        p.vy = 0.0;
-                        p.ay = 0.0;
-                    }
-                }
+                (p.vy, p.ay) = match factor.scheme.newmark_rule() {
+                    Some(rule) => rule.rates(dy, p.vy, p.ay),
+                    None => (0.0, 0.0),
+                };
                 p.y += dy;
                 if let Scheme::QuasiStatic { .. } = factor.scheme {
                     max_force = max_force.max(c_rigid * p.mass_kg_m * dy.abs());

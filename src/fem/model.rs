@@ -176,7 +176,7 @@ impl Scheme {
                 if !dt_s.is_finite() || dt_s <= 0.0 {
                     return Err(Error::invalid("time step dt", dt_s, "a finite time > 0 in s"));
                 }
-                if !(0.5..=1.0).contains(&gamma_n) {
+                if !NewmarkRule::GAMMA_N.contains(&gamma_n) {
                     return Err(Error::invalid("Newmark gamma_N", gamma_n, "a value in [0.5, 1]"));
                 }
                 damping.validate()

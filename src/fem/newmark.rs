@@ -140,6 +140,9 @@ pub struct NewmarkRule {
 }
 
 impl NewmarkRule {
+    /// The `gamma_N` the rule takes: from average acceleration (1/2) to 1.
+    pub const GAMMA_N: std::ops::RangeInclusive<f64> = 0.5..=1.0;
+
     /// The rule at time step `dt` (s) with `gamma_N = gamma`.
     pub fn new(dt: f64, gamma: f64) -> Self {
         let beta = 0.25 * (gamma + 0.5) * (gamma + 0.5);
@@ -220,10 +223,9 @@ struct Coefficients {
 
 impl Coefficients {
     fn of(factor: &StepFactor) -> Self {
-        let Scheme::Newmark { damping: d, .. } = factor.scheme else {
+        let (Scheme::Newmark { damping: d, .. }, Some(rule)) = (factor.scheme, factor.scheme.newmark_rule()) else {
             panic!("state images are for the Newmark scheme");
         };
-        let rule = factor.scheme.newmark_rule().expect("a Newmark scheme");
         let (a2, a3, g2, g3) = rule.history();
         Coefficients {
             c_k: factor.c_k,
