@@ -32,12 +32,21 @@ pub struct FemRow {
     pub factor_simplicial_s: f64,
     /// One solve with the factorisation (s).
     pub solve_s: f64,
+    /// [`BATCH`] solves at once by faer's column-major solve (s).
+    pub batch_columns_s: f64,
+    /// The same by the row-major solve the step loop makes
+    /// ([`Cholesky::solve_rows_in_factor_order`]) (s).
+    pub batch_rows_s: f64,
     /// `K x` over both triangles in compressed columns (s).
     pub k_product_csc_s: f64,
     /// `K x` as the step loop makes it, over the lower triangle of node
     /// blocks (s).
     pub k_product_s: f64,
 }
+
+/// Right-hand sides of the batched solves: a 39-grain packing's, padded
+/// to whole groups of eight as the step loop pads them.
+pub const BATCH: usize = 40;
 
 /// Median of `repeats` timings of `f` (s).
 pub fn median_time(repeats: usize, mut f: impl FnMut()) -> f64 {
@@ -87,6 +96,18 @@ pub fn fem(repeats: usize) -> Result<Vec<FemRow>> {
                 x.copy_from_slice(&b);
                 factor.cholesky.solve_in_place(&mut x, &mut ws);
             });
+            let chol = &factor.cholesky;
+            let many: Vec<f64> = (0..model.n_dofs() * BATCH).map(|i| (i % 7) as f64).collect();
+            let mut xs = many.clone();
+            let mut ws_many = SolveWorkspace::new(chol, BATCH);
+            let batch_columns_s = median_time(repeats * 2, || {
+                xs.copy_from_slice(&many);
+                chol.solve_many_in_factor_order(&mut xs, BATCH, &mut ws_many);
+            });
+            let batch_rows_s = median_time(repeats * 2, || {
+                xs.copy_from_slice(&many);
+                chol.solve_rows_in_factor_order(&mut xs, BATCH);
+            });
             let mut y = vec![0.0; model.n_dofs()];
             let k_product_csc_s = median_time(repeats * 20, || sparse::matvec(model.stiffness(), &b, &mut y));
             let k_product_s = median_time(repeats * 20, || model.stiffness_product(&b, &mut y));
@@ -101,6 +122,8 @@ pub fn fem(repeats: usize) -> Result<Vec<FemRow>> {
                 factor_s,
                 factor_simplicial_s,
                 solve_s,
+                batch_columns_s,
+                batch_rows_s,
                 k_product_csc_s,
                 k_product_s,
             });

@@ -37,7 +37,7 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         a.repeat
     );
     println!(
-        "{:<12} {:>5} {:>7} {:>9} {:>8} {:>9} {:>9} {:>9} {:>11} {:>7} {:>9} {:>10} {:>10} {:>6}",
+        "{:<12} {:>5} {:>7} {:>9} {:>8} {:>9} {:>9} {:>9} {:>11} {:>7} {:>9} {:>9} {:>9} {:>6} {:>10} {:>10} {:>6}",
         "design",
         "order",
         "DOFs",
@@ -49,13 +49,16 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         "simplic. ms",
         "ratio",
         "solve ms",
+        "40 col ms",
+        "40 row ms",
+        "ratio",
         "Kx csc us",
         "Kx blk us",
         "ratio"
     );
     for r in &rows {
         println!(
-            "{:<12} {:>5} {:>7} {:>9} {:>8.2} {:>9.2} {:>9.2} {:>9.2} {:>11.2} {:>7.2} {:>9.3} {:>10.1} {:>10.1} {:>6.2}",
+            "{:<12} {:>5} {:>7} {:>9} {:>8.2} {:>9.2} {:>9.2} {:>9.2} {:>11.2} {:>7.2} {:>9.3} {:>9.2} {:>9.2} {:>6.2} {:>10.1} {:>10.1} {:>6.2}",
             r.design,
             r.order,
             r.dofs,
@@ -67,6 +70,9 @@ pub fn bench(a: BenchArgs) -> Result<()> {
             r.factor_simplicial_s * 1e3,
             r.factor_simplicial_s / r.factor_s,
             r.solve_s * 1e3,
+            r.batch_columns_s * 1e3,
+            r.batch_rows_s * 1e3,
+            r.batch_columns_s / r.batch_rows_s,
             r.k_product_csc_s * 1e6,
             r.k_product_s * 1e6,
             r.k_product_csc_s / r.k_product_s

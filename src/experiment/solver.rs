@@ -532,62 +532,126 @@ impl DirectLu {
     }
 }
 
-/// Several right-hand sides (column-major) solved together with one
-/// factorisation, with their scratch, kept across steps. Each column is in
-/// the factor's own order ([`Cholesky::factor_position`]): the solve then
-/// permutes nothing, and the vectors enter and leave it through the
-/// gathers and scatters the step makes anyway.
+/// A [`Batch`]'s tiles: eight rows of eight columns (a cache line of each
+/// row) moved between the rows and the staging copy at a time; its rows are
+/// padded to whole tiles.
+const GROUP: usize = 8;
+
+/// Several right-hand sides solved together with one factorisation, kept
+/// across steps: `k` columns stored row by row (`n x k`, the `k` values of
+/// a row contiguous), each in the factor's own order
+/// ([`Cholesky::factor_position`]), which the solve
+/// ([`Cholesky::solve_rows_in_factor_order`]) takes as it is. The columns
+/// come in and go out through a staging copy, column by column (the
+/// grains' vectors are put in and out of the factor's order there, as the
+/// step did anyway), moved to and from the rows by tiles.
 #[derive(Default)]
 struct Batch {
     x: Vec<f64>,
-    ws: Option<(usize, SolveWorkspace)>,
+    k: usize,
+    /// The columns one after the other, on their way in or out.
+    staged: Vec<f64>,
 }
 
 impl Batch {
-    /// The first `k` columns (of the factor's size), to fill.
-    fn columns(&mut self, factor: &Cholesky, k: usize) -> &mut [f64] {
+    /// Room for `k` columns (of the factor's size), their values left to
+    /// be set ([`Batch::staged_mut`], then [`Batch::stage_in`]).
+    fn columns(&mut self, factor: &Cholesky, k: usize) {
+        // Rows of more than one tile padded to whole tiles (the solve's
+        // lanes then full vectors), the padding zero.
+        let padded = if k > GROUP { k.div_ceil(GROUP) * GROUP } else { k };
         let n = factor.n();
-        if self.x.len() < n * k {
-            self.x.resize(n * k, 0.0);
+        if self.k != padded {
+            self.x.clear();
         }
-        if self.ws.as_ref().is_none_or(|(cap, _)| *cap < k) {
-            self.ws = Some((k, SolveWorkspace::new(factor, k)));
-        }
-        &mut self.x[..n * k]
-    }
-
-    /// `K_eff^-1 B^T x` for every grain whose block of the boundary vector
-    /// `x` (`dofs.len()` values per grain) is not zero, one column each,
-    /// solved at once; returns those grains, in column order.
-    fn solve_boundary_loads(&mut self, factor: &Cholesky, dofs: &[usize], x: &[f64], n_grains: usize) -> Vec<usize> {
-        let (n, nb) = (factor.n(), dofs.len());
-        let loaded: Vec<usize> = (0..n_grains)
-            .filter(|&g| x[nb * g..nb * (g + 1)].iter().any(|v| *v != 0.0))
-            .collect();
-        let cols = self.columns(factor, loaded.len());
-        cols.fill(0.0);
-        for (col, &g) in loaded.iter().enumerate() {
-            for (j, &d) in dofs.iter().enumerate() {
-                cols[col * n + factor.factor_position(d)] = x[nb * g + j];
+        self.k = padded;
+        self.x.resize(n * padded, 0.0);
+        if padded > k {
+            for row in self.x.chunks_exact_mut(padded) {
+                row[k..].fill(0.0);
             }
         }
-        self.solve(factor, loaded.len());
+    }
+
+    /// Column `c` of the staging copy (column by column, in the factor's
+    /// order) to fill; [`Batch::stage_in`] then moves the copy to the rows.
+    fn staged_mut(&mut self, factor: &Cholesky, c: usize) -> &mut [f64] {
+        let n = factor.n();
+        self.staged.resize(n * self.k, 0.0);
+        &mut self.staged[c * n..(c + 1) * n]
+    }
+
+    /// Column `c` of the staging copy (after [`Batch::stage_out`]).
+    fn staged(&self, factor: &Cholesky, c: usize) -> &[f64] {
+        let n = factor.n();
+        &self.staged[c * n..(c + 1) * n]
+    }
+
+    /// The rows from the staging copy's first `m` columns, by tiles of
+    /// eight rows and columns.
+    fn stage_in(&mut self, factor: &Cholesky, m: usize) {
+        let (k, n) = (self.k, factor.n());
+        let (x, st) = (&mut self.x, &self.staged);
+        for i0 in (0..n).step_by(GROUP) {
+            let i1 = (i0 + GROUP).min(n);
+            for c in 0..m {
+                for (i, v) in (i0..i1).zip(&st[c * n + i0..c * n + i1]) {
+                    x[i * k + c] = *v;
+                }
+            }
+        }
+    }
+
+    /// The first `m` columns, less `minus`'s (of the same shape) if given,
+    /// into the staging copy, by tiles of eight rows and columns.
+    fn stage_out(&mut self, factor: &Cholesky, m: usize, minus: Option<&Batch>) {
+        let (k, n) = (self.k, factor.n());
+        self.staged.resize(n * k, 0.0);
+        let (x, st) = (&self.x, &mut self.staged);
+        for i0 in (0..n).step_by(GROUP) {
+            let i1 = (i0 + GROUP).min(n);
+            for c in 0..m {
+                let out = &mut st[c * n + i0..c * n + i1];
+                match minus {
+                    Some(b) => (i0..i1).zip(out).for_each(|(i, o)| *o = x[i * k + c] - b.x[i * k + c]),
+                    None => (i0..i1).zip(out).for_each(|(i, o)| *o = x[i * k + c]),
+                }
+            }
+        }
+    }
+
+    /// `K_eff^-1 B^T x` for every grain (column `g` for grain `g`'s block
+    /// of the boundary vector `x`, `dofs.len()` values per grain), solved
+    /// at once; whether any block was loaded (if none, nothing is solved
+    /// and the columns are zero).
+    fn solve_boundary_loads(&mut self, factor: &Cholesky, dofs: &[usize], x: &[f64], n_grains: usize) -> bool {
+        let nb = dofs.len();
+        self.columns(factor, n_grains);
+        self.x.fill(0.0);
+        let mut loaded = false;
+        for g in 0..n_grains {
+            for (j, &d) in dofs.iter().enumerate() {
+                let v = x[nb * g + j];
+                if v != 0.0 {
+                    self.x[factor.factor_position(d) * self.k + g] = v;
+                    loaded = true;
+                }
+            }
+        }
+        if loaded {
+            self.solve(factor);
+        }
         loaded
     }
 
     /// Column `c`'s entry at the matrix's row `r`.
     fn at(&self, factor: &Cholesky, c: usize, r: usize) -> f64 {
-        self.x[c * factor.n() + factor.factor_position(r)]
+        self.x[factor.factor_position(r) * self.k + c]
     }
 
-    /// Solves the first `k` columns in place.
-    fn solve(&mut self, factor: &Cholesky, k: usize) {
-        if k == 0 {
-            return;
-        }
-        let n = factor.n();
-        let (_, ws) = self.ws.as_mut().expect("columns() first");
-        factor.solve_many_in_factor_order(&mut self.x[..n * k], k, ws);
+    /// Solves the columns in place.
+    fn solve(&mut self, factor: &Cholesky) {
+        factor.solve_rows_in_factor_order(&mut self.x[..factor.n() * self.k], self.k);
     }
 }
 
@@ -786,15 +850,22 @@ impl StepSolver {
             let mut stepper = GrainStepper::new(&model, &factor);
             let n = model.n_dofs();
             let zero = vec![0.0; n];
-            let batch = self.batch.columns(&factor.cholesky, n_grains);
-            for (g, grain) in scene.grains.iter().enumerate() {
-                let rhs = match &grain.prepared {
-                    Some(p) => p.rhs.as_slice(),
-                    None => stepper.effective_rhs(&grain.state, &zero),
+            // A first step's right-hand sides, made here.
+            let first: Vec<Option<Vec<f64>>> = (scene.grains.iter())
+                .map(|grain| (grain.prepared.is_none()).then(|| stepper.effective_rhs(&grain.state, &zero).to_vec()))
+                .collect();
+            self.batch.columns(&factor.cholesky, n_grains);
+            for (g, (grain, made)) in scene.grains.iter().zip(&first).enumerate() {
+                let rhs = match (&grain.prepared, made) {
+                    (Some(p), _) => p.rhs.as_slice(),
+                    (None, made) => made.as_deref().expect("made above"),
                 };
-                factor.cholesky.to_factor_order(rhs, &mut batch[g * n..(g + 1) * n]);
+                factor
+                    .cholesky
+                    .to_factor_order(rhs, self.batch.staged_mut(&factor.cholesky, g));
             }
-            self.batch.solve(&factor.cholesky, n_grains);
+            self.batch.stage_in(&factor.cholesky, n_grains);
+            self.batch.solve(&factor.cholesky);
         }
         let scene_ref: &Scene = scene;
         let (platen_free, dx_platen) = match drive {
@@ -1499,22 +1570,17 @@ impl StepSolver {
         let zero = vec![0.0; n];
         let (mut max_force, mut max_moment) = (0.0f64, 0.0f64);
         let mut mdu = vec![0.0; n];
-        // The contact forces' response of every loaded grain, solved at once.
+        // The contact forces' response of every grain, solved at once, and
+        // du = du_free - K_eff^-1 B^T f, in the factor's order (the
+        // contact-free increment is not needed after).
         let loaded = self.loads.solve_boundary_loads(&factor.cholesky, &dofs, f, n_grains);
+        self.batch
+            .stage_out(&factor.cholesky, n_grains, loaded.then_some(&self.loads));
         let mut du = vec![0.0; n];
-        let mut next = 0;
         for (g, grain) in scene.grains.iter_mut().enumerate() {
-            // du = du_free - K_eff^-1 B^T f, in the factor's order (the
-            // contact-free increment is not needed after), then back in the
-            // grain's own.
-            let du_free = &mut self.batch.x[g * n..(g + 1) * n];
-            if loaded.get(next) == Some(&g) {
-                for (a, r) in du_free.iter_mut().zip(&self.loads.x[next * n..(next + 1) * n]) {
-                    *a -= r;
-                }
-                next += 1;
-            }
-            factor.cholesky.from_factor_order(du_free, &mut du);
+            factor
+                .cholesky
+                .from_factor_order(self.batch.staged(&factor.cholesky, g), &mut du);
             if let Scheme::QuasiStatic {
                 regularisation_per_s2: c0,
             } = factor.scheme
@@ -1850,11 +1916,11 @@ fn apply_s_by_solves(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
     let dofs = &design.compliance.dofs;
     let nb = dofs.len();
     let mut batch = Batch::default();
-    let loaded = batch.solve_boundary_loads(chol, dofs, x, fr.n_grains);
+    batch.solve_boundary_loads(chol, dofs, x, fr.n_grains);
     let mut y = vec![0.0; x.len()];
-    for (col, &g) in loaded.iter().enumerate() {
+    for g in 0..fr.n_grains {
         for (j, &d) in dofs.iter().enumerate() {
-            y[nb * g + j] = batch.at(chol, col, d);
+            y[nb * g + j] = batch.at(chol, g, d);
         }
     }
     add_rigid(fr, x, &mut y, Rows::All);

@@ -527,10 +527,158 @@ impl Cholesky {
             .solve_in_place_with_conj(Conj::No, rhs, Par::Seq, ws.0.stack(self.solve_scratch(k)));
     }
 
+    /// Solves for `k` right-hand sides stored row by row in `x` (`n x k`,
+    /// row `i` at `x[i k..(i + 1) k]`), in the factor's order: each entry
+    /// of `L` meets the `k` values of one row at once, contiguous. At grain
+    /// size, where most supernodes are small, this takes 40 and more
+    /// right-hand sides two to three times faster than faer's
+    /// column-major solve (`metagrain bench`). Every value is a sum of
+    /// products (no fused multiply-add) taken in one fixed order, lane by
+    /// lane, each lane alone: a column's solution is the same to the bit
+    /// whatever the batch, the machine and the vector width the code runs
+    /// at (AVX2 where the CPU has it).
+    pub fn solve_rows_in_factor_order(&self, x: &mut [f64], k: usize) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked just above.
+            unsafe { self.solve_rows_avx2(x, k) };
+            return;
+        }
+        self.solve_rows(x, k)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn solve_rows_avx2(&self, x: &mut [f64], k: usize) {
+        self.solve_rows(x, k)
+    }
+
+    #[inline(always)]
+    fn solve_rows(&self, x: &mut [f64], k: usize) {
+        let n = self.n();
+        assert_eq!(x.len(), n * k, "right-hand sides' length");
+        let sn = match self.symbolic.chol.raw() {
+            faer::sparse::linalg::cholesky::SymbolicCholeskyRaw::Supernodal(sn) => sn,
+            faer::sparse::linalg::cholesky::SymbolicCholeskyRaw::Simplicial(_) => {
+                unreachable!("grain factors are supernodal (analyse forces it)")
+            }
+        };
+        if k == 0 {
+            return;
+        }
+        let (begin, end) = (sn.supernode_begin(), sn.supernode_end());
+        let (rp, ri, vp) = (sn.col_ptr_for_row_idx(), sn.row_idx(), sn.col_ptr_for_val());
+        let ns = sn.n_supernodes();
+        // L y = b: each supernode's diagonal block, then its rows below.
+        for s in 0..ns {
+            let (j0, w) = (begin[s], end[s] - begin[s]);
+            let pattern = &ri[rp[s]..rp[s + 1]];
+            let ld = w + pattern.len();
+            let l = &self.values[vp[s]..vp[s + 1]];
+            let (head, rest) = x.split_at_mut((j0 + w) * k);
+            let top = &mut head[j0 * k..];
+            for j in 0..w {
+                let (done, now) = top.split_at_mut(j * k);
+                let xj = &mut now[..k];
+                rows_sub(xj, j, |i| &done[i * k..(i + 1) * k], |i| l[i * ld + j]);
+                let d = 1.0 / l[j * ld + j];
+                xj.iter_mut().for_each(|v| *v *= d);
+            }
+            let top: &[f64] = top;
+            for (idx, &r) in pattern.iter().enumerate() {
+                let o = (r - j0 - w) * k;
+                rows_sub(
+                    &mut rest[o..o + k],
+                    w,
+                    |j| &top[j * k..(j + 1) * k],
+                    |j| l[j * ld + w + idx],
+                );
+            }
+        }
+        // L^T x = y, the supernodes in reverse.
+        for s in (0..ns).rev() {
+            let (j0, w) = (begin[s], end[s] - begin[s]);
+            let pattern = &ri[rp[s]..rp[s + 1]];
+            let ld = w + pattern.len();
+            let l = &self.values[vp[s]..vp[s + 1]];
+            let (head, rest) = x.split_at_mut((j0 + w) * k);
+            let rest: &[f64] = rest;
+            let top = &mut head[j0 * k..];
+            for j in 0..w {
+                rows_sub(
+                    &mut top[j * k..(j + 1) * k],
+                    pattern.len(),
+                    |idx| {
+                        let o = (pattern[idx] - j0 - w) * k;
+                        &rest[o..o + k]
+                    },
+                    |idx| l[j * ld + w + idx],
+                );
+            }
+            for j in (0..w).rev() {
+                let (now, later) = top.split_at_mut((j + 1) * k);
+                let xj = &mut now[j * k..];
+                rows_sub(xj, w - j - 1, |i| &later[i * k..(i + 1) * k], |i| l[j * ld + j + 1 + i]);
+                let d = 1.0 / l[j * ld + j];
+                xj.iter_mut().for_each(|v| *v *= d);
+            }
+        }
+    }
+
     /// Number of stored values of the factor `L`.
     pub fn factor_nnz(&self) -> usize {
         self.values.len()
     }
+}
+
+/// `y -= sum_j c(j) row(j)` over `j < m` (each row `y.len()` long), each
+/// lane's sum in the order of `j`: lanes 32, 16, 8, 4 and then one at a
+/// time, every lane by the same operations (a lane's value does not depend
+/// on how many there are).
+#[inline(always)]
+fn rows_sub<'a>(y: &mut [f64], m: usize, row: impl Fn(usize) -> &'a [f64], c: impl Fn(usize) -> f64) {
+    let k = y.len();
+    let mut c0 = 0;
+    while c0 + 32 <= k {
+        lanes_sub::<32>(y, c0, m, &row, &c);
+        c0 += 32;
+    }
+    if c0 + 16 <= k {
+        lanes_sub::<16>(y, c0, m, &row, &c);
+        c0 += 16;
+    }
+    if c0 + 8 <= k {
+        lanes_sub::<8>(y, c0, m, &row, &c);
+        c0 += 8;
+    }
+    if c0 + 4 <= k {
+        lanes_sub::<4>(y, c0, m, &row, &c);
+        c0 += 4;
+    }
+    while c0 < k {
+        lanes_sub::<1>(y, c0, m, &row, &c);
+        c0 += 1;
+    }
+}
+
+/// [`rows_sub`] on the `L` lanes from `c0`, summed in registers.
+#[inline(always)]
+fn lanes_sub<'a, const L: usize>(
+    y: &mut [f64],
+    c0: usize,
+    m: usize,
+    row: &impl Fn(usize) -> &'a [f64],
+    c: &impl Fn(usize) -> f64,
+) {
+    let mut acc = [0.0f64; L];
+    acc.copy_from_slice(&y[c0..c0 + L]);
+    for j in 0..m {
+        let (a, r) = (c(j), &row(j)[c0..c0 + L]);
+        for t in 0..L {
+            acc[t] -= a * r[t];
+        }
+    }
+    y[c0..c0 + L].copy_from_slice(&acc);
 }
 
 /// Caller-owned scratch memory for solves: make one per thread, reuse it
@@ -595,6 +743,96 @@ mod tests {
             }
         }
         from_triplets(n, &t2).unwrap()
+    }
+
+    /// A mesh-like matrix: 2x2 node blocks on an `nx x ny` grid, each node
+    /// coupled to its eight neighbours, diagonally dominant (symmetric
+    /// positive definite); its factor has a grain factor's many small
+    /// supernodes and a few large ones.
+    fn grid_blocks(nx: usize, ny: usize) -> Csc {
+        let node = |i: usize, j: usize| i * ny + j;
+        let mut t = Vec::new();
+        for i in 0..nx {
+            for j in 0..ny {
+                for (di, dj) in [(0, 0), (1, 0), (0, 1), (1, 1), (1, -1)] {
+                    let (p, q) = (i + di, j as isize + dj);
+                    if p >= nx || q < 0 || q as usize >= ny {
+                        continue;
+                    }
+                    let (a, b) = (node(i, j), node(p, q as usize));
+                    for r in 0..2 {
+                        for c in 0..2 {
+                            let v = if a == b {
+                                if r == c {
+                                    20.0 + (a % 7) as f64
+                                } else {
+                                    0.5
+                                }
+                            } else {
+                                -1.0 + 0.1 * ((a + 3 * b + r + c) % 5) as f64
+                            };
+                            t.push(Triplet::new(2 * a + r, 2 * b + c, v));
+                            if a != b {
+                                t.push(Triplet::new(2 * b + c, 2 * a + r, v));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        from_triplets(2 * nx * ny, &t).unwrap()
+    }
+
+    /// The row-major solve ([`Cholesky::solve_rows_in_factor_order`])
+    /// against faer's column-major one, on a dense-ish and a mesh-like
+    /// matrix, for batch sizes across its lane widths: the same solutions
+    /// to round-off (they sum in other orders), residuals at round-off. A
+    /// column's solution is the same to the bit whatever the batch and its
+    /// place in it, and on the portable path as on the AVX2 one.
+    #[test]
+    fn the_row_solve_equals_the_column_solve() {
+        for a in [random_blocks(40, 7), grid_blocks(30, 20)] {
+            let n = a.ncols();
+            let lower = lower_triangle(&a).unwrap();
+            let chol = Cholesky::factorize(analyse(&lower).unwrap(), &lower).unwrap();
+            let mut ws = SolveWorkspace::default();
+            let value = |i: usize, c: usize| ((i * 13 + c * 7) % 17) as f64 - 8.0;
+            let mut alone: Vec<Vec<f64>> = Vec::new();
+            for k in [1, 3, 8, 13, 40, 77] {
+                let mut cols: Vec<f64> = (0..n * k).map(|p| value(p % n, p / n)).collect();
+                chol.solve_many_in_factor_order(&mut cols, k, &mut ws);
+                let mut rows: Vec<f64> = (0..n * k).map(|p| value(p / k, p % k)).collect();
+                chol.solve_rows_in_factor_order(&mut rows, k);
+                let scale = cols.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                for c in 0..k {
+                    for i in 0..n {
+                        let (p, q) = (cols[c * n + i], rows[i * k + c]);
+                        assert!((p - q).abs() <= 1e-13 * scale, "n {n} k {k}: {p} against {q}");
+                    }
+                }
+                let mut portable: Vec<f64> = (0..n * k).map(|p| value(p / k, p % k)).collect();
+                chol.solve_rows(&mut portable, k);
+                assert!(
+                    portable.iter().zip(&rows).all(|(p, q)| p.to_bits() == q.to_bits()),
+                    "n {n} k {k}"
+                );
+                if k == 1 {
+                    alone = (0..77)
+                        .map(|c| {
+                            let mut x: Vec<f64> = (0..n).map(|i| value(i, c)).collect();
+                            chol.solve_rows_in_factor_order(&mut x, 1);
+                            x
+                        })
+                        .collect();
+                }
+                for (c, x) in alone.iter().enumerate().take(k) {
+                    assert!(
+                        (0..n).all(|i| rows[i * k + c].to_bits() == x[i].to_bits()),
+                        "n {n} k {k} column {c}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]
