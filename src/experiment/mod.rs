@@ -141,14 +141,16 @@ use std::time::Instant;
 /// Above 10 kPa the compression's factor shrinks in proportion to the
 /// pressure, to 1 (`COMPRESSION_DT_PRESSURE_PA`).
 /// 20: the grains' batched solves (each step's contact-free increments and
-/// the contact forces' responses) by metagrain's own row-major solve with
-/// the grain factor (`Cholesky::solve_rows_in_factor_order`: the batch's
-/// values of one row contiguous, no fused multiply-add) instead of faer's
-/// column-major one: round-off (its sums in another order), the same
-/// converged steps within the Newton tolerance; 39 peanuts 2124 -> 2125
-/// Newton iterations, 137 peanuts 4128 -> 4126, `G` the same to six digits
-/// on 5, 39 and 137 peanuts and 39 grains of `N_lobe = 42` (README,
-/// "Where it stands").
+/// the contact forces' responses) of packings of eight grains or more by
+/// metagrain's own row-major solve with the grain factor
+/// (`Cholesky::solve_rows_in_factor_order`: the batch's values of one row
+/// contiguous, no fused multiply-add) instead of faer's column-major one:
+/// round-off (its sums in another order), the same converged steps within
+/// the Newton tolerance; 39 peanuts 2124 -> 2125 Newton iterations, 137
+/// peanuts 4128 -> 4126, `G` within 3e-11 on 39 and 137 peanuts and on 39
+/// grains of `N_lobe = 42` and of `N_lobe = 4` at `mu_p = 0.5` (README,
+/// "Where it stands"). Packings of fewer than eight grains are solved as
+/// before: their runs unchanged, bit for bit.
 pub const MODEL_VERSION: u32 = 20;
 
 use crate::error::Result;

@@ -533,34 +533,43 @@ impl DirectLu {
 }
 
 /// A [`Batch`]'s tiles: eight rows of eight columns (a cache line of each
-/// row) moved between the rows and the staging copy at a time; its rows are
-/// padded to whole tiles.
+/// row) moved between the rows and the staging copy at a time; a batch of
+/// at least one tile is solved row by row, its rows padded to whole tiles.
 const GROUP: usize = 8;
 
 /// Several right-hand sides solved together with one factorisation, kept
-/// across steps: `k` columns stored row by row (`n x k`, the `k` values of
-/// a row contiguous), each in the factor's own order
-/// ([`Cholesky::factor_position`]), which the solve
-/// ([`Cholesky::solve_rows_in_factor_order`]) takes as it is. The columns
-/// come in and go out through a staging copy, column by column (the
-/// grains' vectors are put in and out of the factor's order there, as the
-/// step did anyway), moved to and from the rows by tiles.
+/// across steps, each in the factor's own order
+/// ([`Cholesky::factor_position`]). They come in and go out column by
+/// column through a staging copy (the grains' vectors are put in and out of
+/// the factor's order there). A batch of [`GROUP`] columns or more is
+/// solved row by row (`n x k`, the `k` values of a row contiguous, by
+/// [`Cholesky::solve_rows_in_factor_order`]), moved to and from the rows by
+/// tiles; a smaller one, where that solve is no faster (one to seven
+/// grains), by faer's column-major solve in the staging copy itself.
 #[derive(Default)]
 struct Batch {
+    /// The columns row by row (a batch solved by rows).
     x: Vec<f64>,
+    /// Columns, padded.
     k: usize,
-    /// The columns one after the other, on their way in or out.
+    /// The columns one after the other.
     staged: Vec<f64>,
+    ws: SolveWorkspace,
 }
 
 impl Batch {
     /// Room for `k` columns (of the factor's size), their values left to
-    /// be set ([`Batch::staged_mut`], then [`Batch::stage_in`]).
+    /// be set ([`Batch::staged_mut`] or [`Batch::set`]).
     fn columns(&mut self, factor: &Cholesky, k: usize) {
-        // Rows of more than one tile padded to whole tiles (the solve's
+        // A batch solved by rows is padded to whole tiles (the solve's
         // lanes then full vectors), the padding zero.
-        let padded = if k > GROUP { k.div_ceil(GROUP) * GROUP } else { k };
+        let padded = if k >= GROUP { k.div_ceil(GROUP) * GROUP } else { k };
         let n = factor.n();
+        self.staged.resize(n * padded, 0.0);
+        if !self.by_rows_at(padded) {
+            self.k = padded;
+            return;
+        }
         if self.k != padded {
             self.x.clear();
         }
@@ -573,23 +582,59 @@ impl Batch {
         }
     }
 
-    /// Column `c` of the staging copy (column by column, in the factor's
-    /// order) to fill; [`Batch::stage_in`] then moves the copy to the rows.
+    fn by_rows_at(&self, k: usize) -> bool {
+        k >= GROUP
+    }
+
+    fn by_rows(&self) -> bool {
+        self.by_rows_at(self.k)
+    }
+
+    /// Column `c` of the staging copy, to fill.
     fn staged_mut(&mut self, factor: &Cholesky, c: usize) -> &mut [f64] {
         let n = factor.n();
-        self.staged.resize(n * self.k, 0.0);
         &mut self.staged[c * n..(c + 1) * n]
     }
 
-    /// Column `c` of the staging copy (after [`Batch::stage_out`]).
+    /// Column `c` (after [`Batch::stage_out`]).
     fn staged(&self, factor: &Cholesky, c: usize) -> &[f64] {
         let n = factor.n();
         &self.staged[c * n..(c + 1) * n]
     }
 
-    /// The rows from the staging copy's first `m` columns, by tiles of
-    /// eight rows and columns.
-    fn stage_in(&mut self, factor: &Cholesky, m: usize) {
+    /// Zeroes every column (to be set entry by entry, [`Batch::set`]).
+    fn zero(&mut self) {
+        match self.by_rows() {
+            true => self.x.fill(0.0),
+            false => self.staged.fill(0.0),
+        }
+    }
+
+    /// Sets column `c`'s entry at the matrix's row `r` (after
+    /// [`Batch::zero`], instead of the staging copy).
+    fn set(&mut self, factor: &Cholesky, c: usize, r: usize, v: f64) {
+        let i = factor.factor_position(r);
+        match self.by_rows() {
+            true => self.x[i * self.k + c] = v,
+            false => self.staged[c * factor.n() + i] = v,
+        }
+    }
+
+    /// Column `c`'s entry at the matrix's row `r`, solved.
+    fn at(&self, factor: &Cholesky, c: usize, r: usize) -> f64 {
+        let i = factor.factor_position(r);
+        match self.by_rows() {
+            true => self.x[i * self.k + c],
+            false => self.staged[c * factor.n() + i],
+        }
+    }
+
+    /// Solves the first `m` columns of the staging copy in place (by rows:
+    /// moved to the rows first, by tiles).
+    fn solve_staged(&mut self, factor: &Cholesky, m: usize) {
+        if !self.by_rows() {
+            return self.solve(factor);
+        }
         let (k, n) = (self.k, factor.n());
         let (x, st) = (&mut self.x, &self.staged);
         for i0 in (0..n).step_by(GROUP) {
@@ -600,13 +645,33 @@ impl Batch {
                 }
             }
         }
+        self.solve(factor);
     }
 
-    /// The first `m` columns, less `minus`'s (of the same shape) if given,
-    /// into the staging copy, by tiles of eight rows and columns.
+    /// Solves the columns in place, where they are.
+    fn solve(&mut self, factor: &Cholesky) {
+        let n = factor.n();
+        match self.by_rows() {
+            true => factor.solve_rows_in_factor_order(&mut self.x[..n * self.k], self.k),
+            false if self.k > 0 => {
+                factor.solve_many_in_factor_order(&mut self.staged[..n * self.k], self.k, &mut self.ws)
+            }
+            false => {}
+        }
+    }
+
+    /// The first `m` solved columns, less `minus`'s (a batch of the same
+    /// shape) if given, into the staging copy (by rows: by tiles).
     fn stage_out(&mut self, factor: &Cholesky, m: usize, minus: Option<&Batch>) {
         let (k, n) = (self.k, factor.n());
-        self.staged.resize(n * k, 0.0);
+        if !self.by_rows() {
+            if let Some(b) = minus {
+                for (a, l) in self.staged[..n * m].iter_mut().zip(&b.staged) {
+                    *a -= l;
+                }
+            }
+            return;
+        }
         let (x, st) = (&self.x, &mut self.staged);
         for i0 in (0..n).step_by(GROUP) {
             let i1 = (i0 + GROUP).min(n);
@@ -627,13 +692,13 @@ impl Batch {
     fn solve_boundary_loads(&mut self, factor: &Cholesky, dofs: &[usize], x: &[f64], n_grains: usize) -> bool {
         let nb = dofs.len();
         self.columns(factor, n_grains);
-        self.x.fill(0.0);
+        self.zero();
         let mut loaded = false;
         for g in 0..n_grains {
             for (j, &d) in dofs.iter().enumerate() {
                 let v = x[nb * g + j];
                 if v != 0.0 {
-                    self.x[factor.factor_position(d) * self.k + g] = v;
+                    self.set(factor, g, d, v);
                     loaded = true;
                 }
             }
@@ -642,16 +707,6 @@ impl Batch {
             self.solve(factor);
         }
         loaded
-    }
-
-    /// Column `c`'s entry at the matrix's row `r`.
-    fn at(&self, factor: &Cholesky, c: usize, r: usize) -> f64 {
-        self.x[factor.factor_position(r) * self.k + c]
-    }
-
-    /// Solves the columns in place.
-    fn solve(&mut self, factor: &Cholesky) {
-        factor.solve_rows_in_factor_order(&mut self.x[..factor.n() * self.k], self.k);
     }
 }
 
@@ -864,8 +919,7 @@ impl StepSolver {
                     .cholesky
                     .to_factor_order(rhs, self.batch.staged_mut(&factor.cholesky, g));
             }
-            self.batch.stage_in(&factor.cholesky, n_grains);
-            self.batch.solve(&factor.cholesky);
+            self.batch.solve_staged(&factor.cholesky, n_grains);
         }
         let scene_ref: &Scene = scene;
         let (platen_free, dx_platen) = match drive {
@@ -3386,6 +3440,85 @@ mod tests {
         let scale = y0.iter().fold(0.0f64, |a, v| a.max(v.abs()));
         let diff = (fresh.pos.iter().enumerate()).fold(0.0f64, |a, (q, &p)| a.max((w[q] - y0[p]).abs()));
         BORDER_CHECK.set(Some((n + 1, changed + usize::from(p > 0), worst.max(diff / scale))));
+    }
+
+    /// A batch of 7 columns (solved in the staging copy by faer) and of 8
+    /// and 13 (by rows, padded to 8 and 16): every column as a solve of
+    /// its own with the grain's factor, to round-off; the loads' batch of
+    /// boundary entries equals its full columns' solves; the difference
+    /// staged out is the two solutions' difference; padding stays zero.
+    #[test]
+    fn a_batch_solves_its_columns_by_rows_or_in_place() {
+        let p = SimulationParams::new(crate::geometry::Design::new(2, 0.16).unwrap(), 2, 3);
+        let design = crate::experiment::DesignData::build(&p).unwrap();
+        let chol = &design.factor.cholesky;
+        let n = chol.n();
+        let dofs = &design.compliance.dofs;
+        let column = |c: usize| -> Vec<f64> {
+            (0..n)
+                .map(|i| (((i * 31 + c * 17) % 23) as f64 - 11.0) * 1e-3)
+                .collect()
+        };
+        let alone = |v: &[f64]| -> Vec<f64> {
+            let mut x = v.to_vec();
+            chol.solve_in_place(&mut x, &mut SolveWorkspace::default());
+            x
+        };
+        let close = |a: &[f64], b: &[f64], what: &str| {
+            let scale = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let worst = a.iter().zip(b).fold(0.0f64, |m, (p, q)| m.max((p - q).abs()));
+            assert!(worst <= 1e-12 * scale, "{what}: {worst:.2e} of {scale:.2e}");
+        };
+        for k in [7, 8, 13] {
+            let mut batch = Batch::default();
+            batch.columns(chol, k);
+            assert_eq!(batch.by_rows(), k >= GROUP, "k {k}");
+            for c in 0..k {
+                chol.to_factor_order(&column(c), batch.staged_mut(chol, c));
+            }
+            batch.solve_staged(chol, k);
+            if batch.by_rows() {
+                assert!(
+                    batch
+                        .x
+                        .chunks_exact(batch.k)
+                        .all(|row| row[k..].iter().all(|v| *v == 0.0)),
+                    "padding"
+                );
+            }
+            // Boundary loads on every grain, one of them left unloaded.
+            let nb = dofs.len();
+            let f: Vec<f64> = (0..nb * k)
+                .map(|j| {
+                    if j / nb == 2 {
+                        0.0
+                    } else {
+                        ((j % 5) as f64 - 2.0) * 1e-2
+                    }
+                })
+                .collect();
+            let mut loads = Batch::default();
+            assert!(loads.solve_boundary_loads(chol, dofs, &f, k));
+            for c in 0..k {
+                let mut full = vec![0.0; n];
+                for (j, &d) in dofs.iter().enumerate() {
+                    full[d] = f[nb * c + j];
+                }
+                let want = alone(&full);
+                let got: Vec<f64> = (0..n).map(|r| loads.at(chol, c, r)).collect();
+                close(&got, &want, &format!("k {k}: the loads of column {c}"));
+                let got: Vec<f64> = (0..n).map(|r| batch.at(chol, c, r)).collect();
+                close(&got, &alone(&column(c)), &format!("k {k}: column {c}"));
+            }
+            batch.stage_out(chol, k, Some(&loads));
+            for c in 0..k {
+                let mut got = vec![0.0; n];
+                chol.from_factor_order(batch.staged(chol, c), &mut got);
+                let free = alone(&column(c));
+                let want: Vec<f64> = (0..n).map(|r| free[r] - loads.at(chol, c, r)).collect();
+                close(&got, &want, &format!("k {k}: column {c} less its loads"));
+            }
+        }
     }
 
     /// Newton iterations, factorisations, platen height and force, and

@@ -530,9 +530,11 @@ impl Cholesky {
     /// Solves for `k` right-hand sides stored row by row in `x` (`n x k`,
     /// row `i` at `x[i k..(i + 1) k]`), in the factor's order: each entry
     /// of `L` meets the `k` values of one row at once, contiguous. At grain
-    /// size, where most supernodes are small, this takes 40 and more
-    /// right-hand sides two to three times faster than faer's
-    /// column-major solve (`metagrain bench`). Every value is a sum of
+    /// size, where most supernodes are small, this takes 40 right-hand
+    /// sides two to three times faster than faer's column-major solve
+    /// (`metagrain bench`), eight 1.4 to 1.7 times; below eight it is no
+    /// faster (with one, 0.76 to 0.9 of faer's speed: a lane's sum is a
+    /// chain of dependent subtractions). Every value is a sum of
     /// products (no fused multiply-add) taken in one fixed order, lane by
     /// lane, each lane alone: a column's solution is the same to the bit
     /// whatever the batch, the machine and the vector width the code runs
