@@ -258,8 +258,12 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     // against version 18's (the compression at four times the time step by
     // a dissipative Newmark rule: 39 peanuts 0.91, the median of four
     // pairs side by side; 137 peanuts 0.945, two pairs; one and five
-    // grains 0.67 and 0.84, `bench` medians of three).
-    const BENCH: [(f64, f64); 4] = [(1.0, 0.104), (5.0, 0.48), (39.0, 6.1), (137.0, 58.1)];
+    // grains 0.67 and 0.84, `bench` medians of three), and by version 20's
+    // against version 19's (the grains' batched solves by rows: 39 peanuts
+    // 0.91, the median of three pairs side by side; 137 peanuts 0.89, two
+    // pairs side by side, the cores swapped; one and five grains solved as
+    // before, bit for bit).
+    const BENCH: [(f64, f64); 4] = [(1.0, 0.104), (5.0, 0.48), (39.0, 5.55), (137.0, 51.7)];
     let k = BENCH.windows(2).position(|w| n <= w[1].0).unwrap_or(BENCH.len() - 2);
     let ((n0, t0), (n1, t1)) = (BENCH[k], BENCH[k + 1]);
     let base = t0 * (n / n0).powf((t1 / t0).ln() / (n1 / n0).ln());
@@ -281,7 +285,14 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     // Version 17 made the contact part of a step 0.91 times as dear (the
     // peanut's step 0.94 times): 7.7 -> 7.0, which puts 39 grains of
     // `N_lobe = 42` (16 500 DOFs) at 0.978 of version 16's time, measured
-    // 0.976 (two pairs side by side).
+    // 0.976 (two pairs side by side). Version 20 made the grains' share
+    // cheaper (39 grains of `N_lobe = 42` 0.745 times version 19's time,
+    // two pairs side by side, against 0.91 for peanuts); a relative
+    // least-squares fit of the milliseconds a step of version 20's campaign
+    // slice (48 low-friction 39-grain jobs, two at a time, 2450 to 16 500
+    // DOFs) gives `7.0 b + 0.00143 D`, within 27 %: the proportion stands
+    // (at version 19 the slice's fit was `7.0 b + 0.0026 D`, so that the
+    // model underpriced the heavy designs then).
     let size = (7.0 * boundary + 0.0014 * dofs_per_grain as f64) / (7.0 + 0.0014 * 2562.0);
     // Friction from 0.05 on (LU of C, more Newton iterations and rounds):
     // version 9's slice's five 39-grain jobs at mu = 0.5 and 0.9 took 1.9
@@ -301,8 +312,10 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     // version 19 0.74 and 0.83 times version 18's there (39 grains of
     // `N_lobe = 4`, seed 1, at mu 0.5, two pairs, and at 0.9, one pair:
     // their compression at four times the step too) against 0.91: 1.46 x
-    // 0.77 / 0.91.
-    let friction = if p.contact.friction >= 0.05 { 1.24 } else { 1.0 };
+    // 0.77 / 0.91; version 20 0.89 times version 19's there (the median
+    // of five pairs at mu 0.5: 0.83 to 1.04) against 0.91: 1.24 x 0.89 /
+    // 0.91.
+    let friction = if p.contact.friction >= 0.05 { 1.21 } else { 1.0 };
     base * steps * size * friction
 }
 

@@ -639,27 +639,31 @@ impl Cholesky {
 /// on how many there are).
 #[inline(always)]
 fn rows_sub<'a>(y: &mut [f64], m: usize, row: impl Fn(usize) -> &'a [f64], c: impl Fn(usize) -> f64) {
-    let k = y.len();
     let mut c0 = 0;
-    while c0 + 32 <= k {
-        lanes_sub::<32>(y, c0, m, &row, &c);
-        c0 += 32;
-    }
-    if c0 + 16 <= k {
-        lanes_sub::<16>(y, c0, m, &row, &c);
-        c0 += 16;
-    }
-    if c0 + 8 <= k {
-        lanes_sub::<8>(y, c0, m, &row, &c);
-        c0 += 8;
-    }
-    if c0 + 4 <= k {
-        lanes_sub::<4>(y, c0, m, &row, &c);
-        c0 += 4;
-    }
-    while c0 < k {
-        lanes_sub::<1>(y, c0, m, &row, &c);
-        c0 += 1;
+    lanes_from::<32>(y, &mut c0, m, &row, &c, true);
+    lanes_from::<16>(y, &mut c0, m, &row, &c, false);
+    lanes_from::<8>(y, &mut c0, m, &row, &c, false);
+    lanes_from::<4>(y, &mut c0, m, &row, &c, false);
+    lanes_from::<1>(y, &mut c0, m, &row, &c, true);
+}
+
+/// [`lanes_sub`] on the next `L` lanes from `c0` if there are as many
+/// left (`repeat`: while there are), `c0` moved past them.
+#[inline(always)]
+fn lanes_from<'a, const L: usize>(
+    y: &mut [f64],
+    c0: &mut usize,
+    m: usize,
+    row: &impl Fn(usize) -> &'a [f64],
+    c: &impl Fn(usize) -> f64,
+    repeat: bool,
+) {
+    while *c0 + L <= y.len() {
+        lanes_sub::<L>(y, *c0, m, row, c);
+        *c0 += L;
+        if !repeat {
+            break;
+        }
     }
 }
 
