@@ -1476,6 +1476,7 @@ impl StepSolver {
         out.cols.clear();
         out.inactive.clear();
         let (f, forces, cols, inactive) = (&mut out.f, &mut out.forces, &mut out.cols, &mut out.inactive);
+        let positions = &out.positions;
         for c in contacts.drain(..) {
             let eps = fr.eps_n * c.tributary_m;
             let linear = multipliers.get(&c.id).copied().unwrap_or(0.0) - eps * c.gap;
@@ -1507,10 +1508,15 @@ impl StepSolver {
                 let mut ds = 0.0;
                 for k in 0..c.n_nodes {
                     let (x, x0) = match c.nodes[k] {
-                        BodyNode::Grain { grain, pos } => (
-                            fr.node_pos(z, grain as usize, pos as usize),
-                            fr.start_pos[grain as usize * fr.n_outer + pos as usize],
-                        ),
+                        BodyNode::Grain { grain, pos } => {
+                            // A near node's position as the detection found it.
+                            let i = grain as usize * fr.n_outer + pos as usize;
+                            let x = match fr.near[i] {
+                                true => positions[i],
+                                false => fr.node_pos(z, grain as usize, pos as usize),
+                            };
+                            (x, fr.start_pos[i])
+                        }
                         BodyNode::TopPlaten => (
                             [fr.dx_platen, if fr.platen_free { z[fr.zp()] } else { 0.0 }],
                             [0.0, 0.0],
