@@ -1470,12 +1470,26 @@ impl StepSolver {
         } else {
             f64::INFINITY
         };
-        out.f.clear();
-        out.f.resize(z.len(), 0.0);
+        // Only the entries the last evaluation set are not zero.
+        if out.f.len() == z.len() {
+            for &o in &out.set {
+                out.f[o] = 0.0;
+            }
+        } else {
+            out.f.clear();
+            out.f.resize(z.len(), 0.0);
+        }
+        out.set.clear();
         out.forces.clear();
         out.cols.clear();
         out.inactive.clear();
-        let (f, forces, cols, inactive) = (&mut out.f, &mut out.forces, &mut out.cols, &mut out.inactive);
+        let (f, set, forces, cols, inactive) = (
+            &mut out.f,
+            &mut out.set,
+            &mut out.forces,
+            &mut out.cols,
+            &mut out.inactive,
+        );
         let positions = &out.positions;
         for c in contacts.drain(..) {
             let eps = fr.eps_n * c.tributary_m;
@@ -1565,6 +1579,7 @@ impl StepSolver {
                         let rl = rotate_sc(rk, back);
                         f[o] += rl[0];
                         f[o + 1] += rl[1];
+                        set.extend([o, o + 1]);
                         let nl = rotate_sc([w * c.normal[0], w * c.normal[1]], back);
                         let tl = rotate_sc([w * c.tangent[0], w * c.tangent[1]], back);
                         push(&mut ncol, o, nl[0]);
@@ -1574,6 +1589,7 @@ impl StepSolver {
                     }
                     BodyNode::TopPlaten if fr.platen_free => {
                         f[fr.zp()] += rk[1];
+                        set.push(fr.zp());
                         push(&mut ncol, fr.zp(), w * c.normal[1]);
                         push(&mut tcol, fr.zp(), w * c.tangent[1]);
                     }
@@ -1774,6 +1790,8 @@ struct Held {
 #[derive(Default)]
 struct Evaluation {
     f: Vec<f64>,
+    /// The entries of `f` this evaluation set (repeats allowed).
+    set: Vec<usize>,
     forces: Vec<ContactForce>,
     cols: Vec<Col>,
     /// Contacts frozen open, with their gaps.
