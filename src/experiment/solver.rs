@@ -241,7 +241,7 @@ struct CMemory {
     factor: FactorMemory,
     ws: SolveWorkspace,
     /// `U w` (or `(U - V) w`) over `z`, and its `S` product.
-    u_w: Vec<f64>,
+    u_w: Written,
     s_u_w: Vec<f64>,
     assembly: CAssembly,
     /// The last factorised C, for the iterations after (dynamic mode).
@@ -1085,7 +1085,7 @@ impl StepSolver {
             // a new history.
             let mut mixed_set: Option<ActiveSet> = None;
             let mut closed: BTreeSet<ContactId> = evaluation.forces.iter().map(|c| c.contact.id).collect();
-            residual(&frame, s_platen, &z, &b, &evaluation.f, &mut r);
+            residual(&frame, s_platen, &z, &b, &evaluation.f.v, &mut r);
             let mut rnorm = inf_norm(&r);
             for it in 0.. {
                 history.push(rnorm);
@@ -1176,7 +1176,7 @@ impl StepSolver {
                     trial.clear();
                     trial.extend(z.iter().zip(&delta).map(|(a, d)| a + alpha * d));
                     self.evaluate(&frame, &trial, &held, &mut ev);
-                    residual(&frame, s_platen, &trial, &b, &ev.f, &mut rt);
+                    residual(&frame, s_platen, &trial, &b, &ev.f.v, &mut rt);
                     let rtn = inf_norm(&rt);
                     // A full step on the kept C that contracts the
                     // residual too little with the active set unchanged:
@@ -1350,7 +1350,7 @@ impl StepSolver {
             // The nodes left out: their increments from the contact forces;
             // where one of them carries a contact or is about to, it joins
             // the near nodes and the solve goes on from there.
-            let z_all = complete(&frame, s_platen, &z, &b, &evaluation.f);
+            let z_all = complete(&frame, s_platen, &z, &b, &evaluation.f.v);
             let next = detect_all(&frame, &z_all, NEAR_GAP_REL * h);
             let (missing, off) = escaped(&frame, &next, &evaluation);
             z = z_all;
@@ -1385,7 +1385,7 @@ impl StepSolver {
         }
         drop(frame);
         // Correct: recover each grain's interior and advance.
-        let (force, moment) = self.correct(scene, n_outer, &z, &evaluation.f, drive, &factor);
+        let (force, moment) = self.correct(scene, n_outer, &z, &evaluation.f.v, drive, &factor);
         report.regularisation_force = force;
         report.regularisation_moment = moment;
         // Record.
@@ -1470,26 +1470,11 @@ impl StepSolver {
         } else {
             f64::INFINITY
         };
-        // Only the entries the last evaluation set are not zero.
-        if out.f.len() == z.len() {
-            for &o in &out.set {
-                out.f[o] = 0.0;
-            }
-        } else {
-            out.f.clear();
-            out.f.resize(z.len(), 0.0);
-        }
-        out.set.clear();
+        out.f.zeroed(z.len());
         out.forces.clear();
         out.cols.clear();
         out.inactive.clear();
-        let (f, set, forces, cols, inactive) = (
-            &mut out.f,
-            &mut out.set,
-            &mut out.forces,
-            &mut out.cols,
-            &mut out.inactive,
-        );
+        let (f, forces, cols, inactive) = (&mut out.f, &mut out.forces, &mut out.cols, &mut out.inactive);
         let positions = &out.positions;
         for c in contacts.drain(..) {
             let eps = fr.eps_n * c.tributary_m;
@@ -1577,9 +1562,8 @@ impl StepSolver {
                         let back = (-sn, cs);
                         let o = 2 * (grain as usize * fr.n_outer + pos as usize);
                         let rl = rotate_sc(rk, back);
-                        f[o] += rl[0];
-                        f[o + 1] += rl[1];
-                        set.extend([o, o + 1]);
+                        f.add(o, rl[0]);
+                        f.add(o + 1, rl[1]);
                         let nl = rotate_sc([w * c.normal[0], w * c.normal[1]], back);
                         let tl = rotate_sc([w * c.tangent[0], w * c.tangent[1]], back);
                         push(&mut ncol, o, nl[0]);
@@ -1588,8 +1572,7 @@ impl StepSolver {
                         push(&mut tcol, o + 1, tl[1]);
                     }
                     BodyNode::TopPlaten if fr.platen_free => {
-                        f[fr.zp()] += rk[1];
-                        set.push(fr.zp());
+                        f.add(fr.zp(), rk[1]);
                         push(&mut ncol, fr.zp(), w * c.normal[1]);
                         push(&mut tcol, fr.zp(), w * c.tangent[1]);
                     }
@@ -1789,9 +1772,7 @@ struct Held {
 /// vectors are reused by the next evaluation made into it.
 #[derive(Default)]
 struct Evaluation {
-    f: Vec<f64>,
-    /// The entries of `f` this evaluation set (repeats allowed).
-    set: Vec<usize>,
+    f: Written,
     forces: Vec<ContactForce>,
     cols: Vec<Col>,
     /// Contacts frozen open, with their gaps.
@@ -1801,6 +1782,38 @@ struct Evaluation {
     /// The detection's scratch: the near nodes' positions, the contacts found.
     positions: Vec<Point>,
     contacts: Vec<Contact>,
+}
+
+/// A vector over `z` written at few entries (contact forces, a Newton
+/// increment's `U w`): made zero again where it was last written, not over
+/// its whole length (at 137 grains 69 000 values, every evaluation).
+#[derive(Default)]
+struct Written {
+    v: Vec<f64>,
+    /// The entries written since the last [`Written::zeroed`] (repeats allowed).
+    at: Vec<usize>,
+}
+
+impl Written {
+    /// Zero, of length `n`.
+    fn zeroed(&mut self, n: usize) -> &mut Self {
+        if self.v.len() == n {
+            for &o in &self.at {
+                self.v[o] = 0.0;
+            }
+        } else {
+            self.v.clear();
+            self.v.resize(n, 0.0);
+        }
+        self.at.clear();
+        self
+    }
+
+    /// `v[o] += x`.
+    fn add(&mut self, o: usize, x: f64) {
+        self.v[o] += x;
+        self.at.push(o);
+    }
 }
 
 /// Friction coefficient from which `C` (non-symmetric through the coupling
@@ -2346,15 +2359,13 @@ fn tangent_increment(
         // C = C0 + V^T S (U - V): w -= C0^-1 V^T S (U - V) w, which
         // leaves an error of order mu^2 in w (Newton then contracts by
         // about mu^2 instead of mu per iteration near the solution).
-        let q = &mut cm.u_w;
-        q.clear();
-        q.resize(r.len(), 0.0);
+        let q = cm.u_w.zeroed(r.len());
         for (c, &wq) in cols.iter().zip(&w) {
             for e in 0..c.len {
-                q[c.idx[e]] += (c.val[e] - c.vval[e]) * wq;
+                q.add(c.idx[e], (c.val[e] - c.vval[e]) * wq);
             }
         }
-        apply_s_into(fr, s_platen, q, Rows::Near, &mut cm.s_u_w);
+        apply_s_into(fr, s_platen, &q.v, Rows::Near, &mut cm.s_u_w);
         v_t(&cm.s_u_w, &mut y);
         let mut dw = vec![0.0; m];
         border.solve(k, &slot, &mut cm.lu, &mut cm.ws, &y, &mut dw);
@@ -2362,16 +2373,14 @@ fn tangent_increment(
             *wi -= d;
         }
     }
-    let g = &mut cm.u_w;
-    g.clear();
-    g.resize(r.len(), 0.0);
+    let g = cm.u_w.zeroed(r.len());
     for (q, &wq) in w.iter().enumerate() {
         let c = col(q);
         for e in 0..c.len {
-            g[c.idx[e]] += u_val(q, e) * wq;
+            g.add(c.idx[e], u_val(q, e) * wq);
         }
     }
-    apply_s_into(fr, s_platen, g, Rows::Near, &mut cm.s_u_w);
+    apply_s_into(fr, s_platen, &g.v, Rows::Near, &mut cm.s_u_w);
     for (d, s) in delta.iter_mut().zip(&cm.s_u_w) {
         *d += s;
     }
