@@ -550,7 +550,9 @@ const GROUP: usize = 8;
 struct Batch {
     /// The columns row by row (a batch solved by rows).
     x: Vec<f64>,
-    /// Columns, padded.
+    /// Columns.
+    m: usize,
+    /// Columns with the padding: the rows' length.
     k: usize,
     /// The columns one after the other.
     staged: Vec<f64>,
@@ -560,34 +562,25 @@ struct Batch {
 impl Batch {
     /// Room for `k` columns (of the factor's size), their values left to
     /// be set ([`Batch::staged_mut`] or [`Batch::set`]).
-    fn columns(&mut self, factor: &Cholesky, k: usize) {
+    fn columns(&mut self, factor: &Cholesky, m: usize) {
         // A batch solved by rows is padded to whole tiles (the solve's
-        // lanes then full vectors), the padding zero.
-        let padded = if k >= GROUP { k.div_ceil(GROUP) * GROUP } else { k };
+        // lanes then full vectors), the padding zero: made so when the
+        // rows are (re)made, and kept so, since nothing sets it and the
+        // solve of zero is zero.
         let n = factor.n();
-        self.staged.resize(n * padded, 0.0);
-        if !self.by_rows_at(padded) {
-            self.k = padded;
-            return;
-        }
-        if self.k != padded {
+        let k = if m >= GROUP { m.div_ceil(GROUP) * GROUP } else { m };
+        if (self.m, self.k) != (m, k) {
             self.x.clear();
         }
-        self.k = padded;
-        self.x.resize(n * padded, 0.0);
-        if padded > k {
-            for row in self.x.chunks_exact_mut(padded) {
-                row[k..].fill(0.0);
-            }
+        (self.m, self.k) = (m, k);
+        self.staged.resize(n * k, 0.0);
+        if self.by_rows() {
+            self.x.resize(n * k, 0.0);
         }
-    }
-
-    fn by_rows_at(&self, k: usize) -> bool {
-        k >= GROUP
     }
 
     fn by_rows(&self) -> bool {
-        self.by_rows_at(self.k)
+        self.k >= GROUP
     }
 
     /// Column `c` of the staging copy, to fill.
@@ -629,13 +622,13 @@ impl Batch {
         }
     }
 
-    /// Solves the first `m` columns of the staging copy in place (by rows:
-    /// moved to the rows first, by tiles).
-    fn solve_staged(&mut self, factor: &Cholesky, m: usize) {
+    /// Solves the columns of the staging copy in place (by rows: moved to
+    /// the rows first, by tiles).
+    fn solve_staged(&mut self, factor: &Cholesky) {
         if !self.by_rows() {
             return self.solve(factor);
         }
-        let (k, n) = (self.k, factor.n());
+        let (m, k, n) = (self.m, self.k, factor.n());
         let (x, st) = (&mut self.x, &self.staged);
         for i0 in (0..n).step_by(GROUP) {
             let i1 = (i0 + GROUP).min(n);
@@ -660,10 +653,10 @@ impl Batch {
         }
     }
 
-    /// The first `m` solved columns, less `minus`'s (a batch of the same
-    /// shape) if given, into the staging copy (by rows: by tiles).
-    fn stage_out(&mut self, factor: &Cholesky, m: usize, minus: Option<&Batch>) {
-        let (k, n) = (self.k, factor.n());
+    /// The solved columns, less `minus`'s (a batch of the same shape) if
+    /// given, into the staging copy (by rows: by tiles).
+    fn stage_out(&mut self, factor: &Cholesky, minus: Option<&Batch>) {
+        let (m, k, n) = (self.m, self.k, factor.n());
         if !self.by_rows() {
             if let Some(b) = minus {
                 for (a, l) in self.staged[..n * m].iter_mut().zip(&b.staged) {
@@ -905,21 +898,17 @@ impl StepSolver {
             let mut stepper = GrainStepper::new(&model, &factor);
             let n = model.n_dofs();
             let zero = vec![0.0; n];
-            // A first step's right-hand sides, made here.
-            let first: Vec<Option<Vec<f64>>> = (scene.grains.iter())
-                .map(|grain| (grain.prepared.is_none()).then(|| stepper.effective_rhs(&grain.state, &zero).to_vec()))
-                .collect();
             self.batch.columns(&factor.cholesky, n_grains);
-            for (g, (grain, made)) in scene.grains.iter().zip(&first).enumerate() {
-                let rhs = match (&grain.prepared, made) {
-                    (Some(p), _) => p.rhs.as_slice(),
-                    (None, made) => made.as_deref().expect("made above"),
+            for (g, grain) in scene.grains.iter().enumerate() {
+                let rhs = match &grain.prepared {
+                    Some(p) => p.rhs.as_slice(),
+                    None => stepper.effective_rhs(&grain.state, &zero),
                 };
                 factor
                     .cholesky
                     .to_factor_order(rhs, self.batch.staged_mut(&factor.cholesky, g));
             }
-            self.batch.solve_staged(&factor.cholesky, n_grains);
+            self.batch.solve_staged(&factor.cholesky);
         }
         let scene_ref: &Scene = scene;
         let (platen_free, dx_platen) = match drive {
@@ -1633,8 +1622,7 @@ impl StepSolver {
         // du = du_free - K_eff^-1 B^T f, in the factor's order (the
         // contact-free increment is not needed after).
         let loaded = self.loads.solve_boundary_loads(&factor.cholesky, &dofs, f, n_grains);
-        self.batch
-            .stage_out(&factor.cholesky, n_grains, loaded.then_some(&self.loads));
+        self.batch.stage_out(&factor.cholesky, loaded.then_some(&self.loads));
         let mut du = vec![0.0; n];
         for (g, grain) in scene.grains.iter_mut().enumerate() {
             factor
@@ -3509,7 +3497,7 @@ mod tests {
             for c in 0..k {
                 chol.to_factor_order(&column(c), batch.staged_mut(chol, c));
             }
-            batch.solve_staged(chol, k);
+            batch.solve_staged(chol);
             if batch.by_rows() {
                 assert!(
                     batch
@@ -3543,7 +3531,7 @@ mod tests {
                 let got: Vec<f64> = (0..n).map(|r| batch.at(chol, c, r)).collect();
                 close(&got, &alone(&column(c)), &format!("k {k}: column {c}"));
             }
-            batch.stage_out(chol, k, Some(&loads));
+            batch.stage_out(chol, Some(&loads));
             for c in 0..k {
                 let mut got = vec![0.0; n];
                 chol.from_factor_order(batch.staged(chol, c), &mut got);
