@@ -603,17 +603,56 @@ impl Batch {
         }
     }
 
-    /// Sets column `c`'s entry at the matrix's row `r` (after
-    /// [`Batch::zero`], instead of the staging copy).
-    fn set(&mut self, factor: &Cholesky, c: usize, r: usize, v: f64) {
-        let i = factor.factor_position(r);
+    /// Where column `c`'s entry at factor row `i` is: in the rows, or in
+    /// the staging copy (a batch solved in place).
+    #[inline]
+    fn index(&self, n: usize, c: usize, i: usize) -> usize {
         match self.by_rows() {
-            true => self.x[i * self.k + c] = v,
-            false => self.staged[c * factor.n() + i] = v,
+            true => i * self.k + c,
+            false => c * n + i,
+        }
+    }
+
+    /// Sets every column's entries at the matrix's rows `dofs` from the
+    /// boundary vector `x` (column `c`'s from its block `x[nb c..nb (c +
+    /// 1)]`, `nb = dofs.len()`), after [`Batch::zero`], instead of the
+    /// staging copy; whether any was not zero. Row by row: by rows, the
+    /// columns' entries of one row are contiguous.
+    fn set_rows(&mut self, factor: &Cholesky, dofs: &[usize], x: &[f64]) -> bool {
+        let (nb, n) = (dofs.len(), factor.n());
+        let mut any = false;
+        for (j, &d) in dofs.iter().enumerate() {
+            let i = factor.factor_position(d);
+            for c in 0..self.m {
+                let v = x[nb * c + j];
+                if v != 0.0 {
+                    let at = self.index(n, c, i);
+                    match self.by_rows() {
+                        true => self.x[at] = v,
+                        false => self.staged[at] = v,
+                    }
+                    any = true;
+                }
+            }
+        }
+        any
+    }
+
+    /// Every column's solved entries at the matrix's rows `dofs` into the
+    /// boundary vector `out` (as [`Batch::set_rows`] reads it).
+    fn get_rows(&self, factor: &Cholesky, dofs: &[usize], out: &mut [f64]) {
+        let (nb, n) = (dofs.len(), factor.n());
+        let values = if self.by_rows() { &self.x } else { &self.staged };
+        for (j, &d) in dofs.iter().enumerate() {
+            let i = factor.factor_position(d);
+            for c in 0..self.m {
+                out[nb * c + j] = values[self.index(n, c, i)];
+            }
         }
     }
 
     /// Column `c`'s entry at the matrix's row `r`, solved.
+    #[cfg(test)]
     fn at(&self, factor: &Cholesky, c: usize, r: usize) -> f64 {
         let i = factor.factor_position(r);
         match self.by_rows() {
@@ -683,19 +722,9 @@ impl Batch {
     /// at once; whether any block was loaded (if none, nothing is solved
     /// and the columns are zero).
     fn solve_boundary_loads(&mut self, factor: &Cholesky, dofs: &[usize], x: &[f64], n_grains: usize) -> bool {
-        let nb = dofs.len();
         self.columns(factor, n_grains);
         self.zero();
-        let mut loaded = false;
-        for g in 0..n_grains {
-            for (j, &d) in dofs.iter().enumerate() {
-                let v = x[nb * g + j];
-                if v != 0.0 {
-                    self.set(factor, g, d, v);
-                    loaded = true;
-                }
-            }
-        }
+        let loaded = self.set_rows(factor, dofs, x);
         if loaded {
             self.solve(factor);
         }
@@ -772,6 +801,33 @@ impl Frame<'_> {
     }
     fn nz(&self) -> usize {
         2 * self.n_outer * self.n_grains + usize::from(self.platen_free)
+    }
+    /// The rows of `z` Newton solves for, as ascending ranges: the near
+    /// nodes' (see [`set_rows`]) and the platen's when it is free. A
+    /// residual, a Newton increment and an `S` product on [`Rows::Near`]
+    /// are zero on the others, and the iterates of a solve are equal
+    /// there: what runs over a Newton vector runs over these rows alone.
+    fn near_ranges(&self) -> impl Iterator<Item = std::ops::Range<usize>> + '_ {
+        let nb = 2 * self.n_outer;
+        let zp = self.zp();
+        (self.near_rows.iter().enumerate())
+            .flat_map(move |(g, rows)| rows.iter().map(move |r| nb * g + r.start..nb * g + r.end))
+            .chain(self.platen_free.then_some(zp..zp + 1))
+    }
+    /// The largest magnitude of a vector over `z` that is zero off the
+    /// near rows ([`Frame::near_ranges`]).
+    fn near_norm(&self, v: &[f64]) -> f64 {
+        #[cfg(test)]
+        self.assert_near_only(v);
+        self.near_ranges().fold(0.0, |m, r| m.max(inf_norm(&v[r])))
+    }
+    /// Unit tests: `v` is zero off the near rows.
+    #[cfg(test)]
+    fn assert_near_only(&self, v: &[f64]) {
+        let mut near = vec![false; v.len()];
+        self.near_ranges().flatten().for_each(|i| near[i] = true);
+        let off = v.iter().zip(&near).position(|(x, n)| !n && *x != 0.0);
+        assert!(off.is_none(), "a Newton vector not zero off the near rows, at {off:?}");
     }
     fn zp(&self) -> usize {
         2 * self.n_outer * self.n_grains
@@ -953,11 +1009,7 @@ impl StepSolver {
         // b: the contact-free boundary increments; the platen's own compliance.
         let outer_dofs = &scene_ref.design.compliance.dofs;
         let mut b = vec![0.0; nz];
-        for g in 0..n_grains {
-            for (j, &d) in outer_dofs.iter().enumerate() {
-                b[2 * n_outer * g + j] = self.batch.at(&factor.cholesky, g, d);
-            }
-        }
+        self.batch.get_rows(&factor.cholesky, outer_dofs, &mut b);
         let mut s_platen = 0.0;
         if let PlatenDrive::Force { force_y } = drive {
             let p = &scene_ref.platen;
@@ -1064,9 +1116,19 @@ impl StepSolver {
         // against 2163 without, 137 peanuts 4560 against 4200; one and five
         // peanuts and 39 grains at mu = 0.5 within 3 % either way), and it
         // is gone.
+        // The Newton vectors over `z` are zero off the near rows, which
+        // only grow within a step, so they are made zero once a step and
+        // from there written on the near rows alone (their `S` products,
+        // the increments, the trial iterates, their norms).
+        for v in [&mut r, &mut rt, &mut delta, &mut self.c_memory.s_u_w] {
+            v.clear();
+            v.resize(nz, 0.0);
+        }
         loop {
             let mut seen: Vec<(ActiveSet, f64)> = Vec::new();
             let mut last_set: Option<ActiveSet> = None;
+            // A trial iterate differs from `z` on the near rows alone.
+            trial.clone_from(&z);
             self.evaluate(&frame, &z, &held, &mut evaluation);
             let mut toggles: BTreeMap<ContactId, usize> = BTreeMap::new();
             // Quasi-static, below SLIP_COUPLING_MU: the iterates of one
@@ -1075,7 +1137,7 @@ impl StepSolver {
             let mut mixed_set: Option<ActiveSet> = None;
             let mut closed: BTreeSet<ContactId> = evaluation.forces.iter().map(|c| c.contact.id).collect();
             residual(&frame, s_platen, &z, &b, &evaluation.f.v, &mut r);
-            let mut rnorm = inf_norm(&r);
+            let mut rnorm = frame.near_norm(&r);
             for it in 0.. {
                 history.push(rnorm);
                 let set = ActiveSet::of(&evaluation.forces);
@@ -1148,7 +1210,7 @@ impl StepSolver {
                 // moves anything more than `QS_STEP_LIMIT_REL h` (a trust
                 // region: the physical increments are smaller).
                 let limit = |delta: &mut Vec<f64>| {
-                    let dnorm = inf_norm(delta);
+                    let dnorm = frame.near_norm(delta);
                     if dynamic || dnorm <= QS_STEP_LIMIT_REL * h {
                         return dnorm;
                     }
@@ -1162,11 +1224,14 @@ impl StepSolver {
                 let rnorm_before = rnorm;
                 let mut stalled = false;
                 loop {
-                    trial.clear();
-                    trial.extend(z.iter().zip(&delta).map(|(a, d)| a + alpha * d));
+                    for rows in frame.near_ranges() {
+                        for i in rows {
+                            trial[i] = z[i] + alpha * delta[i];
+                        }
+                    }
                     self.evaluate(&frame, &trial, &held, &mut ev);
                     residual(&frame, s_platen, &trial, &b, &ev.f.v, &mut rt);
-                    let rtn = inf_norm(&rt);
+                    let rtn = frame.near_norm(&rt);
                     // A full step on the kept C that contracts the
                     // residual too little with the active set unchanged:
                     // the increment is made again on a fresh C.
@@ -1938,10 +2003,13 @@ fn apply_s(fr: &Frame, s_platen: f64, x: &[f64], rows: Rows) -> Vec<f64> {
     y
 }
 
-/// [`apply_s`] into `y` (its memory reused).
+/// [`apply_s`] into `y` (its memory reused). On [`Rows::Near`], a `y` of
+/// `x`'s length is taken to be zero off the near rows, as such a product
+/// leaves it (and the near rows only grow within a step): only the near
+/// rows are made zero before the product.
 fn apply_s_into(fr: &Frame, s_platen: f64, x: &[f64], rows: Rows, y: &mut Vec<f64>) {
-    y.clear();
     if fr.direct {
+        y.clear();
         y.extend(apply_s_by_solves(fr, s_platen, x));
         if rows == Rows::Near {
             keep_near(fr, y);
@@ -1950,7 +2018,14 @@ fn apply_s_into(fr: &Frame, s_platen: f64, x: &[f64], rows: Rows, y: &mut Vec<f6
     }
     let cmp = &fr.scene.design.compliance;
     let nb = 2 * fr.n_outer;
-    y.resize(x.len(), 0.0);
+    if rows == Rows::Near && y.len() == x.len() {
+        #[cfg(test)]
+        fr.assert_near_only(y);
+        fr.near_ranges().for_each(|r| y[r].fill(0.0));
+    } else {
+        y.clear();
+        y.resize(x.len(), 0.0);
+    }
     for g in 0..fr.n_grains {
         cmp.apply_sparse_runs_add(&x[nb * g..nb * (g + 1)], fr.runs(g, rows), &mut y[nb * g..nb * (g + 1)]);
     }
@@ -1993,15 +2068,10 @@ fn apply_s_by_solves(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
     let design = &fr.scene.design;
     let chol = &design.factor.cholesky;
     let dofs = &design.compliance.dofs;
-    let nb = dofs.len();
     let mut batch = Batch::default();
     batch.solve_boundary_loads(chol, dofs, x, fr.n_grains);
     let mut y = vec![0.0; x.len()];
-    for g in 0..fr.n_grains {
-        for (j, &d) in dofs.iter().enumerate() {
-            y[nb * g + j] = batch.at(chol, g, d);
-        }
-    }
+    batch.get_rows(chol, dofs, &mut y);
     add_rigid(fr, x, &mut y, Rows::All);
     if fr.platen_free {
         y[fr.zp()] = s_platen * x[fr.zp()];
@@ -2136,15 +2206,7 @@ fn newton_increment_direct(fr: &Frame, s_platen: f64, cols: &[Col], r: &[f64], l
 /// The residual `z - b + S f` on the near rows (0 on the others), into `r`.
 fn residual(fr: &Frame, s_platen: f64, z: &[f64], b: &[f64], f: &[f64], r: &mut Vec<f64>) {
     apply_s_into(fr, s_platen, f, Rows::Near, r);
-    let nb = 2 * fr.n_outer;
-    for (g, rows) in fr.near_rows.iter().enumerate() {
-        for i in rows.iter().flat_map(|r| r.clone()) {
-            let o = nb * g + i;
-            r[o] += z[o] - b[o];
-        }
-    }
-    if fr.platen_free {
-        let o = fr.zp();
+    for o in fr.near_ranges().flatten() {
         r[o] += z[o] - b[o];
     }
 }
@@ -2238,7 +2300,7 @@ fn newton_increment(
         return tangent_increment(fr, s_platen, &symmetric(), r, cm, delta, reuse);
     }
     let reused = tangent_increment(fr, s_platen, cols, r, cm, delta, reuse)?;
-    if low || cols.iter().all(Col::symmetric) || inf_norm(delta) <= SINGULAR_STEP * inf_norm(r) {
+    if low || cols.iter().all(Col::symmetric) || inf_norm(delta) <= SINGULAR_STEP * fr.near_norm(r) {
         return Ok(reused);
     }
     tangent_increment(fr, s_platen, &symmetric(), r, cm, delta, reuse)
@@ -2256,14 +2318,24 @@ fn tangent_increment(
     delta: &mut Vec<f64>,
     reuse: bool,
 ) -> Result<bool> {
-    delta.clear();
     if fr.direct {
+        delta.clear();
         delta.extend(newton_increment_direct(fr, s_platen, cols, r, &mut cm.direct_lu)?);
         cm.factorisations += 1;
         return Ok(false);
     }
     let m = cols.len();
-    delta.extend(r.iter().map(|v| -v));
+    // `delta`, as `r`, is zero off the near rows (see Frame::near_ranges).
+    if delta.len() == r.len() {
+        #[cfg(test)]
+        fr.assert_near_only(delta);
+    } else {
+        delta.clear();
+        delta.resize(r.len(), 0.0);
+    }
+    for i in fr.near_ranges().flatten() {
+        delta[i] = -r[i];
+    }
     if m == 0 {
         return Ok(false);
     }
@@ -2369,8 +2441,8 @@ fn tangent_increment(
         }
     }
     apply_s_into(fr, s_platen, &g.v, Rows::Near, &mut cm.s_u_w);
-    for (d, s) in delta.iter_mut().zip(&cm.s_u_w) {
-        *d += s;
+    for i in fr.near_ranges().flatten() {
+        delta[i] += cm.s_u_w[i];
     }
     cm.border.slot = slot;
     cm.kept = kept;
