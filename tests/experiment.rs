@@ -470,13 +470,17 @@ fn the_condensed_and_the_direct_solver_give_the_same_g_on_one_and_five_grains() 
     // both packings are compared there, the linear algebra and not two
     // paths. Measured: 1.9e-10 (one peanut), 5.7e-10 (five), 6.0e-7 (one
     // at mu = 0.5, the non-symmetric system through LU, at the default
-    // tolerance); version 19: 1.7e-10, 2.8e-10 and 4.1e-8.
+    // tolerance); version 19: 1.7e-10, 2.8e-10 and 4.1e-8. Since version
+    // 21 the compression is solved to ten times the tolerance below mu =
+    // 0.05 by default (five coarse peanuts then 4.8e-8 apart): here it is
+    // solved to the shear's.
     for (name, p, bound) in [
         (
             "one peanut",
             {
                 let mut p = peanuts(1, 1, false);
                 p.newton.tolerance_rel = 1e-10;
+                p.newton.compression_factor = Some(1.0);
                 p
             },
             1e-8,
@@ -486,6 +490,7 @@ fn the_condensed_and_the_direct_solver_give_the_same_g_on_one_and_five_grains() 
             {
                 let mut p = peanuts(2, 3, true);
                 p.newton.tolerance_rel = 1e-10;
+                p.newton.compression_factor = Some(1.0);
                 p
             },
             1e-8,
@@ -743,9 +748,13 @@ fn the_compression_at_four_times_the_time_step_reaches_the_same_packing() {
         let err = run_with(&p, other, &mut |_| {}).expect_err("refused").to_string();
         assert!(err.contains("the shear steps with"), "{err}");
     }
-    // Without the rule's damping the long steps do not settle.
+    // Without the rule's damping the long steps do not settle, solved to
+    // the shear's tolerance (out of balance by 1.7e-4 of the load after
+    // the whole hold). At the default ten times that tolerance (model
+    // version 21) this donut does settle, in 200 steps.
     let mut average = SimulationParams::new(Design::DONUT, 1, 1);
     average.protocol.compression_gamma_n = Some(0.5);
+    average.newton.compression_factor = Some(1.0);
     let o = simulate(&average, &mut |_| {}).expect("the run completes");
     assert!(o.flags.contains(&Flag::NotEquilibrated), "{:?}", o.flags);
     // Four times the shear's step, at most 1.6e-4 s unless dt is longer, at

@@ -90,6 +90,9 @@ pub struct SimulateArgs {
     /// Newton tolerance on the boundary residual, as a fraction of the element size.
     #[arg(long, value_name = "REL", default_value_t = 1e-7)]
     newton_tolerance: f64,
+    /// The dynamic compression's steps solved to this many times the Newton tolerance, at least 1 (default 10 below mu_p = 0.05, 1 at and above).
+    #[arg(long, value_name = "FACTOR")]
+    compression_tolerance: Option<f64>,
     /// How Newton's linear systems are solved: condensed (the fast path) or
     /// direct (the global sparse system factored every iteration: the reference).
     #[arg(long, value_enum, default_value = "condensed")]
@@ -165,6 +168,7 @@ impl SimulateArgs {
         p.protocol.compression_dt_factor = self.compression_dt;
         p.protocol.compression_gamma_n = self.compression_gamma;
         p.newton.tolerance_rel = self.newton_tolerance;
+        p.newton.compression_factor = self.compression_tolerance;
         p.newton.linear_solver = self.solver.solver();
         p.damping = crate::fem::Damping {
             alpha_per_s: self.alpha,

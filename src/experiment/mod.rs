@@ -151,7 +151,12 @@ use std::time::Instant;
 /// grains of `N_lobe = 42` and of `N_lobe = 4` at `mu_p = 0.5` (README,
 /// "Where it stands"). Packings of fewer than eight grains are solved as
 /// before: their runs unchanged, bit for bit.
-pub const MODEL_VERSION: u32 = 20;
+/// 21: the dynamic compression's steps below `mu_p = 0.05` solved to ten
+/// times the Newton tolerance (`COMPRESSION_NEWTON_FACTOR`): the
+/// compressed packing moves within the looser tolerance, `G` by about
+/// 1e-5 (39 peanuts 0.094431 MPa both, 137 peanuts +1.4e-5); high
+/// friction and quasi-static mode unchanged, bit for bit.
+pub const MODEL_VERSION: u32 = 21;
 
 use crate::error::Result;
 

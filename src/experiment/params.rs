@@ -178,6 +178,20 @@ pub const COMPRESSION_DT_MAX_S: f64 = 1.6e-4;
 /// [`Protocol::compression_gamma_n`]).
 pub const COMPRESSION_GAMMA_N: f64 = 0.6;
 
+/// The dynamic compression's steps below `mu_p = 0.05` (the low-friction
+/// regime, `SLIP_COUPLING_MU`) are solved to this many times the Newton
+/// tolerance (`1e-6 h` at the default `1e-7 h`): the compression only
+/// prepares the packing, and its path enters the shear through the
+/// equilibrium it ends in, which that moves by about 1e-5 of `G` (39 and
+/// 137 peanuts: 0 and 1.4e-5; 39 grains of `N_lobe = 42`: 0), while it
+/// saves 13 to 32 % of the compression's Newton iterations, most of them
+/// in the rounds that correct the friction states (their precision is the
+/// tolerance's). At higher friction it saves nothing (39 grains of
+/// `N_lobe = 4` at `mu_p = 0.5` and 0.9: -4 and +5 % of the compression's
+/// iterations, `G` -9e-5 and -3e-5) and the compression keeps the shear's
+/// tolerance. Model version 21 (README, "Where it stands").
+pub const COMPRESSION_NEWTON_FACTOR: f64 = 10.0;
+
 fn default_equilibrium_force_rel() -> f64 {
     1e-4
 }
@@ -216,6 +230,12 @@ pub struct NewtonParams {
     /// How each Newton system is solved. Default `condensed`.
     #[serde(default)]
     pub linear_solver: LinearSolver,
+    /// The dynamic compression's steps are solved to this many times
+    /// `tolerance_rel`, at least 1. `None` (default):
+    /// [`COMPRESSION_NEWTON_FACTOR`] (10) below `mu_p = 0.05`, 1 at and
+    /// above. Model version 21.
+    #[serde(default)]
+    pub compression_factor: Option<f64>,
 }
 
 /// How the Newton system of the contact problem is solved (both solve the
@@ -240,6 +260,7 @@ impl Default for NewtonParams {
             tolerance_rel: 1e-7,
             max_iterations: 50,
             linear_solver: LinearSolver::Condensed,
+            compression_factor: None,
         }
     }
 }
@@ -326,12 +347,29 @@ impl SimulationParams {
         self.protocol.compression_gamma_n.unwrap_or(COMPRESSION_GAMMA_N)
     }
 
+    /// The dynamic compression's Newton tolerance as a multiple of the
+    /// shear's ([`NewtonParams::compression_factor`] or its default); 1 in
+    /// quasi-static mode.
+    pub fn compression_newton_factor(&self) -> f64 {
+        match (self.mode, self.newton.compression_factor) {
+            (Mode::QuasiStatic { .. }, _) => 1.0,
+            (Mode::Dynamic { .. }, Some(k)) => k,
+            (Mode::Dynamic { .. }, None) if self.contact.friction < super::solver::SLIP_COUPLING_MU => {
+                COMPRESSION_NEWTON_FACTOR
+            }
+            (Mode::Dynamic { .. }, None) => 1.0,
+        }
+    }
+
     /// These parameters with the compression's time step as the dynamic
-    /// mode's (the same in quasi-static mode).
+    /// mode's and its Newton tolerance
+    /// ([`SimulationParams::compression_newton_factor`] times the
+    /// shear's); the same in quasi-static mode.
     pub fn for_compression(&self) -> SimulationParams {
         let mut p = self.clone();
         if let Some(dt_s) = self.compression_dt_s() {
             p.mode = Mode::Dynamic { dt_s };
+            p.newton.tolerance_rel *= self.compression_newton_factor();
         }
         p
     }
@@ -471,6 +509,16 @@ impl SimulationParams {
         if self.newton.max_iterations == 0 {
             return Err(Error::invalid("Newton iterations", 0, "at least 1"));
         }
+        if let Some(k) = self.newton.compression_factor {
+            let loosest = k * self.newton.tolerance_rel;
+            if !(k.is_finite() && k >= 1.0 && loosest < 1e-2) {
+                return Err(Error::invalid(
+                    "newton.compression_factor",
+                    k,
+                    "a factor >= 1 of the Newton tolerance, the product a fraction of h below 0.01",
+                ));
+            }
+        }
         Ok(())
     }
 }
@@ -601,5 +649,38 @@ mod tests {
         Preset::Accurate.settings().apply(&mut q);
         assert_eq!(q.mode, Mode::QUASI_STATIC);
         assert_eq!(q.order, ElementOrder::Quadratic);
+    }
+
+    #[test]
+    fn the_compression_is_solved_to_ten_tolerances_at_low_friction_only() {
+        let p = SimulationParams::new(Design::new(2, 0.16).unwrap(), 6, 7);
+        let tol = p.newton.tolerance_rel;
+        let at = |mu: f64, factor: Option<f64>, mode: Mode| {
+            let mut q = p.clone();
+            q.contact.friction = mu;
+            q.newton.compression_factor = factor;
+            q.mode = mode;
+            q.validate().map(|()| q.for_compression().newton.tolerance_rel / tol)
+        };
+        let d = Mode::DYNAMIC;
+        assert_eq!(at(0.001, None, d).unwrap(), COMPRESSION_NEWTON_FACTOR);
+        assert_eq!(at(0.0, None, d).unwrap(), 10.0);
+        assert_eq!(at(0.049, None, d).unwrap(), 10.0);
+        assert_eq!(at(0.05, None, d).unwrap(), 1.0);
+        assert_eq!(at(0.9, None, d).unwrap(), 1.0);
+        assert_eq!(at(0.001, Some(1.0), d).unwrap(), 1.0);
+        assert_eq!(at(0.5, Some(3.0), d).unwrap(), 3.0);
+        // Quasi-static increments keep their tolerances.
+        assert_eq!(at(0.001, None, Mode::QUASI_STATIC).unwrap(), 1.0);
+        assert_eq!(at(0.001, Some(4.0), Mode::QUASI_STATIC).unwrap(), 1.0);
+        // The shear's tolerance is left alone.
+        assert_eq!(p.newton.tolerance_rel, tol);
+        for bad in [0.5, 0.0, -2.0, f64::NAN, f64::INFINITY, 1e6] {
+            let e = at(0.001, Some(bad), d).unwrap_err().to_string();
+            assert!(
+                e.contains("newton.compression_factor") && e.contains(">= 1"),
+                "{bad}: {e}"
+            );
+        }
     }
 }
