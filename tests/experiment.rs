@@ -599,9 +599,13 @@ fn the_condensed_and_the_direct_solver_give_the_same_g_on_39_grains() {
     // another point within it, and friction's path dependence carries that
     // along: G 1.9e-6 apart (version 8, identical iterates: 2.6e-8).
     // Converged to 1e-9 h the two solve the same discrete model within
-    // 1e-6 (passes; 520 s for the two runs on this 2-core machine).
+    // 1e-6 (passes; 520 s for the two runs on this 2-core machine). The
+    // compression too (since version 21 it is solved to ten times the
+    // tolerance at low friction by default: there the two paths' `G` were
+    // 1.03e-6 apart).
     let mut p = peanuts(6, 7, true);
     p.newton.tolerance_rel = 1e-9;
+    p.newton.compression_factor = Some(1.0);
     let (fast, direct, _, _) = both_paths(p);
     let rel = (fast - direct).abs() / direct.abs();
     println!("39 peanuts at 1e-9 h: condensed G {fast} against direct {direct}: {rel:.2e}");

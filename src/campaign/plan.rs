@@ -262,8 +262,13 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     // against version 19's (the grains' batched solves by rows: 39 peanuts
     // 0.91, the median of three pairs side by side; 137 peanuts 0.89, two
     // pairs side by side, the cores swapped; one and five grains solved as
-    // before, bit for bit).
-    const BENCH: [(f64, f64); 4] = [(1.0, 0.104), (5.0, 0.48), (39.0, 5.55), (137.0, 51.7)];
+    // before, bit for bit), and by version 21's against version 20's (the
+    // compression solved to ten times the tolerance at low friction, and
+    // Newton's vectors on the near rows alone), the same 103 jobs of a
+    // campaign slice run by both, one after the other: 39 grains at low
+    // friction 0.958 of the time, 137 grains 0.967, one and five grains
+    // 0.99 (left as they were).
+    const BENCH: [(f64, f64); 4] = [(1.0, 0.104), (5.0, 0.48), (39.0, 5.32), (137.0, 50.0)];
     let k = BENCH.windows(2).position(|w| n <= w[1].0).unwrap_or(BENCH.len() - 2);
     let ((n0, t0), (n1, t1)) = (BENCH[k], BENCH[k + 1]);
     let base = t0 * (n / n0).powf((t1 / t0).ln() / (n1 / n0).ln());
@@ -314,8 +319,10 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     // their compression at four times the step too) against 0.91: 1.46 x
     // 0.77 / 0.91; version 20 0.89 times version 19's there (the median
     // of five pairs at mu 0.5: 0.83 to 1.04) against 0.91: 1.24 x 0.89 /
-    // 0.91.
-    let friction = if p.contact.friction >= 0.05 { 1.21 } else { 1.0 };
+    // 0.91; version 21 left their records as they were, bit for bit, and
+    // their time within the noise (the slice's ten: 1.05) against 0.958 at
+    // low friction: 1.21 / 0.958.
+    let friction = if p.contact.friction >= 0.05 { 1.26 } else { 1.0 };
     base * steps * size * friction
 }
 

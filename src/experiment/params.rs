@@ -232,7 +232,7 @@ pub struct NewtonParams {
     pub linear_solver: LinearSolver,
     /// The dynamic compression's steps are solved to this many times
     /// `tolerance_rel`, at least 1. `None` (default):
-    /// [`COMPRESSION_NEWTON_FACTOR`] (10) below `mu_p = 0.05`, 1 at and
+    /// `COMPRESSION_NEWTON_FACTOR` (10) below `mu_p = 0.05`, 1 at and
     /// above. Model version 21.
     #[serde(default)]
     pub compression_factor: Option<f64>,

@@ -618,7 +618,7 @@ impl Batch {
     /// 1)]`, `nb = dofs.len()`), after [`Batch::zero`], instead of the
     /// staging copy; whether any was not zero. Row by row: by rows, the
     /// columns' entries of one row are contiguous.
-    fn set_rows(&mut self, factor: &Cholesky, dofs: &[usize], x: &[f64]) -> bool {
+    fn set_boundary(&mut self, factor: &Cholesky, dofs: &[usize], x: &[f64]) -> bool {
         let (nb, n) = (dofs.len(), factor.n());
         let mut any = false;
         for (j, &d) in dofs.iter().enumerate() {
@@ -639,8 +639,8 @@ impl Batch {
     }
 
     /// Every column's solved entries at the matrix's rows `dofs` into the
-    /// boundary vector `out` (as [`Batch::set_rows`] reads it).
-    fn get_rows(&self, factor: &Cholesky, dofs: &[usize], out: &mut [f64]) {
+    /// boundary vector `out` (as [`Batch::set_boundary`] reads it).
+    fn get_boundary(&self, factor: &Cholesky, dofs: &[usize], out: &mut [f64]) {
         let (nb, n) = (dofs.len(), factor.n());
         let values = if self.by_rows() { &self.x } else { &self.staged };
         for (j, &d) in dofs.iter().enumerate() {
@@ -724,7 +724,7 @@ impl Batch {
     fn solve_boundary_loads(&mut self, factor: &Cholesky, dofs: &[usize], x: &[f64], n_grains: usize) -> bool {
         self.columns(factor, n_grains);
         self.zero();
-        let loaded = self.set_rows(factor, dofs, x);
+        let loaded = self.set_boundary(factor, dofs, x);
         if loaded {
             self.solve(factor);
         }
@@ -1009,7 +1009,7 @@ impl StepSolver {
         // b: the contact-free boundary increments; the platen's own compliance.
         let outer_dofs = &scene_ref.design.compliance.dofs;
         let mut b = vec![0.0; nz];
-        self.batch.get_rows(&factor.cholesky, outer_dofs, &mut b);
+        self.batch.get_boundary(&factor.cholesky, outer_dofs, &mut b);
         let mut s_platen = 0.0;
         if let PlatenDrive::Force { force_y } = drive {
             let p = &scene_ref.platen;
@@ -2071,7 +2071,7 @@ fn apply_s_by_solves(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
     let mut batch = Batch::default();
     batch.solve_boundary_loads(chol, dofs, x, fr.n_grains);
     let mut y = vec![0.0; x.len()];
-    batch.get_rows(chol, dofs, &mut y);
+    batch.get_boundary(chol, dofs, &mut y);
     add_rigid(fr, x, &mut y, Rows::All);
     if fr.platen_free {
         y[fr.zp()] = s_platen * x[fr.zp()];
