@@ -2300,7 +2300,7 @@ fn newton_increment(
         return tangent_increment(fr, s_platen, &symmetric(), r, cm, delta, reuse);
     }
     let reused = tangent_increment(fr, s_platen, cols, r, cm, delta, reuse)?;
-    if low || cols.iter().all(Col::symmetric) || inf_norm(delta) <= SINGULAR_STEP * fr.near_norm(r) {
+    if low || cols.iter().all(Col::symmetric) || fr.near_norm(delta) <= SINGULAR_STEP * fr.near_norm(r) {
         return Ok(reused);
     }
     tangent_increment(fr, s_platen, &symmetric(), r, cm, delta, reuse)
