@@ -561,7 +561,7 @@ struct Batch {
 
 impl Batch {
     /// Room for `k` columns (of the factor's size), their values left to
-    /// be set ([`Batch::staged_mut`] or [`Batch::set`]).
+    /// be set ([`Batch::staged_mut`] or [`Batch::set_boundary`]).
     fn columns(&mut self, factor: &Cholesky, m: usize) {
         // A batch solved by rows is padded to whole tiles (the solve's
         // lanes then full vectors), the padding zero: made so when the
@@ -595,16 +595,31 @@ impl Batch {
         &self.staged[c * n..(c + 1) * n]
     }
 
-    /// Zeroes every column (to be set entry by entry, [`Batch::set`]).
-    fn zero(&mut self) {
-        match self.by_rows() {
-            true => self.x.fill(0.0),
-            false => self.staged.fill(0.0),
+    /// Where the columns are solved: the rows, or the staging copy (a
+    /// batch solved in place).
+    fn values(&self) -> &[f64] {
+        if self.by_rows() {
+            &self.x
+        } else {
+            &self.staged
         }
     }
 
-    /// Where column `c`'s entry at factor row `i` is: in the rows, or in
-    /// the staging copy (a batch solved in place).
+    /// [`Batch::values`], to write.
+    fn values_mut(&mut self) -> &mut [f64] {
+        if self.by_rows() {
+            &mut self.x
+        } else {
+            &mut self.staged
+        }
+    }
+
+    /// Zeroes every column (to be set entry by entry, [`Batch::set_boundary`]).
+    fn zero(&mut self) {
+        self.values_mut().fill(0.0);
+    }
+
+    /// Where column `c`'s entry at factor row `i` is in [`Batch::values`].
     #[inline]
     fn index(&self, n: usize, c: usize, i: usize) -> usize {
         match self.by_rows() {
@@ -627,10 +642,7 @@ impl Batch {
                 let v = x[nb * c + j];
                 if v != 0.0 {
                     let at = self.index(n, c, i);
-                    match self.by_rows() {
-                        true => self.x[at] = v,
-                        false => self.staged[at] = v,
-                    }
+                    self.values_mut()[at] = v;
                     any = true;
                 }
             }
@@ -642,7 +654,7 @@ impl Batch {
     /// boundary vector `out` (as [`Batch::set_boundary`] reads it).
     fn get_boundary(&self, factor: &Cholesky, dofs: &[usize], out: &mut [f64]) {
         let (nb, n) = (dofs.len(), factor.n());
-        let values = if self.by_rows() { &self.x } else { &self.staged };
+        let values = self.values();
         for (j, &d) in dofs.iter().enumerate() {
             let i = factor.factor_position(d);
             for c in 0..self.m {
@@ -654,11 +666,7 @@ impl Batch {
     /// Column `c`'s entry at the matrix's row `r`, solved.
     #[cfg(test)]
     fn at(&self, factor: &Cholesky, c: usize, r: usize) -> f64 {
-        let i = factor.factor_position(r);
-        match self.by_rows() {
-            true => self.x[i * self.k + c],
-            false => self.staged[c * factor.n() + i],
-        }
+        self.values()[self.index(factor.n(), c, factor.factor_position(r))]
     }
 
     /// Solves the columns of the staging copy in place (by rows: moved to
@@ -2326,13 +2334,12 @@ fn tangent_increment(
     }
     let m = cols.len();
     // `delta`, as `r`, is zero off the near rows (see Frame::near_ranges).
-    if delta.len() == r.len() {
-        #[cfg(test)]
-        fr.assert_near_only(delta);
-    } else {
+    if delta.len() != r.len() {
         delta.clear();
         delta.resize(r.len(), 0.0);
     }
+    #[cfg(test)]
+    fr.assert_near_only(delta);
     for i in fr.near_ranges().flatten() {
         delta[i] = -r[i];
     }
