@@ -676,6 +676,9 @@ fn the_json_schema_lists_exactly_the_parameters_the_spec_reader_accepts() {
     for k in ["design", "columns", "rows", "orientation"] {
         base.as_object_mut().unwrap().remove(k);
     }
+    // The optional parameters, absent from the defaults' document.
+    assert!(base.get("corotation_threshold_rad").is_none());
+    base["corotation_threshold_rad"] = serde_json::json!(1e-3);
     check(&schema["properties"]["base"], &base, "$.base");
     let modes = schema["properties"]["base"]["properties"]["mode"]["oneOf"]
         .as_array()
@@ -976,4 +979,35 @@ fn a_preset_sets_the_numerical_settings_and_base_overrides_it() {
     let o = metagrain(&["simulate", "--grains", "1", "--preset", "fast", "--dt", "1e-5"]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("--preset"));
+}
+
+#[test]
+fn a_spec_may_turn_the_grains_frames_and_leaves_the_ids_alone_when_it_does_not() {
+    let plain = spec("t", &[2], &[0.0]);
+    let mut turned: serde_json::Value = serde_json::from_str(&plain).unwrap();
+    turned["base"]["corotation_threshold_rad"] = serde_json::json!(1e-3);
+    let jobs = |s: &str| expand(&CampaignSpec::from_json(s).unwrap()).unwrap();
+    let (a, b) = (jobs(&plain), jobs(&turned.to_string()));
+    assert_eq!(a.len(), b.len());
+    for (a, b) in a.iter().zip(&b) {
+        assert_eq!(a.params.corotation_threshold_rad, None);
+        assert_eq!(b.params.corotation_threshold_rad, Some(1e-3));
+        assert_ne!(a.id, b.id, "another model, another job");
+        // Unset, the parameter is not in the canonical document: the ids
+        // of every job planned before it existed stand.
+        assert!(!a.canonical.contains("corotation"), "{}", a.canonical);
+    }
+    // Out of range, or in quasi-static mode: refused by name.
+    for (value, mode) in [(0.5, None), (-1e-3, None), (1e-3, Some("quasi_static"))] {
+        let mut bad = turned.clone();
+        bad["base"]["corotation_threshold_rad"] = serde_json::json!(value);
+        if let Some(kind) = mode {
+            bad["base"]["mode"] = serde_json::json!({ "kind": kind });
+        }
+        let e = CampaignSpec::from_json(&bad.to_string())
+            .and_then(|s| expand(&s))
+            .err()
+            .unwrap_or_else(|| panic!("{value} {mode:?} accepted"));
+        assert!(e.to_string().contains("corotation_threshold_rad"), "{e}");
+    }
 }

@@ -93,6 +93,9 @@ pub struct SimulateArgs {
     /// The dynamic compression's steps solved to this many times the Newton tolerance, at least 1 (default 10 below mu_p = 0.05, 1 at and above).
     #[arg(long, value_name = "FACTOR")]
     compression_tolerance: Option<f64>,
+    /// Co-rotational grain frames (dynamic mode, opt-in): a grain's frame turns with it whenever its boundary has turned by more than this angle in rad (e.g. 1e-3; README, "Rotations"). Default: each grain's frame stays at its placed orientation.
+    #[arg(long, value_name = "RAD")]
+    corotational: Option<f64>,
     /// How Newton's linear systems are solved: condensed (the fast path) or
     /// direct (the global sparse system factored every iteration: the reference).
     #[arg(long, value_enum, default_value = "condensed")]
@@ -169,6 +172,7 @@ impl SimulateArgs {
         p.protocol.compression_gamma_n = self.compression_gamma;
         p.newton.tolerance_rel = self.newton_tolerance;
         p.newton.compression_factor = self.compression_tolerance;
+        p.corotation_threshold_rad = self.corotational;
         p.newton.linear_solver = self.solver.solver();
         p.damping = crate::fem::Damping {
             alpha_per_s: self.alpha,

@@ -265,6 +265,11 @@ impl Default for NewtonParams {
     }
 }
 
+/// The largest accepted [`SimulationParams::corotation_threshold_rad`]:
+/// above it a grain's outline is stretched by more than `t^2 R / 2 =
+/// 5e-3 R` before its frame turns.
+pub const MAX_COROTATION_THRESHOLD_RAD: f64 = 0.1;
+
 /// Everything one simulation needs.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -300,6 +305,16 @@ pub struct SimulationParams {
     /// Whether the anisotropy includes the contacts with platens and walls
     /// (default false: grain-grain contacts only).
     pub anisotropy_with_boundaries: bool,
+    /// Co-rotational grain frames (dynamic mode; opt-in, see the README's
+    /// "Rotations"): after every step, a grain whose outer boundary has
+    /// turned by more than this angle (rad) in its frame has its frame
+    /// turned with it (`Grain::turn_frame`). `None`
+    /// (default): each grain's frame stays at its placed orientation and
+    /// its rotation is the linear field, as up to now. Not written when
+    /// `None`, so that the jobs' canonical parameters, and their ids, are
+    /// unchanged.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub corotation_threshold_rad: Option<f64>,
 }
 
 impl SimulationParams {
@@ -321,6 +336,7 @@ impl SimulationParams {
             contact: ContactParams::default(),
             newton: NewtonParams::default(),
             anisotropy_with_boundaries: false,
+            corotation_threshold_rad: None,
         }
     }
 
@@ -394,6 +410,22 @@ impl SimulationParams {
                 Err(Error::invalid(name, v, what))
             }
         };
+        if let Some(t) = self.corotation_threshold_rad {
+            if !(t.is_finite() && t > 0.0 && t <= MAX_COROTATION_THRESHOLD_RAD) {
+                return Err(Error::invalid(
+                    "corotation_threshold_rad",
+                    t,
+                    format!("an angle > 0 and at most {MAX_COROTATION_THRESHOLD_RAD} rad"),
+                ));
+            }
+            if !matches!(self.mode, Mode::Dynamic { .. }) {
+                return Err(Error::invalid(
+                    "corotation_threshold_rad",
+                    t,
+                    "co-rotational frames in dynamic mode only (quasi-static mode keeps each grain's frame: leave it unset)",
+                ));
+            }
+        }
         positive("pressure P", p.pressure_pa, "a finite pressure > 0 in Pa")?;
         positive("ramp time", p.ramp_s, "a finite time > 0 in s")?;
         positive("hold time", p.hold_max_s, "a finite time > 0 in s")?;

@@ -228,6 +228,60 @@ pub struct Prepared {
 }
 
 impl Grain {
+    /// The rigid rotation (rad) of the grain's outer boundary under the
+    /// field `w` (its displacement, or with `dz` its boundary increments
+    /// added, `2 n_outer` values; or its velocity or acceleration, for the
+    /// rate): `sum X x w / sum |X|^2` over the outer nodes (`X` their
+    /// reference positions, all in the grain's frame).
+    pub fn boundary_rotation(design: &DesignData, w: &[f64], dz: Option<&[f64]>) -> f64 {
+        let (mut num, mut den) = (0.0, 0.0);
+        for (k, (x, &node)) in design.outer_ref.iter().zip(&design.model.space.outer_loop).enumerate() {
+            let (mut wx, mut wy) = (w[2 * node], w[2 * node + 1]);
+            if let Some(dz) = dz {
+                wx += dz[2 * k];
+                wy += dz[2 * k + 1];
+            }
+            num += x[0] * wy - x[1] * wx;
+            den += x[0] * x[0] + x[1] * x[1];
+        }
+        num / den
+    }
+
+    /// Turns the grain's frame by `phi` (rad) with every node left where it
+    /// is: the displacement is re-expressed in the turned frame, `u' =
+    /// R(-phi) (X + u) - X`, so that the rotation `phi` it carried as the
+    /// strain-free linear field `phi (-y, x)` (which stretches the outline
+    /// by `phi^2 R / 2` and leaves the deformation unturned) is the
+    /// frame's. The velocity and acceleration keep their rigid rates about
+    /// the grain's centre (`omega (-y, x)` in either frame) and have the
+    /// rest of their fields turned. The prepared next step is dropped (it
+    /// is made again from the state).
+    pub fn turn_frame(&mut self, design: &DesignData, phi: f64) {
+        let back = (-phi).sin_cos();
+        let nodes = &design.model.space.nodes;
+        let NewmarkState { u, v, a } = &mut self.state;
+        for w in [&mut *v, &mut *a] {
+            if w.is_empty() {
+                continue;
+            }
+            let rate = Grain::boundary_rotation(design, w, None);
+            for (i, x) in nodes.iter().enumerate() {
+                let rigid = [-rate * x[1], rate * x[0]];
+                let rest = rotate_sc([w[2 * i] - rigid[0], w[2 * i + 1] - rigid[1]], back);
+                w[2 * i] = rigid[0] + rest[0];
+                w[2 * i + 1] = rigid[1] + rest[1];
+            }
+        }
+        for (i, x) in nodes.iter().enumerate() {
+            let q = rotate_sc([x[0] + u[2 * i], x[1] + u[2 * i + 1]], back);
+            u[2 * i] = q[0] - x[0];
+            u[2 * i + 1] = q[1] - x[1];
+        }
+        self.theta += phi;
+        self.sin_cos = self.theta.sin_cos();
+        self.prepared = None;
+    }
+
     /// Global position of outer-loop node `k` with the boundary increment `dz` (local, 2 values).
     #[inline]
     pub fn position(&self, design: &DesignData, k: usize, dz: [f64; 2]) -> Point {
@@ -331,5 +385,161 @@ impl Scene {
     pub fn top_disk_centre(&self, k: usize, dy: f64) -> Point {
         let c = self.top_ref[k].centre;
         [c[0] + self.platen.x, c[1] + self.platen.y + dy]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fem::GrainStepper;
+    use crate::geometry::Design;
+
+    /// One coarse grain of `design`, at rest.
+    fn one_grain(design: Design) -> Scene {
+        let mut p = SimulationParams::new(design, 1, 1);
+        p.mesh.size_m = 1e-3;
+        Scene::new(&p, Arc::new(DesignData::build(&p).unwrap())).unwrap()
+    }
+
+    /// Every node's global position (m).
+    fn positions(scene: &Scene) -> Vec<Point> {
+        let g = &scene.grains[0];
+        let u = &g.state.u;
+        (scene.design.model.space.nodes.iter().enumerate())
+            .map(|(i, x)| {
+                let q = rotate_sc([x[0] + u[2 * i], x[1] + u[2 * i + 1]], g.sin_cos);
+                [g.centre[0] + q[0], g.centre[1] + q[1]]
+            })
+            .collect()
+    }
+
+    /// The outer nodes' mean distance from the grain's centre, less its
+    /// undeformed value (m).
+    fn outline_stretch(scene: &Scene) -> f64 {
+        let d = &scene.design;
+        let u = &scene.grains[0].state.u;
+        let n = d.outer_ref.len() as f64;
+        (d.outer_ref.iter().zip(&d.model.space.outer_loop))
+            .map(|(x, &node)| {
+                let p = [x[0] + u[2 * node], x[1] + u[2 * node + 1]];
+                (p[0].hypot(p[1]) - x[0].hypot(x[1])) / n
+            })
+            .sum()
+    }
+
+    #[test]
+    fn turning_a_frame_leaves_every_node_where_it_is_and_keeps_the_spin() {
+        let mut scene = one_grain(Design::new(2, 0.16).unwrap());
+        let design = scene.design.clone();
+        let (theta, omega, alpha) = (0.03, 7.0, -400.0);
+        let g = &mut scene.grains[0];
+        // A rigid rotation, a deformation of a few per cent, and a spin.
+        for (i, x) in design.model.space.nodes.iter().enumerate() {
+            let d = [0.02 * x[0] + 0.01 * x[1], 0.005 * x[0] - 0.03 * x[1]];
+            g.state.u[2 * i] = -theta * x[1] + d[0];
+            g.state.u[2 * i + 1] = theta * x[0] + d[1];
+            g.state.v[2 * i] = -omega * x[1] + 0.1 * d[0] + 1e-3;
+            g.state.v[2 * i + 1] = omega * x[0] + 0.1 * d[1];
+            g.state.a[2 * i] = -alpha * x[1] + 10.0 * d[1];
+            g.state.a[2 * i + 1] = alpha * x[0];
+        }
+        let before = positions(&scene);
+        let g = &mut scene.grains[0];
+        let phi = Grain::boundary_rotation(&design, &g.state.u, None);
+        let rates = |g: &Grain| {
+            (
+                Grain::boundary_rotation(&design, &g.state.v, None),
+                Grain::boundary_rotation(&design, &g.state.a, None),
+            )
+        };
+        let (w0, a0) = rates(g);
+        // The deformation's own rotation, (0.005 - 0.01) / 2, adds to theta.
+        assert!((phi - (theta - 0.0025)).abs() < 1e-12, "the boundary's rotation {phi}");
+        g.turn_frame(&design, phi);
+        assert_eq!(g.theta, phi);
+        assert!(g.prepared.is_none());
+        let after = positions(&scene);
+        let moved = before
+            .iter()
+            .zip(&after)
+            .map(|(p, q)| (p[0] - q[0]).hypot(p[1] - q[1]))
+            .fold(0.0, f64::max);
+        assert!(moved < 1e-17, "a node moved by {moved:e} m");
+        let g = &scene.grains[0];
+        // The frame now carries the rotation: what is left in `u` is of the
+        // order of the deformation's own rotation, not `theta`.
+        let left = Grain::boundary_rotation(&design, &g.state.u, None);
+        assert!(left.abs() < 0.02 * theta, "rotation left in u: {left}");
+        // The spin and its rate are the same about the grain's centre.
+        let (w1, a1) = rates(g);
+        assert!((w1 - w0).abs() < 1e-3 * w0.abs(), "spin {w0} -> {w1}");
+        assert!((a1 - a0).abs() < 1e-3 * a0.abs(), "spin rate {a0} -> {a1}");
+    }
+
+    #[test]
+    fn a_spinning_free_grain_keeps_its_outline_when_its_frame_turns_with_it() {
+        // A free donut spun at omega: in the linear model its rotation is
+        // the strain-free field `theta (-y, x)`, so its outline stretches
+        // as `R (sqrt(1 + theta^2) - 1)` exactly; turning its frame every
+        // 1e-3 rad keeps it below `1e-5 R` (the turned stretch is a real
+        // strain, which the grain then takes back elastically).
+        let omega = 10.0;
+        let stretch_after = |threshold: Option<f64>| -> (f64, f64, f64) {
+            let mut scene = one_grain(Design::DONUT);
+            let design = scene.design.clone();
+            let g = &mut scene.grains[0];
+            for (i, x) in design.model.space.nodes.iter().enumerate() {
+                g.state.v[2 * i] = -omega * x[1];
+                g.state.v[2 * i + 1] = omega * x[0];
+            }
+            let mut stepper = GrainStepper::new(&design.model, &design.factor);
+            let zero = vec![0.0; design.model.n_dofs()];
+            let Scheme::Newmark { .. } = design.factor.scheme else {
+                unreachable!()
+            };
+            let dt = design.factor.scheme.newmark_rule().unwrap().dt;
+            let steps = 500;
+            for _ in 0..steps {
+                let g = &mut scene.grains[0];
+                stepper.step(&mut g.state, &zero);
+                if let Some(t) = threshold {
+                    let phi = Grain::boundary_rotation(&design, &g.state.u, None);
+                    if phi.abs() > t {
+                        g.turn_frame(&design, phi);
+                    }
+                }
+            }
+            let g = &scene.grains[0];
+            let turned = g.theta + Grain::boundary_rotation(&design, &g.state.u, None);
+            (outline_stretch(&scene), turned, omega * dt * steps as f64)
+        };
+        let r = 5e-3;
+        let (fixed, turned, expected) = stretch_after(None);
+        assert!(
+            (turned - expected).abs() < 1e-9 * expected,
+            "spun {turned} against {expected} rad"
+        );
+        let exact = r * ((1.0 + expected * expected).sqrt() - 1.0);
+        assert!(
+            (fixed - exact).abs() < 1e-6 * exact,
+            "fixed frame: stretch {fixed:e} against {exact:e} m"
+        );
+        // Turning frames: each turn leaves the radial ringing it starts
+        // (a real strain of `phi^2 / 2`) tilted by `phi` against the
+        // current radius, which the linear kinematics then reads as a
+        // little rotation: 4.7e-5 of the spin over 0.2 rad.
+        let (co, turned, expected) = stretch_after(Some(1e-3));
+        assert!(
+            (turned - expected).abs() < 1e-4 * expected,
+            "turning frames spun {turned} against {expected} rad"
+        );
+        // Each turn makes the stretch it carried (`phi^2 R / 2`, 3.6e-9 m at
+        // 1.2e-3 rad a turn) a real strain, which the damping takes back in
+        // about `beta` (1 ms, some eight turns): 3.2e-8 m stands, against
+        // 9.9e-5 m in the fixed frame.
+        assert!(
+            co.abs() < 1e-5 * r && co.abs() < 1e-3 * fixed,
+            "turning frames: stretch {co:e} m (fixed: {fixed:e})"
+        );
     }
 }

@@ -43,7 +43,7 @@ use crate::geometry::{rotate, rotate_sc, Point};
 
 use super::anderson::Anderson;
 use super::params::{LinearSolver, SimulationParams};
-use super::scene::Scene;
+use super::scene::{Grain, Scene};
 
 /// How the top platen moves during a step.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -1485,6 +1485,9 @@ impl StepSolver {
         // The converged increments become the next step's predictor (the
         // contacts' vectors they replace are the next evaluation's to fill).
         self.last_z = z;
+        if let Some(threshold) = params.corotation_threshold_rad {
+            self.turn_frames(scene, threshold);
+        }
         std::mem::swap(&mut self.contacts, &mut evaluation.forces);
         self.work = Work {
             evaluation,
@@ -1495,6 +1498,30 @@ impl StepSolver {
             delta,
         };
         Ok(report)
+    }
+
+    /// Co-rotational frames (dynamic mode): every grain whose outer
+    /// boundary has turned by more than `threshold` (rad) in its frame has
+    /// the frame turned with it ([`Grain::turn_frame`]), and its part of
+    /// the next step's predictor (the last boundary increments) is turned
+    /// into the new frame.
+    fn turn_frames(&mut self, scene: &mut Scene, threshold: f64) {
+        let design = scene.design.clone();
+        let nb = 2 * design.n_outer();
+        for (g, grain) in scene.grains.iter_mut().enumerate() {
+            let phi = Grain::boundary_rotation(&design, &grain.state.u, None);
+            if phi.abs() <= threshold {
+                continue;
+            }
+            grain.turn_frame(&design, phi);
+            if let Some(dz) = self.last_z.get_mut(nb * g..nb * (g + 1)) {
+                let back = (-phi).sin_cos();
+                for d in dz.chunks_exact_mut(2) {
+                    let r = rotate_sc([d[0], d[1]], back);
+                    (d[0], d[1]) = (r[0], r[1]);
+                }
+            }
+        }
     }
 
     fn diagnostic(&self, label: &str, what: &str, history: &[f64], changes: usize, ev: &Evaluation) -> Error {
@@ -3253,16 +3280,9 @@ fn rigid_alpha((c0, c): (f64, f64)) -> f64 {
 /// increments `z`: `sum X x u / sum |X|^2` over its nodes (`X` the reference
 /// position, `u` the displacement, both in the grain's frame).
 fn rotation(fr: &Frame, z: &[f64], g: usize) -> f64 {
-    let d = &fr.scene.design;
-    let u = &fr.scene.grains[g].state.u;
-    let (mut num, mut den) = (0.0, 0.0);
-    for (k, (x, &node)) in d.outer_ref.iter().zip(&d.model.space.outer_loop).enumerate() {
-        let o = 2 * (g * fr.n_outer + k);
-        let (ux, uy) = (u[2 * node] + z[o], u[2 * node + 1] + z[o + 1]);
-        num += x[0] * uy - x[1] * ux;
-        den += x[0] * x[0] + x[1] * x[1];
-    }
-    num / den
+    let nb = 2 * fr.n_outer;
+    let dz = &z[nb * g..nb * (g + 1)];
+    Grain::boundary_rotation(&fr.scene.design, &fr.scene.grains[g].state.u, Some(dz))
 }
 
 /// Narrow phase over every outer node at boundary increments `z`: every
