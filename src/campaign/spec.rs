@@ -113,11 +113,6 @@ fn integer(v: &Value, path: &str, lo: u64, hi: u64) -> Result<u64> {
     }
 }
 
-/// Parameters whose default is to be absent from the parameters' document
-/// (so that the jobs' canonical parameters, and their ids, do not change
-/// with them unset): a spec may still set them.
-const OPTIONAL_FIELDS: &[&str] = &["corotation_threshold_rad"];
-
 /// Merges `over` into `base`, both JSON documents; every key of `over` must
 /// exist in `base` (so an unknown or misspelt parameter is an error, with
 /// its path), objects merge recursively, other values replace.
@@ -153,7 +148,7 @@ fn merge(base: &mut Value, over: &Value, path: &str) -> Result<()> {
             Some(b) if b.is_object() && v.is_object() => merge(b, v, &p)?,
             Some(b) => *b = v.clone(),
             // An optional parameter the defaults leave out of the document.
-            None if OPTIONAL_FIELDS.contains(&k.as_str()) => {
+            None if SimulationParams::OPTIONAL_FIELDS.contains(&k.as_str()) => {
                 base_map.insert(k.clone(), v.clone());
             }
             None => {

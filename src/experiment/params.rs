@@ -318,6 +318,11 @@ pub struct SimulationParams {
 }
 
 impl SimulationParams {
+    /// The fields left out of the serialised parameters while unset (so
+    /// that the jobs' canonical parameters, and their ids, do not change
+    /// with them unset); a campaign spec's `base` may still set them.
+    pub const OPTIONAL_FIELDS: &'static [&'static str] = &["corotation_threshold_rad"];
+
     /// The protocol's defaults for `design` in a `columns x rows` cell, uniform `theta = 0`.
     pub fn new(design: Design, columns: usize, rows: usize) -> Self {
         SimulationParams {

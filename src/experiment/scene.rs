@@ -261,9 +261,6 @@ impl Grain {
         let nodes = &design.model.space.nodes;
         let NewmarkState { u, v, a } = &mut self.state;
         for w in [&mut *v, &mut *a] {
-            if w.is_empty() {
-                continue;
-            }
             let rate = Grain::boundary_rotation(design, w, None);
             for (i, x) in nodes.iter().enumerate() {
                 let rigid = [-rate * x[1], rate * x[0]];

@@ -1506,14 +1506,14 @@ impl StepSolver {
     /// the next step's predictor (the last boundary increments) is turned
     /// into the new frame.
     fn turn_frames(&mut self, scene: &mut Scene, threshold: f64) {
-        let design = scene.design.clone();
+        let Scene { design, grains, .. } = scene;
         let nb = 2 * design.n_outer();
-        for (g, grain) in scene.grains.iter_mut().enumerate() {
-            let phi = Grain::boundary_rotation(&design, &grain.state.u, None);
+        for (g, grain) in grains.iter_mut().enumerate() {
+            let phi = Grain::boundary_rotation(design, &grain.state.u, None);
             if phi.abs() <= threshold {
                 continue;
             }
-            grain.turn_frame(&design, phi);
+            grain.turn_frame(design, phi);
             if let Some(dz) = self.last_z.get_mut(nb * g..nb * (g + 1)) {
                 let back = (-phi).sin_cos();
                 for d in dz.chunks_exact_mut(2) {
@@ -3276,15 +3276,6 @@ fn rigid_alpha((c0, c): (f64, f64)) -> f64 {
     }
 }
 
-/// The rigid rotation (radians) of grain `g`'s outer boundary at boundary
-/// increments `z`: `sum X x u / sum |X|^2` over its nodes (`X` the reference
-/// position, `u` the displacement, both in the grain's frame).
-fn rotation(fr: &Frame, z: &[f64], g: usize) -> f64 {
-    let nb = 2 * fr.n_outer;
-    let dz = &z[nb * g..nb * (g + 1)];
-    Grain::boundary_rotation(&fr.scene.design, &fr.scene.grains[g].state.u, Some(dz))
-}
-
 /// Narrow phase over every outer node at boundary increments `z`: every
 /// node contact with a gap below `max_gap`, by id.
 fn detect_all(fr: &Frame, z: &[f64], max_gap: f64) -> Vec<Contact> {
@@ -3468,7 +3459,11 @@ fn geometry(fr: &Frame, z: &[f64], pos: &[Point], band: f64) -> Vec<Geometry> {
             Geometry {
                 centre: c,
                 reach: r2.sqrt() + band,
-                rotation: rotation(fr, z, g),
+                rotation: Grain::boundary_rotation(
+                    &fr.scene.design,
+                    &fr.scene.grains[g].state.u,
+                    Some(&z[2 * n * g..2 * n * (g + 1)]),
+                ),
             }
         })
         .collect()
