@@ -252,21 +252,30 @@ impl Grain {
     /// R(-phi) (X + u) - X`, so that the rotation `phi` it carried as the
     /// strain-free linear field `phi (-y, x)` (which stretches the outline
     /// by `phi^2 R / 2` and leaves the deformation unturned) is the
-    /// frame's. The velocity and acceleration keep their rigid rates about
-    /// the grain's centre (`omega (-y, x)` in either frame) and have the
-    /// rest of their fields turned. The prepared next step is dropped (it
-    /// is made again from the state).
+    /// frame's. The velocity and acceleration are re-expressed alike,
+    /// every nodal vector turned by `-phi`, so that every node keeps its
+    /// velocity and acceleration in the cell and the kinetic energy is
+    /// unchanged (the mass matrix commutes with a turn of every nodal
+    /// vector); a spin `omega` is kept to `O(phi^2)`. The prepared next
+    /// step is dropped (it is made again from the state).
+    ///
+    /// Until session 23 the velocity and acceleration kept their rigid
+    /// rates about the centre, measured on the outer boundary, unturned,
+    /// and had only the rest turned. On a vibrating grain that rate is not
+    /// the body's (the outer nodes are massless and carry the vibration),
+    /// and the turns pumped energy: an undamped free peanut, deformed by a
+    /// few per cent and spun at 20 rad/s, had 18 times its energy after
+    /// 2000 steps with turns at 1e-3 rad, and 1.02 times at 1e-4; turned
+    /// alike, 0.99976 and 0.99979 (the test
+    /// `an_undamped_free_grain_keeps_its_energy_when_its_frame_turns`).
     pub fn turn_frame(&mut self, design: &DesignData, phi: f64) {
         let back = (-phi).sin_cos();
         let nodes = &design.model.space.nodes;
         let NewmarkState { u, v, a } = &mut self.state;
         for w in [&mut *v, &mut *a] {
-            let rate = Grain::boundary_rotation(design, w, None);
-            for (i, x) in nodes.iter().enumerate() {
-                let rigid = [-rate * x[1], rate * x[0]];
-                let rest = rotate_sc([w[2 * i] - rigid[0], w[2 * i + 1] - rigid[1]], back);
-                w[2 * i] = rigid[0] + rest[0];
-                w[2 * i + 1] = rigid[1] + rest[1];
+            for c in w.chunks_exact_mut(2) {
+                let r = rotate_sc([c[0], c[1]], back);
+                (c[0], c[1]) = (r[0], r[1]);
             }
         }
         for (i, x) in nodes.iter().enumerate() {
@@ -467,7 +476,8 @@ mod tests {
         // order of the deformation's own rotation, not `theta`.
         let left = Grain::boundary_rotation(&design, &g.state.u, None);
         assert!(left.abs() < 0.02 * theta, "rotation left in u: {left}");
-        // The spin and its rate are the same about the grain's centre.
+        // The spin and its rate are kept to `O(phi^2)` (every nodal vector
+        // turned: `cos(phi) - 1 = -3.8e-4`, measured -3.76e-4).
         let (w1, a1) = rates(g);
         assert!((w1 - w0).abs() < 1e-3 * w0.abs(), "spin {w0} -> {w1}");
         assert!((a1 - a0).abs() < 1e-3 * a0.abs(), "spin rate {a0} -> {a1}");
@@ -524,7 +534,7 @@ mod tests {
         // Turning frames: each turn leaves the radial ringing it starts
         // (a real strain of `phi^2 / 2`) tilted by `phi` against the
         // current radius, which the linear kinematics then reads as a
-        // little rotation: 4.7e-5 of the spin over 0.2 rad.
+        // little rotation: 3.9e-5 of the spin over 0.2 rad.
         let (co, turned, expected) = stretch_after(Some(1e-3));
         assert!(
             (turned - expected).abs() < 1e-4 * expected,
@@ -532,11 +542,74 @@ mod tests {
         );
         // Each turn makes the stretch it carried (`phi^2 R / 2`, 3.6e-9 m at
         // 1.2e-3 rad a turn) a real strain, which the damping takes back in
-        // about `beta` (1 ms, some eight turns): 3.2e-8 m stands, against
+        // about `beta` (1 ms, some eight turns): 4.3e-8 m stands, against
         // 9.9e-5 m in the fixed frame.
         assert!(
             co.abs() < 1e-5 * r && co.abs() < 1e-3 * fixed,
             "turning frames: stretch {co:e} m (fixed: {fixed:e})"
         );
+    }
+
+    #[test]
+    fn an_undamped_free_grain_keeps_its_energy_when_its_frame_turns() {
+        // A free peanut without damping, deformed by a few per cent and
+        // spun at 20 rad/s, vibrating: Newmark's average acceleration keeps
+        // `v^T M v / 2 + u^T K u / 2` exactly in a fixed frame, and a turn
+        // of the frame that re-expresses the state (positions, velocities
+        // and accelerations kept in the cell) must keep it too, but for
+        // the outline's stretch `phi^2 R / 2` of each turn made a strain.
+        // Measured: 2.4e-4 at 1e-3 rad a turn, 2.1e-4 at 1e-4 (turning the
+        // rigid rates apart, as until session 23: 17.8 and 2.2e-2).
+        let mut p = SimulationParams::new(Design::new(2, 0.16).unwrap(), 1, 1);
+        p.mesh.size_m = 1e-3;
+        p.damping = crate::fem::Damping::NONE;
+        let design = Arc::new(DesignData::build(&p).unwrap());
+        let m = &design.model;
+        let omega = 20.0;
+        let run = |threshold: Option<f64>| -> (f64, f64) {
+            let mut scene = Scene::new(&p, design.clone()).unwrap();
+            let g = &mut scene.grains[0];
+            for (i, x) in m.space.nodes.iter().enumerate() {
+                g.state.u[2 * i] = 0.02 * x[0] + 0.01 * x[1];
+                g.state.u[2 * i + 1] = 0.005 * x[0] - 0.03 * x[1];
+                g.state.v[2 * i] = -omega * x[1];
+                g.state.v[2 * i + 1] = omega * x[0];
+            }
+            let mut stepper = GrainStepper::new(m, &design.factor);
+            let zero = vec![0.0; m.n_dofs()];
+            let energy = |g: &Grain| m.kinetic_energy(&g.state.v) + m.strain_energy(&g.state.u);
+            // The first 50 steps make the massless outer nodes consistent
+            // with the rest (the energy they shed is not the test's).
+            let (mut e0, mut theta0) = (0.0, 0.0);
+            for k in 0..2050 {
+                if k == 50 {
+                    (e0, theta0) = (energy(g), g.theta);
+                }
+                stepper.step(&mut g.state, &zero);
+                if let Some(t) = threshold {
+                    let phi = Grain::boundary_rotation(&design, &g.state.u, None);
+                    if phi.abs() > t {
+                        g.turn_frame(&design, phi);
+                    }
+                }
+            }
+            (energy(g) / e0 - 1.0, g.theta - theta0)
+        };
+        let (fixed, _) = run(None);
+        assert!(fixed.abs() < 1e-10, "fixed frame: energy changed by {fixed:e}");
+        let spun = omega * 2000.0 * design.factor.scheme.newmark_rule().unwrap().dt;
+        for threshold in [1e-3, 1e-4] {
+            let (change, turned) = run(Some(threshold));
+            // The frames followed the spin (1.68 rad against 1.6 from
+            // omega t: the vibration carries angular momentum too).
+            assert!(
+                (turned - spun).abs() < 0.1 * spun,
+                "frames turned by {turned} rad, the spin {spun} rad"
+            );
+            assert!(
+                change.abs() < 1e-3,
+                "turns every {threshold} rad: energy changed by {change:e}"
+            );
+        }
     }
 }
