@@ -997,17 +997,19 @@ fn a_spec_may_turn_the_grains_frames_and_leaves_the_ids_alone_when_it_does_not()
         // of every job planned before it existed stand.
         assert!(!a.canonical.contains("corotation"), "{}", a.canonical);
     }
-    // Out of range, or in quasi-static mode: refused by name.
-    for (value, mode) in [(0.5, None), (-1e-3, None), (1e-3, Some("quasi_static"))] {
+    // Out of range: refused by name.
+    for value in [0.5, -1e-3, 0.0] {
         let mut bad = turned.clone();
         bad["base"]["corotation_threshold_rad"] = serde_json::json!(value);
-        if let Some(kind) = mode {
-            bad["base"]["mode"] = serde_json::json!({ "kind": kind });
-        }
         let e = CampaignSpec::from_json(&bad.to_string())
             .and_then(|s| expand(&s))
             .err()
-            .unwrap_or_else(|| panic!("{value} {mode:?} accepted"));
+            .unwrap_or_else(|| panic!("{value} accepted"));
         assert!(e.to_string().contains("corotation_threshold_rad"), "{e}");
     }
+    // Quasi-static mode turns frames too (at the ends of increments).
+    let mut qs = turned.clone();
+    qs["base"]["mode"] = serde_json::json!({ "kind": "quasi_static" });
+    let jobs = jobs(&qs.to_string());
+    assert!(jobs.iter().all(|j| j.params.corotation_threshold_rad == Some(1e-3)));
 }

@@ -93,7 +93,7 @@ pub struct SimulateArgs {
     /// The dynamic compression's steps solved to this many times the Newton tolerance, at least 1 (default 10 below mu_p = 0.05, 1 at and above).
     #[arg(long, value_name = "FACTOR")]
     compression_tolerance: Option<f64>,
-    /// Co-rotational grain frames (dynamic mode, opt-in): a grain's frame turns with it whenever its boundary has turned by more than this angle in rad (1e-4 has converged G to 1e-4 on 39 peanuts; README, "Rotations"). Default: each grain's frame stays at its placed orientation.
+    /// Co-rotational grain frames (opt-in; beyond the protocol's linear model): a grain's frame turns with it whenever its boundary has turned by more than this angle in rad, after every step (dynamic) or increment (quasi-static). 1e-4 has converged G to 1e-4 on 39 peanuts; README, "Rotations". Default: each grain's frame stays at its placed orientation.
     #[arg(long, value_name = "RAD")]
     corotational: Option<f64>,
     /// How Newton's linear systems are solved: condensed (the fast path) or

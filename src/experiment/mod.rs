@@ -489,10 +489,12 @@ fn advance_cut(
     depth: usize,
 ) -> Result<StepReport> {
     let dynamic = matches!(params.mode, Mode::Dynamic { .. });
-    let states: Vec<crate::fem::NewmarkState> = if dynamic {
+    // Quasi-static mode: the grains' states and frames, for a failure to
+    // restore (a failed dynamic step changes neither).
+    let states: Vec<(crate::fem::NewmarkState, f64)> = if dynamic {
         Vec::new()
     } else {
-        scene.grains.iter().map(|g| g.state.clone()).collect()
+        scene.grains.iter().map(|g| (g.state.clone(), g.theta)).collect()
     };
     let platen = scene.platen.clone();
     let checkpoint = solver.checkpoint();
@@ -512,8 +514,9 @@ fn advance_cut(
         Ok(rep) => Ok(rep),
         Err(e) if depth >= max_depth || (dynamic && broken(scene)) => Err(e),
         Err(_) => {
-            for (g, s) in scene.grains.iter_mut().zip(states) {
+            for (g, (s, theta)) in scene.grains.iter_mut().zip(states) {
                 g.state = s;
+                (g.theta, g.sin_cos) = (theta, theta.sin_cos());
                 g.prepared = None;
             }
             scene.platen = platen;
@@ -725,6 +728,9 @@ fn advance(
     if backward_euler {
         solver.commit_friction_forces();
     }
+    if let Some(threshold) = params.corotation_threshold_rad {
+        solver.turn_frames(scene, threshold);
+    }
     Ok(rep)
 }
 
@@ -908,5 +914,65 @@ mod tests {
             (nb.fx, nb.fy, nb.newton_iterations)
         );
         assert!(a.platen.y < 0.0 && ra.cuts == 1 && na.cuts == 0);
+    }
+
+    #[test]
+    fn quasi_static_frames_turn_with_the_grains_at_the_ends_of_increments() {
+        // One peanut rolled between the platens at mu_p = 0.5 (pressed
+        // between the walls too, so it rolls and slips). With co-rotational
+        // frames every increment ends with the frame turned to the
+        // boundary's rotation: what is left in `u` is within the
+        // threshold. Freed of the linear rotation's stretch (`theta^2 R /
+        // 2` pressed into the platens and walls), the grain rolls further
+        // and the platen's force is a little lower. Measured over 3 % of
+        // shear: 0.0214 rad against 0.0190 in the fixed frame, and `F_x`
+        // 222.9 against 227.0 N/m.
+        let mut p = SimulationParams::new(Design::new(2, 0.16).unwrap(), 1, 1);
+        p.mesh.size_m = 1e-3;
+        p.contact.friction = 0.5;
+        p.mode = Mode::QuasiStatic {
+            compression_increments: 10,
+            shear_increments: 20,
+            regularisation_per_s2: 1e5,
+            proximal_tolerance_rel: 1e-5,
+            max_proximal_iterations: 400,
+        };
+        let threshold = 1e-4;
+        let shear = |corotation: Option<f64>| {
+            let mut p = p.clone();
+            p.corotation_threshold_rad = corotation;
+            let (mut scene, mut solver, flags) = super::compressed(&p).unwrap();
+            assert!(flags.is_empty(), "{flags:?}");
+            let theta0 = scene.grains[0].theta;
+            let dx = 0.03 * scene.layout.height_m() / 20.0;
+            let mut fx = 0.0;
+            for k in 0..20 {
+                let drive = PlatenDrive::Prescribed { dx };
+                fx = advance_cut(&mut solver, &mut scene, &p, drive, 0.0, "shear", 0)
+                    .unwrap()
+                    .fx;
+                let left = scene::Grain::boundary_rotation(&scene.design, &scene.grains[0].state.u, None);
+                if corotation.is_some() {
+                    assert!(left.abs() <= threshold, "increment {k}: {left} rad left in u");
+                }
+            }
+            let g = &scene.grains[0];
+            let turned = g.theta - theta0 + scene::Grain::boundary_rotation(&scene.design, &g.state.u, None);
+            (fx, turned, g.theta - theta0)
+        };
+        let (fixed, turned_fixed, frame_fixed) = shear(None);
+        let (co, turned, frame) = shear(Some(threshold));
+        assert_eq!(frame_fixed, 0.0);
+        assert!(frame.abs() > 100.0 * threshold, "the frame turned by {frame} rad");
+        assert!(
+            turned * turned_fixed > 0.0
+                && turned.abs() > turned_fixed.abs()
+                && turned.abs() < 1.25 * turned_fixed.abs(),
+            "rolled {turned} rad against the fixed frame's {turned_fixed}"
+        );
+        assert!(
+            co < fixed && co > 0.97 * fixed,
+            "F_x {co} against the fixed frame's {fixed} N/m"
+        );
     }
 }

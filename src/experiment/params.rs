@@ -305,10 +305,11 @@ pub struct SimulationParams {
     /// Whether the anisotropy includes the contacts with platens and walls
     /// (default false: grain-grain contacts only).
     pub anisotropy_with_boundaries: bool,
-    /// Co-rotational grain frames (dynamic mode; opt-in, see the README's
-    /// "Rotations"): after every step, a grain whose outer boundary has
-    /// turned by more than this angle (rad) in its frame has its frame
-    /// turned with it (`Grain::turn_frame`). `None`
+    /// Co-rotational grain frames (opt-in, beyond the protocol's linear
+    /// model; see the README's "Rotations"): after every step (dynamic
+    /// mode) or increment (quasi-static mode), a grain whose outer
+    /// boundary has turned by more than this angle (rad) in its frame has
+    /// its frame turned with it (`StepSolver::turn_frames`). `None`
     /// (default): each grain's frame stays at its placed orientation and
     /// its rotation is the linear field, as up to now. Not written when
     /// `None`, so that the jobs' canonical parameters, and their ids, are
@@ -421,13 +422,6 @@ impl SimulationParams {
                     "corotation_threshold_rad",
                     t,
                     format!("an angle > 0 and at most {MAX_COROTATION_THRESHOLD_RAD} rad"),
-                ));
-            }
-            if !matches!(self.mode, Mode::Dynamic { .. }) {
-                return Err(Error::invalid(
-                    "corotation_threshold_rad",
-                    t,
-                    "co-rotational frames in dynamic mode only (quasi-static mode keeps each grain's frame: leave it unset)",
                 ));
             }
         }

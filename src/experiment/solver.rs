@@ -1485,7 +1485,9 @@ impl StepSolver {
         // The converged increments become the next step's predictor (the
         // contacts' vectors they replace are the next evaluation's to fill).
         self.last_z = z;
-        if let Some(threshold) = params.corotation_threshold_rad {
+        // Quasi-static mode turns frames at the end of an increment
+        // (`experiment::advance`), not between its proximal solves.
+        if let (Some(threshold), true) = (params.corotation_threshold_rad, dynamic) {
             self.turn_frames(scene, threshold);
         }
         std::mem::swap(&mut self.contacts, &mut evaluation.forces);
@@ -1500,12 +1502,14 @@ impl StepSolver {
         Ok(report)
     }
 
-    /// Co-rotational frames (dynamic mode): every grain whose outer
-    /// boundary has turned by more than `threshold` (rad) in its frame has
-    /// the frame turned with it ([`Grain::turn_frame`]), and its part of
-    /// the next step's predictor (the last boundary increments) is turned
-    /// into the new frame.
-    fn turn_frames(&mut self, scene: &mut Scene, threshold: f64) {
+    /// Co-rotational frames: every grain whose outer boundary has turned
+    /// by more than `threshold` (rad) in its frame has the frame turned
+    /// with it ([`Grain::turn_frame`]), and its part of the predictors
+    /// (the last boundary increments; in quasi-static mode also the
+    /// increment's, the next increment's predictor) is turned into the new
+    /// frame. At the end of every step in dynamic mode, of every increment
+    /// in quasi-static mode.
+    pub fn turn_frames(&mut self, scene: &mut Scene, threshold: f64) {
         let Scene { design, grains, .. } = scene;
         let nb = 2 * design.n_outer();
         for (g, grain) in grains.iter_mut().enumerate() {
@@ -1514,11 +1518,14 @@ impl StepSolver {
                 continue;
             }
             grain.turn_frame(design, phi);
-            if let Some(dz) = self.last_z.get_mut(nb * g..nb * (g + 1)) {
-                let back = (-phi).sin_cos();
-                for d in dz.chunks_exact_mut(2) {
-                    let r = rotate_sc([d[0], d[1]], back);
-                    (d[0], d[1]) = (r[0], r[1]);
+            let back = (-phi).sin_cos();
+            let increment = self.qs_increment.as_deref_mut().unwrap_or_default();
+            for z in [self.last_z.as_mut_slice(), increment] {
+                if let Some(dz) = z.get_mut(nb * g..nb * (g + 1)) {
+                    for d in dz.chunks_exact_mut(2) {
+                        let r = rotate_sc([d[0], d[1]], back);
+                        (d[0], d[1]) = (r[0], r[1]);
+                    }
                 }
             }
         }
