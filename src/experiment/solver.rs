@@ -1509,15 +1509,34 @@ impl StepSolver {
     /// increment's, the next increment's predictor) is turned into the new
     /// frame. At the end of every step in dynamic mode, of every increment
     /// in quasi-static mode.
+    ///
+    /// Newmark scheme: a turned grain's next step is prepared here, its
+    /// state's images made by five products with its matrices and the
+    /// right-hand side from them, so that the step itself and its
+    /// correction take the images' path (one product with `K`). Left to
+    /// the next step, its preparation took a pass over the matrices in the
+    /// predictor and two in the correction, and the images besides.
     pub fn turn_frames(&mut self, scene: &mut Scene, threshold: f64) {
         let Scene { design, grains, .. } = scene;
         let nb = 2 * design.n_outer();
+        let rule = design.factor.scheme.newmark_rule();
+        let mut stepper = rule.map(|_| GrainStepper::new(&design.model, &design.factor));
+        let zero = vec![0.0; if rule.is_some() { design.model.n_dofs() } else { 0 }];
         for (g, grain) in grains.iter_mut().enumerate() {
             let phi = Grain::boundary_rotation(design, &grain.state.u, None);
             if phi.abs() <= threshold {
                 continue;
             }
             grain.turn_frame(design, phi);
+            if let (Some(rule), Some(stepper)) = (&rule, stepper.as_mut()) {
+                let images = crate::fem::StateImages::of(&design.model, &grain.state, rule);
+                let (rhs, kinetic) = stepper.effective_rhs_from_images(&images, &grain.state.v, &zero);
+                grain.prepared = Some(super::scene::Prepared {
+                    rhs: rhs.to_vec(),
+                    kinetic,
+                    images: Some(images),
+                });
+            }
             let back = (-phi).sin_cos();
             let increment = self.qs_increment.as_deref_mut().unwrap_or_default();
             for z in [self.last_z.as_mut_slice(), increment] {
