@@ -1,0 +1,259 @@
+//! The co-rotational frames against a geometrically exact reference.
+//!
+//! A free grain without damping, spinning and vibrating, integrated three
+//! ways from the same state with the same mesh, mass matrix and Newmark
+//! rule: by a total-Lagrangian Saint-Venant-Kirchhoff model written here
+//! (exact kinematics: the strain is Green's, the stress the second
+//! Piola-Kirchhoff, both frame-invariant), by the linear model in a fixed
+//! frame (the protocol's), and by the linear model with its frame turned
+//! as it spins (`StepSolver::turn_frames`). At small strain the
+//! co-rotational model must follow the exact one, and the fixed frame must
+//! not: its rotation is the linear field, whose outline stretches by
+//! `theta^2 R / 2`.
+
+use faer::sparse::Triplet;
+use metagrain::experiment::{DesignData, Mode, Scene, SimulationParams, StepSolver};
+use metagrain::fem::sparse::{self, Cholesky, SolveWorkspace};
+use metagrain::fem::{Damping, GrainModel, GrainStepper, NewmarkState};
+use metagrain::geometry::Design;
+
+/// Total-Lagrangian Saint-Venant-Kirchhoff elasticity on the model's
+/// linear triangles, with the model's material (`S = D E` in Voigt form).
+struct Exact {
+    /// Per element: its nodes, the shape functions' reference gradients, its area.
+    elements: Vec<([usize; 3], [[f64; 2]; 3], f64)>,
+    d: [[f64; 3]; 3],
+}
+
+impl Exact {
+    fn new(model: &GrainModel) -> Self {
+        let x = &model.space.nodes;
+        let elements = (model.space.elements.chunks_exact(3))
+            .map(|e| {
+                let [a, b, c] = [e[0], e[1], e[2]];
+                let two_area = (x[b][0] - x[a][0]) * (x[c][1] - x[a][1]) - (x[c][0] - x[a][0]) * (x[b][1] - x[a][1]);
+                let g = |j: usize, k: usize| [(x[j][1] - x[k][1]) / two_area, (x[k][0] - x[j][0]) / two_area];
+                ([a, b, c], [g(b, c), g(c, a), g(a, b)], 0.5 * two_area)
+            })
+            .collect();
+        Exact {
+            elements,
+            d: model.material.d_matrix(),
+        }
+    }
+
+    /// The internal force and its tangent (both triangles, as triplets to
+    /// sum) at displacement `u`.
+    fn force_and_tangent(&self, u: &[f64]) -> (Vec<f64>, Vec<Triplet<usize, usize, f64>>) {
+        let n = u.len();
+        let (mut f, mut k) = (vec![0.0; n], Vec::with_capacity(36 * self.elements.len()));
+        let d = &self.d;
+        for (nodes, g, area) in &self.elements {
+            // F = I + sum_i u_i (x) g_i.
+            let mut ff = [[1.0, 0.0], [0.0, 1.0]];
+            for (i, &node) in nodes.iter().enumerate() {
+                for a in 0..2 {
+                    for j in 0..2 {
+                        ff[a][j] += u[2 * node + a] * g[i][j];
+                    }
+                }
+            }
+            let c = |i: usize, j: usize| ff[0][i] * ff[0][j] + ff[1][i] * ff[1][j];
+            let e = [0.5 * (c(0, 0) - 1.0), 0.5 * (c(1, 1) - 1.0), c(0, 1)];
+            let sv: Vec<f64> = (0..3).map(|r| (0..3).map(|q| d[r][q] * e[q]).sum()).collect();
+            let s = [[sv[0], sv[2]], [sv[2], sv[1]]];
+            // B: the Voigt variation of E under a unit variation of u_(i, a).
+            let b = |i: usize, a: usize| {
+                [
+                    ff[a][0] * g[i][0],
+                    ff[a][1] * g[i][1],
+                    ff[a][0] * g[i][1] + ff[a][1] * g[i][0],
+                ]
+            };
+            for (i, &ni) in nodes.iter().enumerate() {
+                for a in 0..2 {
+                    let bi = b(i, a);
+                    f[2 * ni + a] += area * (0..3).map(|r| bi[r] * sv[r]).sum::<f64>();
+                    for (j, &nj) in nodes.iter().enumerate() {
+                        let geometric: f64 = (0..2)
+                            .map(|p| (0..2).map(|q| g[i][p] * s[p][q] * g[j][q]).sum::<f64>())
+                            .sum();
+                        for bb in 0..2 {
+                            let bj = b(j, bb);
+                            let material: f64 = (0..3)
+                                .map(|r| bi[r] * (0..3).map(|q| d[r][q] * bj[q]).sum::<f64>())
+                                .sum();
+                            let geo = if a == bb { geometric } else { 0.0 };
+                            k.push(Triplet::new(2 * ni + a, 2 * nj + bb, area * (material + geo)));
+                        }
+                    }
+                }
+            }
+        }
+        (f, k)
+    }
+
+    /// One Newmark step (average acceleration, undamped) of `M a + f(u) = 0`
+    /// with the mass matrix `m`, solved by Newton's method to round-off.
+    fn step(&self, m: &sparse::Csc, s: &mut NewmarkState, dt: f64) {
+        let (beta, gamma) = (0.25, 0.5);
+        let n = s.u.len();
+        let c = 1.0 / (beta * dt * dt);
+        let predicted: Vec<f64> = (0..n)
+            .map(|i| s.u[i] + dt * s.v[i] + dt * dt * (0.5 - beta) * s.a[i])
+            .collect();
+        let mut u = s.u.clone();
+        let accel = |u: &[f64]| -> Vec<f64> { (0..n).map(|i| c * (u[i] - predicted[i])).collect() };
+        // The mass matrix's lower triangle, scaled, for the tangent.
+        let ms = m.symbolic();
+        let mass: Vec<Triplet<usize, usize, f64>> = (0..n)
+            .flat_map(|j| (ms.col_ptr()[j]..ms.col_ptr()[j + 1]).map(move |q| (j, q)))
+            .filter(|&(j, q)| ms.row_idx()[q] >= j)
+            .map(|(j, q)| Triplet::new(ms.row_idx()[q], j, c * m.val()[q]))
+            .collect();
+        for it in 0.. {
+            let (f, k) = self.force_and_tangent(&u);
+            let mut r = vec![0.0; n];
+            sparse::matvec(m, &accel(&u), &mut r);
+            r.iter_mut().zip(&f).for_each(|(r, f)| *r += f);
+            let mut lower: Vec<_> = k.into_iter().filter(|t| t.row >= t.col).collect();
+            lower.extend_from_slice(&mass);
+            let j = sparse::from_triplets(n, &lower).unwrap();
+            let chol =
+                Cholesky::factorize(sparse::analyse(&j).unwrap(), &j).expect("a positive definite Newmark tangent");
+            chol.solve_in_place(&mut r, &mut SolveWorkspace::new(&chol, 1));
+            u.iter_mut().zip(&r).for_each(|(u, d)| *u -= d);
+            let step = r.iter().fold(0.0f64, |m, d| m.max(d.abs()));
+            if step < 1e-16 {
+                break;
+            }
+            assert!(it < 20, "Newton: {step:e} m after 20 iterations");
+        }
+        let a = accel(&u);
+        for ((v, a0), a1) in s.v.iter_mut().zip(&s.a).zip(&a) {
+            *v += dt * ((1.0 - gamma) * a0 + gamma * a1);
+        }
+        s.a = a;
+        s.u = u;
+    }
+}
+
+#[test]
+fn the_exact_tangent_is_the_force_derivative() {
+    let (_, design) = grain();
+    let exact = Exact::new(&design.model);
+    let n = design.model.n_dofs();
+    let u: Vec<f64> = (0..n).map(|i| 1e-4 * ((i as f64 * 0.37).sin() + 0.3)).collect();
+    let (_, k) = exact.force_and_tangent(&u);
+    let k = sparse::from_triplets(n, &k).unwrap();
+    let h = 1e-8;
+    let (mut worst, mut e, mut col) = (0.0f64, vec![0.0; n], vec![0.0; n]);
+    for j in (0..n).step_by(17) {
+        let f_at = |d: f64| {
+            let mut v = u.clone();
+            v[j] += d;
+            exact.force_and_tangent(&v).0
+        };
+        let (fp, fm) = (f_at(h), f_at(-h));
+        e[j] = 1.0;
+        sparse::matvec(&k, &e, &mut col);
+        e[j] = 0.0;
+        let scale = col.iter().fold(0.0f64, |m, c| m.max(c.abs()));
+        let diff = (0..n)
+            .map(|i| ((fp[i] - fm[i]) / (2.0 * h) - col[i]).abs())
+            .fold(0.0, f64::max);
+        worst = worst.max(diff / scale);
+    }
+    assert!(worst < 1e-6, "tangent against central differences: {worst:e}");
+}
+
+/// A coarse undamped peanut: its parameters and data at `dt = 4e-5 s`.
+fn grain() -> (SimulationParams, std::sync::Arc<DesignData>) {
+    let mut p = SimulationParams::new(Design::new(2, 0.16).unwrap(), 1, 1);
+    p.mesh.size_m = 1.5e-3;
+    p.damping = Damping::NONE;
+    p.mode = Mode::Dynamic { dt_s: 4e-5 };
+    let design = std::sync::Arc::new(DesignData::build(&p).unwrap());
+    (p, design)
+}
+
+#[test]
+fn a_spinning_vibrating_grain_follows_the_exact_kinematics_when_its_frame_turns() {
+    let (p, design) = grain();
+    let model = &design.model;
+    let n = model.n_dofs();
+    let nodes = &model.space.nodes;
+    // Spun at 20 rad/s, deformed by 1e-3 (an ellipse) and let go: 0.2 rad
+    // in 250 steps.
+    let omega = 20.0;
+    let mut start = NewmarkState {
+        u: vec![0.0; n],
+        v: vec![0.0; n],
+        a: vec![0.0; n],
+    };
+    for (i, x) in nodes.iter().enumerate() {
+        start.u[2 * i] = 1e-3 * x[0];
+        start.u[2 * i + 1] = -1e-3 * x[1];
+        start.v[2 * i] = -omega * x[1];
+        start.v[2 * i + 1] = omega * x[0];
+    }
+    let (dt, steps) = (4e-5, 250);
+    // Exact.
+    let exact = Exact::new(model);
+    let mut s = start.clone();
+    for _ in 0..steps {
+        exact.step(model.mass(), &mut s, dt);
+    }
+    let x_exact: Vec<[f64; 2]> = (nodes.iter().enumerate())
+        .map(|(i, x)| [x[0] + s.u[2 * i], x[1] + s.u[2 * i + 1]])
+        .collect();
+    // Linear, in a fixed frame or with turning frames.
+    let linear = |threshold: Option<f64>| -> f64 {
+        let mut scene = Scene::new(&p, design.clone()).unwrap();
+        scene.grains[0].state = start.clone();
+        let mut stepper = GrainStepper::new(model, &design.factor);
+        let mut solver = StepSolver::new();
+        let zero = vec![0.0; n];
+        for _ in 0..steps {
+            stepper.step(&mut scene.grains[0].state, &zero);
+            if let Some(t) = threshold {
+                solver.turn_frames(&mut scene, t);
+            }
+        }
+        let g = &scene.grains[0];
+        let (sn, cs) = g.theta.sin_cos();
+        (nodes.iter().enumerate())
+            .map(|(i, x)| {
+                let q = [x[0] + g.state.u[2 * i], x[1] + g.state.u[2 * i + 1]];
+                let y = [cs * q[0] - sn * q[1], sn * q[0] + cs * q[1]];
+                (y[0] - x_exact[i][0]).hypot(y[1] - x_exact[i][1])
+            })
+            .fold(0.0, f64::max)
+    };
+    // The fixed frame is off by its outline's stretch, `R (sqrt(1 +
+    // theta^2) - 1)` at `theta = omega t` (measured 1.004e-4 m against
+    // 0.990e-4).
+    let fixed = linear(None);
+    let theta = omega * dt * steps as f64;
+    let stretch = 5e-3 * ((1.0 + theta * theta).sqrt() - 1.0);
+    assert!(
+        (fixed - stretch).abs() < 0.05 * stretch,
+        "fixed frame off by {fixed:e} m, its stretch {stretch:e}"
+    );
+    // Turning frames follow the exact model, to 7.3e-8 m (1e-3 rad a turn)
+    // and 6.7e-8 m (1e-4), 1.5e-5 R, a floor the strain does not set (the
+    // same without the deformation): 1400 times closer than the fixed
+    // frame. Coarser turns converge to it (3.7e-7 m at 1e-2 rad); the
+    // deformation's own error grows as its square (3.3e-7 m at 4e-3).
+    let [coarse, fine, finer] = [1e-2, 1e-3, 1e-4].map(|t| linear(Some(t)));
+    for (t, e) in [(1e-3, fine), (1e-4, finer)] {
+        assert!(
+            e < 1.5e-7 && e < 2e-3 * fixed,
+            "turns every {t} rad: {e:e} m from the exact model"
+        );
+    }
+    assert!(
+        coarse > 2.0 * fine,
+        "turns every 1e-2 rad: {coarse:e} m, every 1e-3: {fine:e} m"
+    );
+}
