@@ -3,7 +3,8 @@
 //! candidate settings) against `accurate`, which defines the presets;
 //! `metagrain study pressure`: `G` and `G~` over three decades of pressure.
 //! One knob at a time is varied around the protocol's defaults (mesh size,
-//! element order, time step, compression time step, mode and quasi-static increments, penalty) for
+//! element order, time step, compression time step, mode and quasi-static increments, frames
+//! (fixed or co-rotational), penalty) for
 //! a few designs and system sizes; each run's `G`, its difference from the
 //! finest setting of that knob and its wall time are tabulated, and the
 //! mesh levels give a Richardson estimate of the default mesh's
@@ -124,6 +125,23 @@ fn levels() -> Vec<(&'static str, Vec<Level>)> {
         ));
     }
     knobs.push(("mode", modes));
+    // Not a numerical knob of the protocol's model but the model beyond it
+    // (README, "Rotations"): the finest level is the co-rotational one at
+    // the threshold that has converged `G`.
+    knobs.push((
+        "frames",
+        [None, Some(1e-3), Some(1e-4)]
+            .into_iter()
+            .map(|t: Option<f64>| {
+                let f: Box<dyn Fn(&mut SimulationParams)> = Box::new(move |p| p.corotation_threshold_rad = t);
+                let label = match t {
+                    None => "fixed (the protocol's)".to_string(),
+                    Some(t) => format!("co-rotational, {t:e} rad"),
+                };
+                (label, t.is_none(), f)
+            })
+            .collect(),
+    ));
     knobs.push((
         "penalty",
         [300.0, 1000.0, 3000.0, 10000.0]

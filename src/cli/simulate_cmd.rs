@@ -78,6 +78,9 @@ pub struct SimulateArgs {
     /// Horizontal speed Vx of the top platen during shear, in m/s (dynamic mode).
     #[arg(long, value_name = "M_PER_S", default_value_t = 0.1)]
     shear_speed: f64,
+    /// Longest hold of the dynamic compression after its ramp, waiting for equilibrium, in s (the protocol's 0.05 s; co-rotational frames at low friction need more: README, "Rotations").
+    #[arg(long, value_name = "S", default_value_t = 0.05)]
+    hold: f64,
     /// Dashpot on the force-driven top platen during a dynamic compression, as a fraction of critical damping of the packing's vertical mode (the platen's mass and half the grains'; 0: none).
     #[arg(long, value_name = "RATIO", default_value_t = 0.5)]
     platen_damping: f64,
@@ -168,6 +171,7 @@ impl SimulateArgs {
         p.protocol.gamma_max = self.gamma_max;
         p.protocol.shear_speed_m_s = self.shear_speed;
         p.protocol.platen_damping_ratio = self.platen_damping;
+        p.protocol.hold_max_s = self.hold;
         p.protocol.compression_dt_factor = self.compression_dt;
         p.protocol.compression_gamma_n = self.compression_gamma;
         p.newton.tolerance_rel = self.newton_tolerance;

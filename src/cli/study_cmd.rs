@@ -18,7 +18,8 @@ pub struct StudyArgs {
 #[derive(Debug, Subcommand)]
 enum Study {
     /// Vary one numerical knob at a time around the defaults (mesh size,
-    /// element order, time step, mode, penalty); print G, its difference
+    /// element order, time step, the compression's time step, mode,
+    /// frames: fixed or co-rotational, penalty); print G, its difference
     /// from the knob's finest setting and the wall time, and a Richardson
     /// estimate of the default mesh's error.
     Accuracy(AccuracyArgs),
