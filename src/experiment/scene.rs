@@ -558,8 +558,9 @@ mod tests {
         // of the frame that re-expresses the state (positions, velocities
         // and accelerations kept in the cell) must keep it too, but for
         // the outline's stretch `phi^2 R / 2` of each turn made a strain.
-        // Measured: 2.4e-4 at 1e-3 rad a turn, 2.1e-4 at 1e-4 (turning the
-        // rigid rates apart, as until session 23: 17.8 and 2.2e-2).
+        // Measured: -2.4e-4 at 1e-3 rad a turn, -2.1e-4 at 1e-4, losses
+        // (turning the rigid rates apart, as until session 23: +17.8 and
+        // +2.2e-2).
         let mut p = SimulationParams::new(Design::new(2, 0.16).unwrap(), 1, 1);
         p.mesh.size_m = 1e-3;
         p.damping = crate::fem::Damping::NONE;

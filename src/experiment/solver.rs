@@ -1520,17 +1520,21 @@ impl StepSolver {
         let Scene { design, grains, .. } = scene;
         let nb = 2 * design.n_outer();
         let rule = design.factor.scheme.newmark_rule();
-        let mut stepper = rule.map(|_| GrainStepper::new(&design.model, &design.factor));
-        let zero = vec![0.0; if rule.is_some() { design.model.n_dofs() } else { 0 }];
+        // Made at the first turn of the step (most steps turn no grain).
+        let mut prepare: Option<(GrainStepper, Vec<f64>)> = None;
         for (g, grain) in grains.iter_mut().enumerate() {
             let phi = Grain::boundary_rotation(design, &grain.state.u, None);
             if phi.abs() <= threshold {
                 continue;
             }
             grain.turn_frame(design, phi);
-            if let (Some(rule), Some(stepper)) = (&rule, stepper.as_mut()) {
+            if let Some(rule) = &rule {
+                let (stepper, zero) = prepare.get_or_insert_with(|| {
+                    let stepper = GrainStepper::new(&design.model, &design.factor);
+                    (stepper, vec![0.0; design.model.n_dofs()])
+                });
                 let images = crate::fem::StateImages::of(&design.model, &grain.state, rule);
-                let (rhs, kinetic) = stepper.effective_rhs_from_images(&images, &grain.state.v, &zero);
+                let (rhs, kinetic) = stepper.effective_rhs_from_images(&images, &grain.state.v, zero);
                 grain.prepared = Some(super::scene::Prepared {
                     rhs: rhs.to_vec(),
                     kinetic,
