@@ -257,3 +257,61 @@ fn a_spinning_vibrating_grain_follows_the_exact_kinematics_when_its_frame_turns(
         "turns every 1e-2 rad: {coarse:e} m, every 1e-3: {fine:e} m"
     );
 }
+
+#[test]
+fn a_frictionless_donut_spins_freely_in_the_compressed_cell_when_its_frame_turns() {
+    use metagrain::experiment::{compressed, PlatenDrive};
+    // Exact: an axisymmetric grain between frictionless platens and walls
+    // has no rotational stiffness; spun, it turns on (slowed only by the
+    // damping of its material passing through the contacts, small at
+    // `beta = 1e-5 s`) and changes no contact force, so the force-driven
+    // platen stays put. In the fixed frame its outline stretches by
+    // `theta^2 R / 2` into the contacts as it turns: a spurious rotational
+    // spring that stops it within a few mrad. Measured over 250 steps
+    // from 20 rad/s (0.2 rad undamped): 0.102 rad with turning frames, the
+    // platen moved by 4.4e-8 m (4.5e-4 of its compression); -6.2e-3 rad
+    // in the fixed frame.
+    let mut p = SimulationParams::new(Design::DONUT, 1, 1);
+    p.mesh.size_m = 1e-3;
+    p.contact.friction = 0.0;
+    p.damping.beta_s = 1e-5;
+    let (omega, steps) = (20.0, 250);
+    let run = |corotation: Option<f64>| -> (f64, f64, f64) {
+        let mut p = p.clone();
+        p.corotation_threshold_rad = corotation;
+        let (mut scene, mut solver, flags) = compressed(&p).unwrap();
+        assert!(flags.is_empty(), "{flags:?}");
+        let y0 = scene.platen.y;
+        let nodes = scene.design.model.space.nodes.clone();
+        let g = &mut scene.grains[0];
+        for (i, x) in nodes.iter().enumerate() {
+            g.state.v[2 * i] -= omega * x[1];
+            g.state.v[2 * i + 1] += omega * x[0];
+        }
+        g.prepared = None;
+        let theta0 = g.theta;
+        let force_y = -p.protocol.pressure_pa * scene.layout.width_m();
+        for k in 0..steps {
+            let drive = PlatenDrive::Force { force_y };
+            solver.step(&mut scene, &p, drive, &format!("spin {k}")).unwrap();
+        }
+        // The turn: the frame's and what is left in `u` (the boundary's
+        // rotation, `sum X x u / sum |X|^2`).
+        let g = &scene.grains[0];
+        let (mut num, mut den) = (0.0, 0.0);
+        for (x, &node) in scene.design.outer_ref.iter().zip(&scene.design.model.space.outer_loop) {
+            num += x[0] * g.state.u[2 * node + 1] - x[1] * g.state.u[2 * node];
+            den += x[0] * x[0] + x[1] * x[1];
+        }
+        (g.theta - theta0 + num / den, scene.platen.y - y0, y0)
+    };
+    let spun = omega * steps as f64 * 4e-5;
+    let (fixed, _, _) = run(None);
+    let (turned, lift, y0) = run(Some(1e-4));
+    assert!(turned > 0.25 * spun, "turning frames: spun {turned} rad of {spun}");
+    assert!(
+        lift.abs() < 2e-3 * y0.abs(),
+        "turning frames: the platen moved {lift:e} m"
+    );
+    assert!(fixed.abs() < 0.05 * spun, "fixed frame: spun {fixed} rad of {spun}");
+}
