@@ -178,12 +178,12 @@ fn bad_specs_name_the_field_and_write_nothing() {
         ),
         (
             serde_json::json!({"name": "t", "base": {"protocol": {"pressure_pa": -5}}, "sweep": {"amplitude": [0.16], "lobes": [2]}}),
-            "$.base: pressure P",
+            "$.base: protocol.pressure_pa (pressure P)",
             "a finite pressure > 0",
         ),
         (
             serde_json::json!({"name": "t", "base": {"protocol": {"equilibrium_force_rel": 0}}, "sweep": {"amplitude": [0.16], "lobes": [2]}}),
-            "$.base: equilibrium force fraction",
+            "$.base: protocol.equilibrium_force_rel (equilibrium force fraction)",
             "a finite fraction > 0 of P Lx",
         ),
         (

@@ -425,26 +425,42 @@ impl SimulationParams {
                 ));
             }
         }
-        positive("pressure P", p.pressure_pa, "a finite pressure > 0 in Pa")?;
-        positive("ramp time", p.ramp_s, "a finite time > 0 in s")?;
-        positive("hold time", p.hold_max_s, "a finite time > 0 in s")?;
         positive(
-            "equilibrium speed",
+            "protocol.pressure_pa (pressure P)",
+            p.pressure_pa,
+            "a finite pressure > 0 in Pa",
+        )?;
+        positive("protocol.ramp_s (ramp time)", p.ramp_s, "a finite time > 0 in s")?;
+        positive(
+            "protocol.hold_max_s (hold time, --hold)",
+            p.hold_max_s,
+            "a finite time > 0 in s",
+        )?;
+        positive(
+            "protocol.equilibrium_speed_m_s (equilibrium speed)",
             p.equilibrium_speed_m_s,
             "a finite speed > 0 in m/s",
         )?;
         positive(
-            "equilibrium kinetic fraction",
+            "protocol.equilibrium_kinetic_rel (equilibrium kinetic fraction)",
             p.equilibrium_kinetic_rel,
             "a finite fraction > 0",
         )?;
         positive(
-            "equilibrium force fraction",
+            "protocol.equilibrium_force_rel (equilibrium force fraction)",
             p.equilibrium_force_rel,
             "a finite fraction > 0 of P Lx",
         )?;
-        positive("shear speed Vx", p.shear_speed_m_s, "a finite speed > 0 in m/s")?;
-        positive("shear ramp time", p.shear_ramp_s, "a finite time > 0 in s")?;
+        positive(
+            "protocol.shear_speed_m_s (shear speed Vx, --shear-speed)",
+            p.shear_speed_m_s,
+            "a finite speed > 0 in m/s",
+        )?;
+        positive(
+            "protocol.shear_ramp_s (shear ramp time)",
+            p.shear_ramp_s,
+            "a finite time > 0 in s",
+        )?;
         if !(p.gamma_max.is_finite() && p.gamma_max > 0.0 && p.gamma_max <= 0.5) {
             return Err(Error::invalid("gamma_max", p.gamma_max, "a shear strain in (0, 0.5]"));
         }
