@@ -12,7 +12,7 @@
 //! `theta^2 R / 2`.
 
 use faer::sparse::Triplet;
-use metagrain::experiment::{DesignData, Mode, Scene, SimulationParams, StepSolver};
+use metagrain::experiment::{DesignData, Grain, Mode, Scene, SimulationParams, StepSolver};
 use metagrain::fem::sparse::{self, Cholesky, SolveWorkspace};
 use metagrain::fem::{Damping, GrainModel, GrainStepper, NewmarkState};
 use metagrain::geometry::Design;
@@ -295,15 +295,10 @@ fn a_frictionless_donut_spins_freely_in_the_compressed_cell_when_its_frame_turns
             let drive = PlatenDrive::Force { force_y };
             solver.step(&mut scene, &p, drive, &format!("spin {k}")).unwrap();
         }
-        // The turn: the frame's and what is left in `u` (the boundary's
-        // rotation, `sum X x u / sum |X|^2`).
+        // The turn: the frame's and what is left in `u`.
         let g = &scene.grains[0];
-        let (mut num, mut den) = (0.0, 0.0);
-        for (x, &node) in scene.design.outer_ref.iter().zip(&scene.design.model.space.outer_loop) {
-            num += x[0] * g.state.u[2 * node + 1] - x[1] * g.state.u[2 * node];
-            den += x[0] * x[0] + x[1] * x[1];
-        }
-        (g.theta - theta0 + num / den, scene.platen.y - y0, y0)
+        let left = Grain::boundary_rotation(&scene.design, &g.state.u, None);
+        (g.theta - theta0 + left, scene.platen.y - y0, y0)
     };
     let spun = omega * steps as f64 * 4e-5;
     let (fixed, _, _) = run(None);

@@ -11,7 +11,7 @@ mod solver;
 
 pub use outcome::{pair_forces, Body, Flag, Outcome, StepRecord};
 pub use params::{LinearSolver, Mode, NewtonParams, NumericalSettings, Preset, Protocol, SimulationParams};
-pub use scene::{scheme, DesignData, Scene};
+pub use scene::{scheme, DesignData, Grain, Scene};
 pub use solver::{ContactForce, PlatenDrive, StepReport, StepSolver};
 
 use solver::SLIP_COUPLING_MU;
@@ -489,12 +489,13 @@ fn advance_cut(
     depth: usize,
 ) -> Result<StepReport> {
     let dynamic = matches!(params.mode, Mode::Dynamic { .. });
-    // Quasi-static mode: the grains' states and frames, for a failure to
-    // restore (a failed dynamic step changes neither).
-    let states: Vec<(crate::fem::NewmarkState, f64)> = if dynamic {
+    // Quasi-static mode: the grains' states, for a failure to restore (a
+    // failed dynamic step changes none; frames turn only at the end of a
+    // step or increment that succeeded, so a failure leaves them).
+    let states: Vec<crate::fem::NewmarkState> = if dynamic {
         Vec::new()
     } else {
-        scene.grains.iter().map(|g| (g.state.clone(), g.theta)).collect()
+        scene.grains.iter().map(|g| g.state.clone()).collect()
     };
     let platen = scene.platen.clone();
     let checkpoint = solver.checkpoint();
@@ -514,9 +515,8 @@ fn advance_cut(
         Ok(rep) => Ok(rep),
         Err(e) if depth >= max_depth || (dynamic && broken(scene)) => Err(e),
         Err(_) => {
-            for (g, (s, theta)) in scene.grains.iter_mut().zip(states) {
+            for (g, s) in scene.grains.iter_mut().zip(states) {
                 g.state = s;
-                (g.theta, g.sin_cos) = (theta, theta.sin_cos());
                 g.prepared = None;
             }
             scene.platen = platen;
@@ -951,13 +951,13 @@ mod tests {
                 fx = advance_cut(&mut solver, &mut scene, &p, drive, 0.0, "shear", 0)
                     .unwrap()
                     .fx;
-                let left = scene::Grain::boundary_rotation(&scene.design, &scene.grains[0].state.u, None);
+                let left = Grain::boundary_rotation(&scene.design, &scene.grains[0].state.u, None);
                 if corotation.is_some() {
                     assert!(left.abs() <= threshold, "increment {k}: {left} rad left in u");
                 }
             }
             let g = &scene.grains[0];
-            let turned = g.theta - theta0 + scene::Grain::boundary_rotation(&scene.design, &g.state.u, None);
+            let turned = g.theta - theta0 + Grain::boundary_rotation(&scene.design, &g.state.u, None);
             (fx, turned, g.theta - theta0)
         };
         let (fixed, turned_fixed, frame_fixed) = shear(None);

@@ -272,12 +272,8 @@ impl Grain {
         let back = (-phi).sin_cos();
         let nodes = &design.model.space.nodes;
         let NewmarkState { u, v, a } = &mut self.state;
-        for w in [&mut *v, &mut *a] {
-            for c in w.chunks_exact_mut(2) {
-                let r = rotate_sc([c[0], c[1]], back);
-                (c[0], c[1]) = (r[0], r[1]);
-            }
-        }
+        crate::fem::turn_pairs(back, v);
+        crate::fem::turn_pairs(back, a);
         for (i, x) in nodes.iter().enumerate() {
             let q = rotate_sc([x[0] + u[2 * i], x[1] + u[2 * i + 1]], back);
             u[2 * i] = q[0] - x[0];

@@ -1545,10 +1545,7 @@ impl StepSolver {
             let increment = self.qs_increment.as_deref_mut().unwrap_or_default();
             for z in [self.last_z.as_mut_slice(), increment] {
                 if let Some(dz) = z.get_mut(nb * g..nb * (g + 1)) {
-                    for d in dz.chunks_exact_mut(2) {
-                        let r = rotate_sc([d[0], d[1]], back);
-                        (d[0], d[1]) = (r[0], r[1]);
-                    }
+                    crate::fem::turn_pairs(back, dz);
                 }
             }
         }

@@ -41,6 +41,15 @@ pub fn to_global(theta: f64, local: &[f64], global: &mut [f64]) {
     rotate_pairs(theta, local, global);
 }
 
+/// Turns every interleaved nodal `(x, y)` pair of `w` in place by the
+/// angle whose `(sin, cos)` is `sc`.
+pub fn turn_pairs(sc: (f64, f64), w: &mut [f64]) {
+    for p in w.chunks_exact_mut(2) {
+        let r = crate::geometry::rotate_sc([p[0], p[1]], sc);
+        (p[0], p[1]) = (r[0], r[1]);
+    }
+}
+
 fn rotate_pairs(angle: f64, from: &[f64], to: &mut [f64]) {
     let (s, c) = angle.sin_cos();
     for (f, t) in from.chunks_exact(2).zip(to.chunks_exact_mut(2)) {
