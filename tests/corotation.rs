@@ -17,12 +17,22 @@ use metagrain::fem::sparse::{self, Cholesky, SolveWorkspace};
 use metagrain::fem::{Damping, GrainModel, GrainStepper, NewmarkState};
 use metagrain::geometry::Design;
 
+/// An external force at a displacement and its stiffness (triplets to sum).
+type External<'a> = &'a dyn Fn(&[f64]) -> (Vec<f64>, Vec<Triplet<usize, usize, f64>>);
+
+/// No external force.
+fn free(u: &[f64]) -> (Vec<f64>, Vec<Triplet<usize, usize, f64>>) {
+    (vec![0.0; u.len()], Vec::new())
+}
+
 /// Total-Lagrangian Saint-Venant-Kirchhoff elasticity on the model's
 /// linear triangles, with the model's material (`S = D E` in Voigt form).
 struct Exact {
     /// Per element: its nodes, the shape functions' reference gradients, its area.
     elements: Vec<([usize; 3], [[f64; 2]; 3], f64)>,
     d: [[f64; 3]; 3],
+    /// Kelvin-Voigt damping (s): the linear model's stiffness-proportional `beta`.
+    beta: f64,
 }
 
 impl Exact {
@@ -39,12 +49,20 @@ impl Exact {
         Exact {
             elements,
             d: model.material.d_matrix(),
+            beta: 0.0,
         }
     }
 
     /// The internal force and its tangent (both triangles, as triplets to
-    /// sum) at displacement `u`.
-    fn force_and_tangent(&self, u: &[f64]) -> (Vec<f64>, Vec<Triplet<usize, usize, f64>>) {
+    /// sum) at displacement `u`; with `rate = (v, dv/du, beta)` also the
+    /// Kelvin-Voigt damping of the Green strain rate, `S_v = beta D dE/dt`
+    /// (frame-invariant; about the undeformed state the linear model's
+    /// `beta K v`), and its tangent but for the variation of `B` with `u`.
+    fn force_and_tangent(
+        &self,
+        u: &[f64],
+        rate: Option<(&[f64], f64, f64)>,
+    ) -> (Vec<f64>, Vec<Triplet<usize, usize, f64>>) {
         let n = u.len();
         let (mut f, mut k) = (vec![0.0; n], Vec::with_capacity(36 * self.elements.len()));
         let d = &self.d;
@@ -60,8 +78,6 @@ impl Exact {
             }
             let c = |i: usize, j: usize| ff[0][i] * ff[0][j] + ff[1][i] * ff[1][j];
             let e = [0.5 * (c(0, 0) - 1.0), 0.5 * (c(1, 1) - 1.0), c(0, 1)];
-            let sv: Vec<f64> = (0..3).map(|r| (0..3).map(|q| d[r][q] * e[q]).sum()).collect();
-            let s = [[sv[0], sv[2]], [sv[2], sv[1]]];
             // B: the Voigt variation of E under a unit variation of u_(i, a).
             let b = |i: usize, a: usize| {
                 [
@@ -70,6 +86,25 @@ impl Exact {
                     ff[a][0] * g[i][1] + ff[a][1] * g[i][0],
                 ]
             };
+            // The elastic stress, and the viscous one of the damping (its
+            // tangent's factor `beta dv/du`).
+            let mut e_rate = [0.0; 3];
+            let mut viscous = 0.0;
+            if let Some((v, dvdu, beta)) = rate {
+                for (i, &node) in nodes.iter().enumerate() {
+                    for a in 0..2 {
+                        let bi = b(i, a);
+                        for r in 0..3 {
+                            e_rate[r] += beta * bi[r] * v[2 * node + a];
+                        }
+                    }
+                }
+                viscous = beta * dvdu;
+            }
+            let sv: Vec<f64> = (0..3)
+                .map(|r| (0..3).map(|q| d[r][q] * (e[q] + e_rate[q])).sum())
+                .collect();
+            let s = [[sv[0], sv[2]], [sv[2], sv[1]]];
             for (i, &ni) in nodes.iter().enumerate() {
                 for a in 0..2 {
                     let bi = b(i, a);
@@ -84,7 +119,11 @@ impl Exact {
                                 .map(|r| bi[r] * (0..3).map(|q| d[r][q] * bj[q]).sum::<f64>())
                                 .sum();
                             let geo = if a == bb { geometric } else { 0.0 };
-                            k.push(Triplet::new(2 * ni + a, 2 * nj + bb, area * (material + geo)));
+                            k.push(Triplet::new(
+                                2 * ni + a,
+                                2 * nj + bb,
+                                area * ((1.0 + viscous) * material + geo),
+                            ));
                         }
                     }
                 }
@@ -93,10 +132,20 @@ impl Exact {
         (f, k)
     }
 
-    /// One Newmark step (average acceleration, undamped) of `M a + f(u) = 0`
-    /// with the mass matrix `m`, solved by Newton's method to round-off.
-    fn step(&self, m: &sparse::Csc, s: &mut NewmarkState, dt: f64) {
+    /// One Newmark step (average acceleration, undamped) of `M a + f(u) =
+    /// f_ext(u)` with the mass matrix `m`, solved by Newton's method to
+    /// round-off; `external` gives the external force at `u` and its
+    /// stiffness `-d f_ext / d u` (triplets to sum).
+    fn step(&self, m: &sparse::Csc, s: &mut NewmarkState, dt: f64, external: External) {
         let (beta, gamma) = (0.25, 0.5);
+        let velocity = |u: &[f64]| -> Vec<f64> {
+            (0..u.len())
+                .map(|i| {
+                    let a = (u[i] - s.u[i] - dt * s.v[i] - dt * dt * (0.5 - beta) * s.a[i]) / (beta * dt * dt);
+                    s.v[i] + dt * ((1.0 - gamma) * s.a[i] + gamma * a)
+                })
+                .collect()
+        };
         let n = s.u.len();
         let c = 1.0 / (beta * dt * dt);
         let predicted: Vec<f64> = (0..n)
@@ -112,10 +161,16 @@ impl Exact {
             .map(|(j, q)| Triplet::new(ms.row_idx()[q], j, c * m.val()[q]))
             .collect();
         for it in 0.. {
-            let (f, k) = self.force_and_tangent(&u);
+            let v = velocity(&u);
+            let rate = (self.beta > 0.0).then_some((v.as_slice(), gamma / (beta * dt), self.beta));
+            let (f, mut k) = self.force_and_tangent(&u, rate);
+            let (fe, ke) = external(&u);
+            k.extend(ke);
             let mut r = vec![0.0; n];
             sparse::matvec(m, &accel(&u), &mut r);
-            r.iter_mut().zip(&f).for_each(|(r, f)| *r += f);
+            r.iter_mut()
+                .zip(f.iter().zip(&fe))
+                .for_each(|(r, (f, fe))| *r += f - fe);
             let mut lower: Vec<_> = k.into_iter().filter(|t| t.row >= t.col).collect();
             lower.extend_from_slice(&mass);
             let j = sparse::from_triplets(n, &lower).unwrap();
@@ -127,7 +182,7 @@ impl Exact {
             if step < 1e-16 {
                 break;
             }
-            assert!(it < 20, "Newton: {step:e} m after 20 iterations");
+            assert!(it < 40, "Newton: {step:e} m after 40 iterations");
         }
         let a = accel(&u);
         for ((v, a0), a1) in s.v.iter_mut().zip(&s.a).zip(&a) {
@@ -144,7 +199,7 @@ fn the_exact_tangent_is_the_force_derivative() {
     let exact = Exact::new(&design.model);
     let n = design.model.n_dofs();
     let u: Vec<f64> = (0..n).map(|i| 1e-4 * ((i as f64 * 0.37).sin() + 0.3)).collect();
-    let (_, k) = exact.force_and_tangent(&u);
+    let (_, k) = exact.force_and_tangent(&u, None);
     let k = sparse::from_triplets(n, &k).unwrap();
     let h = 1e-8;
     let (mut worst, mut e, mut col) = (0.0f64, vec![0.0; n], vec![0.0; n]);
@@ -152,7 +207,7 @@ fn the_exact_tangent_is_the_force_derivative() {
         let f_at = |d: f64| {
             let mut v = u.clone();
             v[j] += d;
-            exact.force_and_tangent(&v).0
+            exact.force_and_tangent(&v, None).0
         };
         let (fp, fm) = (f_at(h), f_at(-h));
         e[j] = 1.0;
@@ -202,7 +257,7 @@ fn a_spinning_vibrating_grain_follows_the_exact_kinematics_when_its_frame_turns(
     let exact = Exact::new(model);
     let mut s = start.clone();
     for _ in 0..steps {
-        exact.step(model.mass(), &mut s, dt);
+        exact.step(model.mass(), &mut s, dt, &free);
     }
     let x_exact: Vec<[f64; 2]> = (nodes.iter().enumerate())
         .map(|(i, x)| [x[0] + s.u[2 * i], x[1] + s.u[2 * i + 1]])
@@ -309,4 +364,214 @@ fn a_frictionless_donut_spins_freely_in_the_compressed_cell_when_its_frame_turns
         "turning frames: the platen moved {lift:e} m"
     );
     assert!(fixed.abs() < 0.05 * spun, "fixed frame: spun {fixed} rad of {spun}");
+}
+
+/// The one-grain cell's rigid bodies for the exact model: the grain's
+/// frictionless penalty contacts with the platen disks and the walls, the
+/// solver's law (`lambda = eps_n l (-g)`, C1-smoothed over its kink, `l`
+/// the node's tributary length), in the grain's frame at its orientation.
+struct Cell {
+    centre: [f64; 2],
+    /// `theta.sin_cos()` of the grain.
+    sc: (f64, f64),
+    /// The reference nodes (the grain's frame).
+    nodes: Vec<[f64; 2]>,
+    /// The outer boundary's nodes and their tributary lengths.
+    outer: Vec<(usize, f64)>,
+    /// Disks: centre, radius, whether of the top platen.
+    disks: Vec<([f64; 2], f64, bool)>,
+    walls: [f64; 2],
+    /// Penalty pressure per unit penetration (Pa/m), and the smoothing band's half-width (m).
+    eps: f64,
+    band: f64,
+}
+
+impl Cell {
+    fn new(scene: &Scene, p: &SimulationParams) -> Self {
+        let d = &scene.design;
+        let g = &scene.grains[0];
+        let mut disks: Vec<([f64; 2], f64, bool)> =
+            scene.bottom.iter().map(|k| (k.centre, k.radius_m, false)).collect();
+        disks
+            .extend((0..scene.top_ref.len()).map(|k| (scene.top_disk_centre(k, 0.0), scene.top_ref[k].radius_m, true)));
+        Cell {
+            centre: g.centre,
+            sc: g.sin_cos,
+            nodes: d.model.space.nodes.clone(),
+            outer: d
+                .model
+                .space
+                .outer_loop
+                .iter()
+                .copied()
+                .zip(d.tributary_m.iter().copied())
+                .collect(),
+            disks,
+            walls: scene.layout.walls_x(),
+            eps: p.contact.penalty_factor * p.material.youngs_pa / p.mesh.size_m,
+            band: 1e-8 * p.mesh.size_m,
+        }
+    }
+
+    /// Node `i`'s position in the cell at displacement `u`.
+    fn position(&self, u: &[f64], i: usize) -> [f64; 2] {
+        let (s, c) = self.sc;
+        let q = [self.nodes[i][0] + u[2 * i], self.nodes[i][1] + u[2 * i + 1]];
+        [
+            self.centre[0] + c * q[0] - s * q[1],
+            self.centre[1] + s * q[0] + c * q[1],
+        ]
+    }
+
+    /// The contact forces on the grain (its frame), their stiffness, and
+    /// the grains' force on the top platen as the solver reports it
+    /// (`sum lambda n_y`, the driver's balancing force).
+    fn contacts(&self, u: &[f64]) -> (Vec<f64>, Vec<Triplet<usize, usize, f64>>, f64) {
+        let (s, c) = self.sc;
+        let (mut f, mut k, mut fy) = (vec![0.0; u.len()], Vec::new(), 0.0);
+        for &(i, l) in &self.outer {
+            let x = self.position(u, i);
+            // Gap, normal (master to slave) and the normal's turn rate 1 / |d| of each body.
+            let mut touch: Vec<(f64, [f64; 2], f64, bool)> = Vec::new();
+            for &(centre, radius, top) in &self.disks {
+                let d = [x[0] - centre[0], x[1] - centre[1]];
+                let dist = d[0].hypot(d[1]);
+                touch.push((dist - radius, [d[0] / dist, d[1] / dist], 1.0 / dist, top));
+            }
+            touch.push((x[0] - self.walls[0], [1.0, 0.0], 0.0, false));
+            touch.push((self.walls[1] - x[0], [-1.0, 0.0], 0.0, false));
+            for (gap, n, curvature, top) in touch {
+                let (eps, band) = (self.eps * l, self.eps * l * self.band);
+                let linear = -eps * gap;
+                let (lambda, slope) = if linear >= band {
+                    (linear, eps)
+                } else if linear <= -band {
+                    continue;
+                } else {
+                    (
+                        (linear + band).powi(2) / (4.0 * band),
+                        eps * (linear + band) / (2.0 * band),
+                    )
+                };
+                if top {
+                    fy += lambda * n[1];
+                }
+                // In the cell: force lambda n, stiffness slope n n^T - lambda / |d| (I - n n^T).
+                let kc = |a: usize, b: usize| {
+                    let id = if a == b { 1.0 } else { 0.0 };
+                    slope * n[a] * n[b] - lambda * curvature * (id - n[a] * n[b])
+                };
+                // Into the grain's frame: R^T f and R^T K R.
+                let r = [[c, -s], [s, c]];
+                for a in 0..2 {
+                    f[2 * i + a] += (0..2).map(|q| r[q][a] * lambda * n[q]).sum::<f64>();
+                    for b in 0..2 {
+                        let v: f64 = (0..2)
+                            .map(|q| (0..2).map(|t| r[q][a] * kc(q, t) * r[t][b]).sum::<f64>())
+                            .sum();
+                        k.push(Triplet::new(2 * i + a, 2 * i + b, v));
+                    }
+                }
+            }
+        }
+        (f, k, fy)
+    }
+}
+
+#[test]
+fn a_compressed_peanut_spun_between_frictionless_platens_rolls_as_the_exact_model_does() {
+    use metagrain::experiment::{compressed, PlatenDrive};
+    // A peanut compressed in the one-grain cell at the protocol's 10 kPa
+    // and damping (`beta = 1e-3 s`), without friction, the top platen then
+    // held where it came to rest, is spun at 20 rad/s and let go. Its
+    // outline turns through the contacts, which flatten it: the flattening
+    // must travel round the grain as it turns, and the damping of that
+    // travel brakes the spin. The exact model (`Exact`, with `beta` as a
+    // Kelvin-Voigt damping of the Green strain rate, and `Cell`'s contacts:
+    // the same mesh, mass, Newmark rule, penalty law and platen) is the
+    // reference for the roll, the outline and the platen's force history.
+    //
+    // Measured over 250 steps: the exact peanut rolls 2.535e-2 rad, in
+    // turning frames 2.579e-2 (1.7 % more), in the fixed frame -2.9e-3
+    // (the outline's stretch into the contacts holds it); the outline ends
+    // 1.8e-6 m from the exact one in turning frames, 1.4e-4 m in the fixed
+    // frame. Both linear models' platen forces are off the exact history
+    // by up to 6 to 7 % of the load, the small-strain model's own error
+    // there: at the compressed state the exact internal forces differ from
+    // `K u` by 7.5 %, and the exact platen force is 3.7 % lower at the
+    // first step.
+    let mut p = SimulationParams::new(Design::new(2, 0.16).unwrap(), 1, 1);
+    p.mesh.size_m = 1e-3;
+    p.contact.friction = 0.0;
+    let (omega, dt, steps) = (20.0, 4e-5, 250);
+    // The compressed state (the rotation the compression left in `u`, 1.2e-3
+    // rad, made the frame's, so that every model starts from the same
+    // outline), spun.
+    let start = || -> (Scene, StepSolver) {
+        let (mut scene, mut solver, flags) = compressed(&p).unwrap();
+        assert!(flags.is_empty(), "{flags:?}");
+        solver.turn_frames(&mut scene, 0.0);
+        let nodes = scene.design.model.space.nodes.clone();
+        let g = &mut scene.grains[0];
+        for (i, x) in nodes.iter().enumerate() {
+            g.state.v[2 * i] -= omega * x[1];
+            g.state.v[2 * i + 1] += omega * x[0];
+        }
+        g.prepared = None;
+        (scene, solver)
+    };
+    // Exact.
+    let (scene, _) = start();
+    let cell = Cell::new(&scene, &p);
+    let model = scene.design.model.clone();
+    let mut exact = Exact::new(&model);
+    exact.beta = p.damping.beta_s;
+    let mut s = scene.grains[0].state.clone();
+    let external = |u: &[f64]| {
+        let (f, k, _) = cell.contacts(u);
+        (f, k)
+    };
+    let mut fy_exact = Vec::with_capacity(steps);
+    for _ in 0..steps {
+        exact.step(model.mass(), &mut s, dt, &external);
+        fy_exact.push(cell.contacts(&s.u).2);
+    }
+    let roll_exact = Grain::boundary_rotation(&scene.design, &s.u, None);
+    let outer = &model.space.outer_loop;
+    let x_exact: Vec<[f64; 2]> = outer.iter().map(|&i| cell.position(&s.u, i)).collect();
+    // Linear, in a fixed frame or in turning ones: the roll, how far the
+    // outline ends from the exact one, and the platen's force history off
+    // the exact one over the load.
+    let load = fy_exact[0].abs();
+    let linear = |corotation: Option<f64>| -> (f64, f64, f64) {
+        let mut q = p.clone();
+        q.corotation_threshold_rad = corotation;
+        let (mut scene, mut solver) = start();
+        let theta0 = scene.grains[0].theta;
+        let mut worst = 0.0f64;
+        for (k, fy) in fy_exact.iter().enumerate() {
+            let drive = PlatenDrive::Prescribed { dx: 0.0 };
+            let rep = solver.step(&mut scene, &q, drive, &format!("spin {k}")).unwrap();
+            worst = worst.max((rep.fy - fy).abs() / load);
+        }
+        let g = &scene.grains[0];
+        let roll = g.theta - theta0 + Grain::boundary_rotation(&scene.design, &g.state.u, None);
+        let off = (0..outer.len())
+            .map(|k| {
+                let x = g.position(&scene.design, k, [0.0, 0.0]);
+                (x[0] - x_exact[k][0]).hypot(x[1] - x_exact[k][1])
+            })
+            .fold(0.0, f64::max);
+        (roll, off, worst)
+    };
+    let (roll_fixed, off_fixed, force_fixed) = linear(None);
+    let (roll_turned, off_turned, force_turned) = linear(Some(1e-4));
+    let report = format!(
+        "roll: exact {roll_exact:.4e}, turning {roll_turned:.4e}, fixed {roll_fixed:.4e} rad; outline off: turning {off_turned:.3e}, fixed {off_fixed:.3e} m; force off: turning {force_turned:.3e}, fixed {force_fixed:.3e}"
+    );
+    assert!(roll_exact > 0.01, "{report}");
+    assert!((roll_turned - roll_exact).abs() < 0.05 * roll_exact, "{report}");
+    assert!(roll_fixed.abs() < 0.25 * roll_exact, "{report}");
+    assert!(off_turned < 1e-5 && off_turned < 0.05 * off_fixed, "{report}");
+    assert!(force_turned < 0.08, "{report}");
 }
