@@ -885,6 +885,9 @@ fn report_draws_every_figure_with_the_numbers_of_the_views() {
             .unwrap();
         assert_eq!(line[2].parse::<f64>().unwrap(), r.g_tilde_mean);
         assert_eq!(line[3].parse::<f64>().unwrap(), r.g_tilde_sd.unwrap());
+        // Its members: the usable sweep points and the unflagged among them.
+        assert_eq!(line[4].parse::<i64>().unwrap(), r.n);
+        assert_eq!(line[5].parse::<i64>().unwrap(), r.n_valid);
     }
     // And `aggregate --format csv` prints the same means.
     let agg = ok(&["aggregate", "--db", db.to_str().unwrap(), "--format", "csv"]);

@@ -24,13 +24,50 @@ pub const FRICTION: &str = "paper-friction";
 /// Campaign 4.
 pub const SIZE137: &str = "paper-size137";
 
-/// One plotted series: points `(x, y, error bar)`.
+/// One plotted point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Point {
+    /// Abscissa (the angle in degrees on a polar plot).
+    pub x: f64,
+    /// Ordinate (the radius on a polar plot).
+    pub y: f64,
+    /// Half-height of the error bar.
+    pub error: Option<f64>,
+    /// An ensemble mean's members: its usable sweep points and, of those,
+    /// the unflagged (the `ensemble` view's `n` and `n_valid`); `None` for
+    /// one job's value.
+    pub members: Option<(i64, i64)>,
+}
+
+impl Point {
+    /// An ensemble row's mean `G~` at `x`, its error bar `error`.
+    fn mean(x: f64, r: &EnsembleRow, error: Option<f64>) -> Self {
+        Point {
+            x,
+            y: r.g_tilde_mean,
+            error,
+            members: Some((r.n, r.n_valid)),
+        }
+    }
+
+    /// One value.
+    fn value(x: f64, y: f64) -> Self {
+        Point {
+            x,
+            y,
+            error: None,
+            members: None,
+        }
+    }
+}
+
+/// One plotted series.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Series {
     /// Legend.
     pub label: String,
-    /// Points, with an optional half-height of the error bar.
-    pub points: Vec<(f64, f64, Option<f64>)>,
+    /// Points.
+    pub points: Vec<Point>,
 }
 
 /// One figure.
@@ -108,7 +145,7 @@ pub fn figures(store: &Store) -> Result<Vec<Figure>> {
             points: uniform
                 .iter()
                 .filter(|r| r.n_grains == n && r.orientation == "uniform" && r.lobes > 0)
-                .map(|r| (r.lobes as f64, r.g_tilde_mean, r.g_tilde_sd))
+                .map(|r| Point::mean(r.lobes as f64, r, r.g_tilde_sd))
                 .collect(),
         })
         .collect();
@@ -131,7 +168,10 @@ pub fn figures(store: &Store) -> Result<Vec<Figure>> {
     let points = match g1 {
         Some(g1) => refs
             .iter()
-            .map(|r| (r.n_grains as f64, r.g_mean_pa / g1, None))
+            .map(|r| Point {
+                y: r.g_mean_pa / g1,
+                ..Point::mean(r.n_grains as f64, r, None)
+            })
             .collect(),
         None => Vec::new(),
     };
@@ -162,13 +202,13 @@ pub fn figures(store: &Store) -> Result<Vec<Figure>> {
                 .query_map(rusqlite::params![UNIFORM, lobes, n], |r| Ok((r.get(0)?, r.get(1)?)))?
                 .collect::<std::result::Result<_, _>>()?;
             let copies = lobes.max(1);
-            let mut points: Vec<(f64, f64, Option<f64>)> = (0..copies)
+            let mut points: Vec<Point> = (0..copies)
                 .flat_map(|k| {
                     let shift = 360.0 * k as f64 / copies as f64;
-                    reduced.iter().map(move |&(t, g)| (t + shift, g, None))
+                    reduced.iter().map(move |&(t, g)| Point::value(t + shift, g))
                 })
                 .collect();
-            points.sort_by(|a, b| a.0.total_cmp(&b.0));
+            points.sort_by(|a, b| a.x.total_cmp(&b.x));
             series.push(Series {
                 label: grains(n),
                 points,
@@ -210,7 +250,7 @@ pub fn figures(store: &Store) -> Result<Vec<Figure>> {
                 points: random
                     .iter()
                     .filter(|r| r.lobes > 0 && r.amplitude_r == a)
-                    .map(|r| (r.lobes as f64, r.g_tilde_mean, r.g_tilde_sd))
+                    .map(|r| Point::mean(r.lobes as f64, r, r.g_tilde_sd))
                     .collect(),
             })
             .collect(),
@@ -229,7 +269,7 @@ pub fn figures(store: &Store) -> Result<Vec<Figure>> {
             points: rows(store, campaign)?
                 .iter()
                 .filter(|r| r.lobes > 0)
-                .map(|r| (r.anisotropy_mean, r.g_tilde_mean, r.g_tilde_sd))
+                .map(|r| Point::mean(r.anisotropy_mean, r, r.g_tilde_sd))
                 .collect(),
         });
     }
@@ -243,7 +283,7 @@ pub fn figures(store: &Store) -> Result<Vec<Figure>> {
             points: friction
                 .iter()
                 .filter(|r| r.lobes > 0 && r.friction == mu)
-                .map(|r| (r.anisotropy_mean, r.g_tilde_mean, r.g_tilde_sd))
+                .map(|r| Point::mean(r.anisotropy_mean, r, r.g_tilde_sd))
                 .collect(),
         });
     }
@@ -305,12 +345,12 @@ where
         .series
         .iter()
         .flat_map(|s| s.points.iter())
-        .map(|&(x, y, err)| {
+        .map(|p| {
             if fig.polar {
-                let t = x.to_radians();
-                (y * t.cos(), y * t.sin(), 0.0)
+                let t = p.x.to_radians();
+                (p.y * t.cos(), p.y * t.sin(), 0.0)
             } else {
-                (x, y, err.unwrap_or(0.0))
+                (p.x, p.y, p.error.unwrap_or(0.0))
             }
         })
         .collect();
@@ -347,12 +387,12 @@ where
         let xy: Vec<(f64, f64)> = s
             .points
             .iter()
-            .map(|&(x, y, _)| {
+            .map(|p| {
                 if fig.polar {
-                    let t = x.to_radians();
-                    (y * t.cos(), y * t.sin())
+                    let t = p.x.to_radians();
+                    (p.y * t.cos(), p.y * t.sin())
                 } else {
-                    (x, y)
+                    (p.x, p.y)
                 }
             })
             .collect();
@@ -370,8 +410,8 @@ where
             .map_err(e)?;
         if !fig.polar {
             chart
-                .draw_series(s.points.iter().filter_map(|&(x, y, err)| {
-                    err.map(|d| ErrorBar::new_vertical(x, y - d, y, y + d, color.stroke_width(1), 8))
+                .draw_series(s.points.iter().filter_map(|p| {
+                    (p.error).map(|d| ErrorBar::new_vertical(p.x, p.y - d, p.y, p.y + d, color.stroke_width(1), 8))
                 }))
                 .map_err(e)?;
         }
@@ -401,7 +441,10 @@ where
     Ok(())
 }
 
-/// The CSV of a figure: exactly the numbers plotted.
+/// The CSV of a figure: exactly the numbers plotted, and behind an
+/// ensemble mean its members: `n` usable sweep points (angles or
+/// configurations; the others collapsed, inverted an element, or gave no
+/// fit) of which `n_unflagged` carry no flag. Blank for one job's value.
 pub fn csv(fig: &Figure) -> String {
     let (x, y) = if fig.polar {
         ("theta_deg", "g_tilde")
@@ -409,18 +452,23 @@ pub fn csv(fig: &Figure) -> String {
         ("x", "y")
     };
     let mut s = format!(
-        "# {}\n# x: {}; y: {}\n# {}\nseries,{x},{y},error\n",
+        "# {}\n# x: {}; y: {}\n# {}\nseries,{x},{y},error,n,n_unflagged\n",
         fig.title,
         fig.x_label,
         fig.y_label,
         fig.status.join("; ")
     );
+    let blank = |v: Option<String>| v.unwrap_or_default();
     for ser in &fig.series {
-        for &(px, py, err) in &ser.points {
+        for p in &ser.points {
             s.push_str(&format!(
-                "{},{px},{py},{}\n",
+                "{},{},{},{},{},{}\n",
                 ser.label,
-                err.map_or(String::new(), |v| v.to_string())
+                p.x,
+                p.y,
+                blank(p.error.map(|v| v.to_string())),
+                blank(p.members.map(|m| m.0.to_string())),
+                blank(p.members.map(|m| m.1.to_string())),
             ));
         }
     }

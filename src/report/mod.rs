@@ -7,5 +7,5 @@ mod network;
 pub mod snapshot;
 
 pub use cell::cell_svg;
-pub use figures::{report, Figure, Series};
+pub use figures::{report, Figure, Point, Series};
 pub use network::{caption, network_svg};
