@@ -337,14 +337,8 @@ fn a_frictionless_donut_spins_freely_in_the_compressed_cell_when_its_frame_turns
         let (mut scene, mut solver, flags) = compressed(&p).unwrap();
         assert!(flags.is_empty(), "{flags:?}");
         let y0 = scene.platen.y;
-        let nodes = scene.design.model.space.nodes.clone();
-        let g = &mut scene.grains[0];
-        for (i, x) in nodes.iter().enumerate() {
-            g.state.v[2 * i] -= omega * x[1];
-            g.state.v[2 * i + 1] += omega * x[0];
-        }
-        g.prepared = None;
-        let theta0 = g.theta;
+        spin(&mut scene, omega);
+        let theta0 = scene.grains[0].theta;
         let force_y = -p.protocol.pressure_pa * scene.layout.width_m();
         for k in 0..steps {
             let drive = PlatenDrive::Force { force_y };
@@ -364,6 +358,17 @@ fn a_frictionless_donut_spins_freely_in_the_compressed_cell_when_its_frame_turns
         "turning frames: the platen moved {lift:e} m"
     );
     assert!(fixed.abs() < 0.05 * spun, "fixed frame: spun {fixed} rad of {spun}");
+}
+
+/// Adds a spin `omega` (rad/s) about its centre to the one grain's velocity.
+fn spin(scene: &mut Scene, omega: f64) {
+    let nodes = &scene.design.model.space.nodes;
+    let g = &mut scene.grains[0];
+    for (i, x) in nodes.iter().enumerate() {
+        g.state.v[2 * i] -= omega * x[1];
+        g.state.v[2 * i + 1] += omega * x[0];
+    }
+    g.prepared = None;
 }
 
 /// The one-grain cell's rigid bodies for the exact model: the grain's
@@ -511,13 +516,7 @@ fn a_compressed_peanut_spun_between_frictionless_platens_rolls_as_the_exact_mode
         let (mut scene, mut solver, flags) = compressed(&p).unwrap();
         assert!(flags.is_empty(), "{flags:?}");
         solver.turn_frames(&mut scene, 0.0);
-        let nodes = scene.design.model.space.nodes.clone();
-        let g = &mut scene.grains[0];
-        for (i, x) in nodes.iter().enumerate() {
-            g.state.v[2 * i] -= omega * x[1];
-            g.state.v[2 * i + 1] += omega * x[0];
-        }
-        g.prepared = None;
+        spin(&mut scene, omega);
         (scene, solver)
     };
     // Exact.
