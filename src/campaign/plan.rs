@@ -267,8 +267,20 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     // Newton's vectors on the near rows alone), the same 103 jobs of a
     // campaign slice run by both, one after the other: 39 grains at low
     // friction 0.958 of the time, 137 grains 0.967, one and five grains
-    // 0.99 (left as they were).
-    const BENCH: [(f64, f64); 4] = [(1.0, 0.104), (5.0, 0.48), (39.0, 5.32), (137.0, 50.0)];
+    // 0.99 (left as they were). Session 24 refitted the four sizes on the
+    // whole of the paper campaigns run in one store on 2 workers (1217
+    // jobs, model version 21): those times had priced them at 3.17
+    // core-hours against 4.12 measured (1 grain 0.4 against 0.5
+    // core-minutes, 5 grains 2.0 / 2.9, 39 at low friction 69 / 96, at high
+    // friction 25 / 37, 137 grains 93 / 111; the slices they came from
+    // ran faster hours and, for 137 grains, light designs only). A
+    // relative least-squares fit of each class's job times against the
+    // grain's DOFs, `a + b D` (39 grains at low friction `4.51 + 0.00121
+    // D` s, 137 grains `44.4 + 0.00639 D`, 10 and 11 % median error),
+    // gives the peanut's 7.6 s and 60.7 s; the one- and five-grain sizes
+    // are scaled by their classes' totals (1.25 and 1.45). With them the
+    // model prices that run at 4.2 core-hours, each class within 4 %.
+    const BENCH: [(f64, f64); 4] = [(1.0, 0.13), (5.0, 0.70), (39.0, 7.6), (137.0, 60.7)];
     let k = BENCH.windows(2).position(|w| n <= w[1].0).unwrap_or(BENCH.len() - 2);
     let ((n0, t0), (n1, t1)) = (BENCH[k], BENCH[k + 1]);
     let base = t0 * (n / n0).powf((t1 / t0).ln() / (n1 / n0).ln());
@@ -322,7 +334,9 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     // 0.91; version 21 left their records as they were, bit for bit, and
     // their time within the noise (the slice's ten: 1.05) against 0.958 at
     // low friction: 1.21 / 0.958.
-    let friction = if p.contact.friction >= 0.05 { 1.26 } else { 1.0 };
+    // Session 24's whole run: the high-friction fit's peanut 10.1 s
+    // against the low-friction fit's 7.6 (1.33).
+    let friction = if p.contact.friction >= 0.05 { 1.33 } else { 1.0 };
     base * steps * size * friction
 }
 
