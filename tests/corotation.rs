@@ -138,14 +138,6 @@ impl Exact {
     /// stiffness `-d f_ext / d u` (triplets to sum).
     fn step(&self, m: &sparse::Csc, s: &mut NewmarkState, dt: f64, external: External) {
         let (beta, gamma) = (0.25, 0.5);
-        let velocity = |u: &[f64]| -> Vec<f64> {
-            (0..u.len())
-                .map(|i| {
-                    let a = (u[i] - s.u[i] - dt * s.v[i] - dt * dt * (0.5 - beta) * s.a[i]) / (beta * dt * dt);
-                    s.v[i] + dt * ((1.0 - gamma) * s.a[i] + gamma * a)
-                })
-                .collect()
-        };
         let n = s.u.len();
         let c = 1.0 / (beta * dt * dt);
         let predicted: Vec<f64> = (0..n)
@@ -153,6 +145,11 @@ impl Exact {
             .collect();
         let mut u = s.u.clone();
         let accel = |u: &[f64]| -> Vec<f64> { (0..n).map(|i| c * (u[i] - predicted[i])).collect() };
+        let velocity = |a: &[f64]| -> Vec<f64> {
+            (0..n)
+                .map(|i| s.v[i] + dt * ((1.0 - gamma) * s.a[i] + gamma * a[i]))
+                .collect()
+        };
         // The mass matrix's lower triangle, scaled, for the tangent.
         let ms = m.symbolic();
         let mass: Vec<Triplet<usize, usize, f64>> = (0..n)
@@ -161,13 +158,14 @@ impl Exact {
             .map(|(j, q)| Triplet::new(ms.row_idx()[q], j, c * m.val()[q]))
             .collect();
         for it in 0.. {
-            let v = velocity(&u);
+            let a = accel(&u);
+            let v = velocity(&a);
             let rate = (self.beta > 0.0).then_some((v.as_slice(), gamma / (beta * dt), self.beta));
             let (f, mut k) = self.force_and_tangent(&u, rate);
             let (fe, ke) = external(&u);
             k.extend(ke);
             let mut r = vec![0.0; n];
-            sparse::matvec(m, &accel(&u), &mut r);
+            sparse::matvec(m, &a, &mut r);
             r.iter_mut()
                 .zip(f.iter().zip(&fe))
                 .for_each(|(r, (f, fe))| *r += f - fe);

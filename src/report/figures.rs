@@ -40,12 +40,12 @@ pub struct Point {
 }
 
 impl Point {
-    /// An ensemble row's mean `G~` at `x`, its error bar `error`.
-    fn mean(x: f64, r: &EnsembleRow, error: Option<f64>) -> Self {
+    /// An ensemble row's mean `G~` at `x`, its error bar the SD.
+    fn mean(x: f64, r: &EnsembleRow) -> Self {
         Point {
             x,
             y: r.g_tilde_mean,
-            error,
+            error: r.g_tilde_sd,
             members: Some((r.n, r.n_valid)),
         }
     }
@@ -145,7 +145,7 @@ pub fn figures(store: &Store) -> Result<Vec<Figure>> {
             points: uniform
                 .iter()
                 .filter(|r| r.n_grains == n && r.orientation == "uniform" && r.lobes > 0)
-                .map(|r| Point::mean(r.lobes as f64, r, r.g_tilde_sd))
+                .map(|r| Point::mean(r.lobes as f64, r))
                 .collect(),
         })
         .collect();
@@ -170,7 +170,8 @@ pub fn figures(store: &Store) -> Result<Vec<Figure>> {
             .iter()
             .map(|r| Point {
                 y: r.g_mean_pa / g1,
-                ..Point::mean(r.n_grains as f64, r, None)
+                error: None,
+                ..Point::mean(r.n_grains as f64, r)
             })
             .collect(),
         None => Vec::new(),
@@ -250,7 +251,7 @@ pub fn figures(store: &Store) -> Result<Vec<Figure>> {
                 points: random
                     .iter()
                     .filter(|r| r.lobes > 0 && r.amplitude_r == a)
-                    .map(|r| Point::mean(r.lobes as f64, r, r.g_tilde_sd))
+                    .map(|r| Point::mean(r.lobes as f64, r))
                     .collect(),
             })
             .collect(),
@@ -269,7 +270,7 @@ pub fn figures(store: &Store) -> Result<Vec<Figure>> {
             points: rows(store, campaign)?
                 .iter()
                 .filter(|r| r.lobes > 0)
-                .map(|r| Point::mean(r.anisotropy_mean, r, r.g_tilde_sd))
+                .map(|r| Point::mean(r.anisotropy_mean, r))
                 .collect(),
         });
     }
@@ -283,7 +284,7 @@ pub fn figures(store: &Store) -> Result<Vec<Figure>> {
             points: friction
                 .iter()
                 .filter(|r| r.lobes > 0 && r.friction == mu)
-                .map(|r| Point::mean(r.anisotropy_mean, r, r.g_tilde_sd))
+                .map(|r| Point::mean(r.anisotropy_mean, r))
                 .collect(),
         });
     }
