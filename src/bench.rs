@@ -37,6 +37,12 @@ pub struct FemRow {
     /// The same by the row-major solve the step loop makes
     /// ([`Cholesky::solve_rows_in_factor_order`]) (s).
     pub batch_rows_s: f64,
+    /// [`BATCH`] solves of loads on the outer boundary alone, as the
+    /// correction makes them: the forward solve over the boundary's reach
+    /// ([`Cholesky::solve_rows_from_reach`]) (s).
+    pub batch_loads_s: f64,
+    /// The boundary's reach: its share of the factor's values.
+    pub reach_share: f64,
     /// `K x` over both triangles in compressed columns (s).
     pub k_product_csc_s: f64,
     /// `K x` as the step loop makes it, over the lower triangle of node
@@ -47,6 +53,26 @@ pub struct FemRow {
 /// Right-hand sides of the batched solves: a 39-grain packing's, padded
 /// to whole groups of eight as the step loop pads them.
 pub const BATCH: usize = 40;
+
+/// The machine a benchmark ran on: the CPU's model name (from
+/// `/proc/cpuinfo`; "unknown CPU" elsewhere) and the logical CPUs this
+/// process may use. Timings are comparable only on the same machine: the
+/// paper campaigns, the same jobs and numbers, took 2.06 hours on one of
+/// this workplace's 2-core machines and 1.42 on another (README,
+/// "Benchmarks").
+pub fn machine() -> String {
+    let model = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split_once(':'))
+                .map(|(_, m)| m.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".to_string());
+    let cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    format!("{model}, {cpus} logical CPUs")
+}
 
 /// Median of `repeats` timings of `f` (s).
 pub fn median_time(repeats: usize, mut f: impl FnMut()) -> f64 {
@@ -108,6 +134,18 @@ pub fn fem(repeats: usize) -> Result<Vec<FemRow>> {
                 xs.copy_from_slice(&many);
                 chol.solve_rows_in_factor_order(&mut xs, BATCH);
             });
+            let reach = chol.reach(&model.outer_dofs());
+            let mut loads = vec![0.0; model.n_dofs() * BATCH];
+            for (j, &d) in model.outer_dofs().iter().enumerate() {
+                let i = chol.factor_position(d);
+                for c in 0..BATCH {
+                    loads[i * BATCH + c] = ((j + c) % 7) as f64 - 3.0;
+                }
+            }
+            let batch_loads_s = median_time(repeats * 2, || {
+                xs.copy_from_slice(&loads);
+                chol.solve_rows_from_reach(&mut xs, BATCH, &reach);
+            });
             let mut y = vec![0.0; model.n_dofs()];
             let k_product_csc_s = median_time(repeats * 20, || sparse::matvec(model.stiffness(), &b, &mut y));
             let k_product_s = median_time(repeats * 20, || model.stiffness_product(&b, &mut y));
@@ -124,6 +162,8 @@ pub fn fem(repeats: usize) -> Result<Vec<FemRow>> {
                 solve_s,
                 batch_columns_s,
                 batch_rows_s,
+                batch_loads_s,
+                reach_share: reach.value_share(),
                 k_product_csc_s,
                 k_product_s,
             });

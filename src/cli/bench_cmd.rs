@@ -31,13 +31,15 @@ pub struct BenchArgs {
 
 /// `metagrain bench`.
 pub fn bench(a: BenchArgs) -> Result<()> {
+    let machine = crate::bench::machine();
+    println!("machine: {machine}");
     let rows = crate::bench::fem(a.repeat)?;
     println!(
         "grain FE model at the default mesh (0.5 mm), dt = 4e-5 s; medians of {} runs, one thread",
         a.repeat
     );
     println!(
-        "{:<12} {:>5} {:>7} {:>9} {:>8} {:>9} {:>9} {:>9} {:>11} {:>7} {:>9} {:>9} {:>9} {:>6} {:>10} {:>10} {:>6}",
+        "{:<12} {:>5} {:>7} {:>9} {:>8} {:>9} {:>9} {:>9} {:>11} {:>7} {:>9} {:>9} {:>9} {:>6} {:>10} {:>6} {:>6} {:>10} {:>10} {:>6}",
         "design",
         "order",
         "DOFs",
@@ -52,13 +54,16 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         "40 col ms",
         "40 row ms",
         "ratio",
+        "40 load ms",
+        "ratio",
+        "reach",
         "Kx csc us",
         "Kx blk us",
         "ratio"
     );
     for r in &rows {
         println!(
-            "{:<12} {:>5} {:>7} {:>9} {:>8.2} {:>9.2} {:>9.2} {:>9.2} {:>11.2} {:>7.2} {:>9.3} {:>9.2} {:>9.2} {:>6.2} {:>10.1} {:>10.1} {:>6.2}",
+            "{:<12} {:>5} {:>7} {:>9} {:>8.2} {:>9.2} {:>9.2} {:>9.2} {:>11.2} {:>7.2} {:>9.3} {:>9.2} {:>9.2} {:>6.2} {:>10.2} {:>6.2} {:>6.2} {:>10.1} {:>10.1} {:>6.2}",
             r.design,
             r.order,
             r.dofs,
@@ -73,6 +78,9 @@ pub fn bench(a: BenchArgs) -> Result<()> {
             r.batch_columns_s * 1e3,
             r.batch_rows_s * 1e3,
             r.batch_columns_s / r.batch_rows_s,
+            r.batch_loads_s * 1e3,
+            r.batch_rows_s / r.batch_loads_s,
+            r.reach_share,
             r.k_product_csc_s * 1e6,
             r.k_product_s * 1e6,
             r.k_product_csc_s / r.k_product_s
@@ -111,7 +119,7 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         }
     }
     if let Some(p) = a.json {
-        let v = serde_json::json!({ "fem": rows, "simulate": sim });
+        let v = serde_json::json!({ "machine": machine, "fem": rows, "simulate": sim });
         write_atomic(&p, serde_json::to_string_pretty(&v).expect("rows serialise").as_bytes())?;
     }
     Ok(())

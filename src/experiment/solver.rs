@@ -37,6 +37,7 @@ use crate::contact::{
     ContactId, Enforcement, FrictionState, Master, STICK_CAP,
 };
 use crate::error::{Error, Result};
+use crate::fem::condensed::BoundaryCompliance;
 use crate::fem::sparse::{Cholesky, FactorMemory, SolveWorkspace};
 use crate::fem::{GrainStepper, Scheme};
 use crate::geometry::{rotate, rotate_sc, Point};
@@ -726,15 +727,30 @@ impl Batch {
     }
 
     /// `K_eff^-1 B^T x` for every grain (column `g` for grain `g`'s block
-    /// of the boundary vector `x`, `dofs.len()` values per grain), solved
-    /// at once; whether any block was loaded (if none, nothing is solved
-    /// and the columns are zero).
-    fn solve_boundary_loads(&mut self, factor: &Cholesky, dofs: &[usize], x: &[f64], n_grains: usize) -> bool {
+    /// of the boundary vector `x`, `b.dofs.len()` values per grain, `b`
+    /// the design's boundary compliance), solved at once; whether any
+    /// block was loaded (if none, nothing is solved and the columns are
+    /// zero). By rows, the forward solve runs over the boundary's reach
+    /// alone ([`Cholesky::solve_rows_from_reach`]: the same numbers), and
+    /// only the reached rows are zeroed before the loads are set.
+    fn solve_boundary_loads(&mut self, factor: &Cholesky, b: &BoundaryCompliance, x: &[f64], n_grains: usize) -> bool {
         self.columns(factor, n_grains);
-        self.zero();
-        let loaded = self.set_boundary(factor, dofs, x);
-        if loaded {
-            self.solve(factor);
+        if !self.by_rows() {
+            self.zero();
+            let loaded = self.set_boundary(factor, &b.dofs, x);
+            if loaded {
+                self.solve(factor);
+            }
+            return loaded;
+        }
+        let k = self.k;
+        for r in b.reach.rows() {
+            self.x[r.start * k..r.end * k].fill(0.0);
+        }
+        let loaded = self.set_boundary(factor, &b.dofs, x);
+        match loaded {
+            true => factor.solve_rows_from_reach(&mut self.x, k, &b.reach),
+            false => self.zero(),
         }
         loaded
     }
@@ -1737,7 +1753,8 @@ impl StepSolver {
         let (c_rigid, alpha) = (cs.1, rigid_alpha(cs));
         let n_grains = scene.grains.len();
         let model = scene.design.model.clone();
-        let dofs = scene.design.compliance.dofs.clone();
+        let compliance = scene.design.compliance.clone();
+        let dofs = &compliance.dofs;
         let rigid = scene.design.rigid.clone();
         let nb = dofs.len();
         let mut stepper = GrainStepper::new(&model, factor);
@@ -1748,7 +1765,9 @@ impl StepSolver {
         // The contact forces' response of every grain, solved at once, and
         // du = du_free - K_eff^-1 B^T f, in the factor's order (the
         // contact-free increment is not needed after).
-        let loaded = self.loads.solve_boundary_loads(&factor.cholesky, &dofs, f, n_grains);
+        let loaded = self
+            .loads
+            .solve_boundary_loads(&factor.cholesky, &compliance, f, n_grains);
         self.batch.stage_out(&factor.cholesky, loaded.then_some(&self.loads));
         let mut du = vec![0.0; n];
         for (g, grain) in scene.grains.iter_mut().enumerate() {
@@ -2131,7 +2150,7 @@ fn apply_s_by_solves(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
     let chol = &design.factor.cholesky;
     let dofs = &design.compliance.dofs;
     let mut batch = Batch::default();
-    batch.solve_boundary_loads(chol, dofs, x, fr.n_grains);
+    batch.solve_boundary_loads(chol, &design.compliance, x, fr.n_grains);
     let mut y = vec![0.0; x.len()];
     batch.get_boundary(chol, dofs, &mut y);
     add_rigid(fr, x, &mut y, Rows::All);
@@ -3639,8 +3658,27 @@ mod tests {
                     }
                 })
                 .collect();
+            // The loads' batch reused (its rows outside the boundary's
+            // reach left as another solve left them), against the full
+            // solve of the same loads in a fresh batch: the same numbers,
+            // bit for bit.
             let mut loads = Batch::default();
-            assert!(loads.solve_boundary_loads(chol, dofs, &f, k));
+            let other: Vec<f64> = f.iter().map(|v| 3.0 * v + 1e-3).collect();
+            assert!(loads.solve_boundary_loads(chol, &design.compliance, &other, k));
+            assert!(loads.solve_boundary_loads(chol, &design.compliance, &f, k));
+            let mut fresh = Batch::default();
+            fresh.columns(chol, k);
+            fresh.zero();
+            assert!(fresh.set_boundary(chol, dofs, &f));
+            fresh.solve(chol);
+            assert!(
+                loads
+                    .values()
+                    .iter()
+                    .zip(fresh.values())
+                    .all(|(p, q)| p.to_bits() == q.to_bits()),
+                "k {k}: the loads from the reach against a full solve"
+            );
             for c in 0..k {
                 let mut full = vec![0.0; n];
                 for (j, &d) in dofs.iter().enumerate() {

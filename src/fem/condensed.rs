@@ -5,7 +5,7 @@
 //! interior recovered once per step.
 
 use super::model::StepFactor;
-use super::sparse::SolveWorkspace;
+use super::sparse::{Reach, SolveWorkspace};
 
 /// Columns solved at once while building `S`.
 const CHUNK: usize = 32;
@@ -17,6 +17,9 @@ pub struct BoundaryCompliance {
     pub dofs: Vec<usize>,
     /// `S`, row-major, `dofs.len()` squared; symmetric positive definite.
     pub s: Vec<f64>,
+    /// What of the factor a load on these DOFs reaches in the forward
+    /// solve (the contact forces' solves visit it alone).
+    pub reach: Reach,
 }
 
 impl BoundaryCompliance {
@@ -48,7 +51,8 @@ impl BoundaryCompliance {
                 s[j * nb + i] = m;
             }
         }
-        BoundaryCompliance { dofs, s }
+        let reach = factor.cholesky.reach(&dofs);
+        BoundaryCompliance { dofs, s, reach }
     }
 
     /// Number of condensed DOFs.
@@ -268,6 +272,7 @@ mod tests {
         let cmp = BoundaryCompliance {
             dofs: (0..nb).collect(),
             s,
+            reach: Reach::default(),
         };
         let runs = [1..4, 7..12, 20..24];
         for k in 0..=9 {

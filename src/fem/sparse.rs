@@ -540,39 +540,112 @@ impl Cholesky {
     /// whatever the batch, the machine and the vector width the code runs
     /// at (AVX2 where the CPU has it).
     pub fn solve_rows_in_factor_order(&self, x: &mut [f64], k: usize) {
+        self.solve_rows_dispatch(x, k, None)
+    }
+
+    /// [`Cholesky::solve_rows_in_factor_order`] for right-hand sides whose
+    /// non-zeros lie on the rows `reach` was made from
+    /// ([`Cholesky::reach`]): the forward solve visits the reached
+    /// supernodes alone (elsewhere it would compute zeros), and `x`'s
+    /// values outside the reach are not read (taken as zero). The
+    /// solutions are those of the full solve to the bit: a skipped
+    /// supernode's values are zeros, and the products it would subtract
+    /// are zeros.
+    pub fn solve_rows_from_reach(&self, x: &mut [f64], k: usize, reach: &Reach) {
+        assert_eq!(
+            reach.reached.len(),
+            self.supernodal().n_supernodes(),
+            "a reach of another factor"
+        );
+        self.solve_rows_dispatch(x, k, Some(reach))
+    }
+
+    fn solve_rows_dispatch(&self, x: &mut [f64], k: usize, reach: Option<&Reach>) {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2, checked just above.
-            unsafe { self.solve_rows_avx2(x, k) };
+            unsafe { self.solve_rows_avx2(x, k, reach) };
             return;
         }
-        self.solve_rows(x, k)
+        self.solve_rows(x, k, reach)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn solve_rows_avx2(&self, x: &mut [f64], k: usize) {
-        self.solve_rows(x, k)
+    unsafe fn solve_rows_avx2(&self, x: &mut [f64], k: usize, reach: Option<&Reach>) {
+        self.solve_rows(x, k, reach)
     }
 
-    #[inline(always)]
-    fn solve_rows(&self, x: &mut [f64], k: usize) {
-        let n = self.n();
-        assert_eq!(x.len(), n * k, "right-hand sides' length");
-        let sn = match self.symbolic.chol.raw() {
+    /// The supernodal structure of a grain factor.
+    fn supernodal(&self) -> &faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky<usize> {
+        match self.symbolic.chol.raw() {
             faer::sparse::linalg::cholesky::SymbolicCholeskyRaw::Supernodal(sn) => sn,
             faer::sparse::linalg::cholesky::SymbolicCholeskyRaw::Simplicial(_) => {
                 unreachable!("grain factors are supernodal (analyse forces it)")
             }
-        };
+        }
+    }
+
+    /// Where the forward solve `L y = b` can make `y` non-zero for a
+    /// right-hand side `b` with its non-zeros on the matrix's rows `rows`
+    /// (a grain's outer-boundary DOFs): the supernodes holding one of
+    /// them, and every supernode a reached one updates (those holding a
+    /// row of its pattern), which are its ancestors in the elimination
+    /// tree.
+    pub fn reach(&self, rows: &[usize]) -> Reach {
+        let sn = self.supernodal();
+        let (begin, end) = (sn.supernode_begin(), sn.supernode_end());
+        let (rp, ri) = (sn.col_ptr_for_row_idx(), sn.row_idx());
+        let (ns, n) = (sn.n_supernodes(), self.n());
+        let mut of_row = vec![0usize; n];
+        for s in 0..ns {
+            of_row[begin[s]..end[s]].fill(s);
+        }
+        let mut reached = vec![false; ns];
+        for &r in rows {
+            reached[of_row[self.factor_position(r)]] = true;
+        }
+        // Patterns point forward (below the diagonal block): one pass in order.
+        for s in 0..ns {
+            if reached[s] {
+                for &r in &ri[rp[s]..rp[s + 1]] {
+                    reached[of_row[r]] = true;
+                }
+            }
+        }
+        let mut ranges: Vec<std::ops::Range<usize>> = Vec::new();
+        let (mut values, vp) = (0usize, sn.col_ptr_for_val());
+        for s in (0..ns).filter(|&s| reached[s]) {
+            values += vp[s + 1] - vp[s];
+            match ranges.last_mut() {
+                Some(last) if last.end == begin[s] => last.end = end[s],
+                _ => ranges.push(begin[s]..end[s]),
+            }
+        }
+        Reach {
+            reached,
+            ranges,
+            value_share: values as f64 / self.values.len().max(1) as f64,
+        }
+    }
+
+    #[inline(always)]
+    fn solve_rows(&self, x: &mut [f64], k: usize, reach: Option<&Reach>) {
+        let n = self.n();
+        assert_eq!(x.len(), n * k, "right-hand sides' length");
+        let sn = self.supernodal();
         if k == 0 {
             return;
         }
+        let skipped = |s: usize| reach.is_some_and(|r| !r.reached[s]);
         let (begin, end) = (sn.supernode_begin(), sn.supernode_end());
         let (rp, ri, vp) = (sn.col_ptr_for_row_idx(), sn.row_idx(), sn.col_ptr_for_val());
         let ns = sn.n_supernodes();
         // L y = b: each supernode's diagonal block, then its rows below.
         for s in 0..ns {
+            if skipped(s) {
+                continue;
+            }
             let (j0, w) = (begin[s], end[s] - begin[s]);
             let pattern = &ri[rp[s]..rp[s + 1]];
             let ld = w + pattern.len();
@@ -606,6 +679,10 @@ impl Cholesky {
             let (head, rest) = x.split_at_mut((j0 + w) * k);
             let rest: &[f64] = rest;
             let top = &mut head[j0 * k..];
+            if skipped(s) {
+                // Its forward values, zeros, not read from `x`.
+                top.fill(0.0);
+            }
             for j in 0..w {
                 rows_sub(
                     &mut top[j * k..(j + 1) * k],
@@ -685,6 +762,34 @@ fn lanes_sub<'a, const L: usize>(
         }
     }
     y[c0..c0 + L].copy_from_slice(&acc);
+}
+
+/// The part of a factor that a right-hand side with its non-zeros on a
+/// few rows reaches in the forward solve ([`Cholesky::reach`]), for
+/// [`Cholesky::solve_rows_from_reach`]. The default reaches nothing of
+/// any factor (a solve from it is refused).
+#[derive(Debug, Clone, Default)]
+pub struct Reach {
+    /// Whether each supernode is reached.
+    reached: Vec<bool>,
+    /// The reached supernodes' rows (in the factor's order), as ranges.
+    ranges: Vec<std::ops::Range<usize>>,
+    /// The reached supernodes' share of the factor's values.
+    value_share: f64,
+}
+
+impl Reach {
+    /// The reached rows of the factor's order, as ascending ranges: the
+    /// only rows whose right-hand side values a solve from the reach reads.
+    pub fn rows(&self) -> &[std::ops::Range<usize>] {
+        &self.ranges
+    }
+
+    /// The reached supernodes' share of the factor's stored values (the
+    /// forward solve's work from the reach, against a full one's).
+    pub fn value_share(&self) -> f64 {
+        self.value_share
+    }
 }
 
 /// Caller-owned scratch memory for solves: make one per thread, reuse it
@@ -817,7 +922,7 @@ mod tests {
                     }
                 }
                 let mut portable: Vec<f64> = (0..n * k).map(|p| value(p / k, p % k)).collect();
-                chol.solve_rows(&mut portable, k);
+                chol.solve_rows(&mut portable, k, None);
                 assert!(
                     portable.iter().zip(&rows).all(|(p, q)| p.to_bits() == q.to_bits()),
                     "n {n} k {k}"
@@ -837,6 +942,59 @@ mod tests {
                         "n {n} k {k} column {c}"
                     );
                 }
+            }
+        }
+    }
+
+    /// A solve from the reach of a few rows (a grid's edge, a random
+    /// pattern's first nodes) equals the full row solve of the same
+    /// right-hand sides bit for bit, whatever the rows outside the reach
+    /// hold (NaN here: one read would spread), and the reach leaves part
+    /// of the factor out.
+    #[test]
+    fn a_solve_from_the_reach_is_the_full_solve_bit_for_bit() {
+        let cases = [
+            (grid_blocks(30, 20), (0..40).collect::<Vec<_>>()),
+            (random_blocks(40, 7), vec![0, 1, 5, 6]),
+        ];
+        for (a, rows) in cases {
+            let n = a.ncols();
+            let lower = lower_triangle(&a).unwrap();
+            let chol = Cholesky::factorize(analyse(&lower).unwrap(), &lower).unwrap();
+            let reach = chol.reach(&rows);
+            let share = reach.value_share();
+            assert!(
+                share > 0.0 && share < 1.0,
+                "n {n}: the reach holds {share} of the factor"
+            );
+            let mut inside = vec![false; n];
+            for r in reach.rows() {
+                inside[r.clone()].fill(true);
+            }
+            assert!(
+                rows.iter().all(|&r| inside[chol.factor_position(r)]),
+                "n {n}: a row outside"
+            );
+            for k in [1, 3, 8, 13, 40] {
+                let mut full = vec![0.0; n * k];
+                for (j, &r) in rows.iter().enumerate() {
+                    for c in 0..k {
+                        full[chol.factor_position(r) * k + c] = ((j * 7 + c * 3) % 11) as f64 - 5.0;
+                    }
+                }
+                let mut from_reach = full.clone();
+                for (i, inside) in inside.iter().enumerate() {
+                    if !inside {
+                        from_reach[i * k..(i + 1) * k].fill(f64::NAN);
+                    }
+                }
+                chol.solve_rows_in_factor_order(&mut full, k);
+                chol.solve_rows_from_reach(&mut from_reach, k, &reach);
+                assert!(full.iter().any(|v| *v != 0.0), "n {n} k {k}");
+                assert!(
+                    full.iter().zip(&from_reach).all(|(p, q)| p.to_bits() == q.to_bits()),
+                    "n {n} k {k}"
+                );
             }
         }
     }
