@@ -3,7 +3,7 @@
 //! candidate settings) against `accurate`, which defines the presets;
 //! `metagrain study pressure`: `G` and `G~` over three decades of pressure.
 //! One knob at a time is varied around the protocol's defaults (mesh size,
-//! element order, time step, compression time step, mode and quasi-static increments, frames
+//! the void's resolution and the refinement's angle bound, element order, time step, compression time step, mode and quasi-static increments, frames
 //! (fixed or co-rotational), penalty) for
 //! a few designs and system sizes; each run's `G`, its difference from the
 //! finest setting of that knob and its wall time are tabulated, and the
@@ -30,6 +30,8 @@ pub struct StudyRun {
     pub default: bool,
     /// `G` (Pa); `None` when the run produced none.
     pub g_pa: Option<f64>,
+    /// DOFs of one grain's model; `None` when the run failed.
+    pub dofs_per_grain: Option<usize>,
     /// `(G - G_finest) / G_finest` for this knob.
     pub rel_to_finest: Option<f64>,
     /// Valid (no flag).
@@ -72,6 +74,30 @@ fn levels() -> Vec<(&'static str, Vec<Level>)> {
             .map(|h: f64| {
                 let f: Box<dyn Fn(&mut SimulationParams)> = Box::new(move |p| p.mesh.size_m = h * 1e-3);
                 (format!("{h} mm"), h == 0.5, f)
+            })
+            .collect(),
+    ));
+    // The void's own resolution (segments per lobe width at the default
+    // size) and the refinement's angle bound: together they set how many
+    // elements the fine void needs and how fast the mesh coarsens away
+    // from it (the DOFs of the high lobe numbers).
+    knobs.push((
+        "void resolution",
+        [1.5, 2.0, 3.0, 4.5, 6.0]
+            .into_iter()
+            .map(|r: f64| {
+                let f: Box<dyn Fn(&mut SimulationParams)> = Box::new(move |p| p.mesh.lobe_resolution = r);
+                (format!("{r} a lobe width"), r == 3.0, f)
+            })
+            .collect(),
+    ));
+    knobs.push((
+        "refinement angle",
+        [20.0, 24.0, 28.0, 30.0]
+            .into_iter()
+            .map(|a: f64| {
+                let f: Box<dyn Fn(&mut SimulationParams)> = Box::new(move |p| p.mesh.refine_angle_deg = a);
+                (format!("{a} deg"), a == 28.0, f)
             })
             .collect(),
     ));
@@ -155,19 +181,40 @@ fn levels() -> Vec<(&'static str, Vec<Level>)> {
     knobs
 }
 
+/// The knobs of [`accuracy`], in the order it varies them.
+pub fn knob_names() -> Vec<&'static str> {
+    levels().into_iter().map(|(k, _)| k).collect()
+}
+
 /// Runs the study for `designs` on the cells of `sizes` (named grain
-/// counts); `progress` is told of each run as it ends.
+/// counts), over the knobs named in `knobs` (every knob if empty; an
+/// error names an unknown one); `progress` is told of each run as it ends.
 pub fn accuracy(
     designs: &[Design],
     sizes: &[usize],
+    knobs: &[String],
     progress: &mut dyn FnMut(&StudyRun),
 ) -> Result<(Vec<StudyRun>, Vec<Richardson>)> {
+    let names = knob_names();
+    if let Some(bad) = knobs.iter().find(|k| !names.contains(&k.as_str())) {
+        return Err(crate::error::Error::invalid(
+            "--knobs",
+            bad,
+            format!("knob names, comma-separated: {}", names.join(", ")),
+        ));
+    }
+    for &n in sizes {
+        CellLayout::named(n, DEFAULT_RADIUS_M)?;
+    }
     let mut runs = Vec::new();
     let mut rich = Vec::new();
     for &n in sizes {
         let layout = CellLayout::named(n, DEFAULT_RADIUS_M)?;
         for &design in designs {
-            for (knob, lv) in levels() {
+            let chosen = levels()
+                .into_iter()
+                .filter(|(k, _)| knobs.is_empty() || knobs.iter().any(|w| w == k));
+            for (knob, lv) in chosen {
                 let mut these: Vec<StudyRun> = Vec::new();
                 for (level, default, apply) in &lv {
                     let mut p = SimulationParams::new(design, layout.columns, layout.rows);
@@ -183,6 +230,7 @@ pub fn accuracy(
                             level: level.clone(),
                             default: *default,
                             g_pa: o.g_pa.is_finite().then_some(o.g_pa),
+                            dofs_per_grain: Some(o.dofs_per_grain),
                             rel_to_finest: None,
                             valid: o.valid,
                             note: o.flags.iter().map(|f| format!("{f:?}")).collect::<Vec<_>>().join(", "),
@@ -195,6 +243,7 @@ pub fn accuracy(
                             level: level.clone(),
                             default: *default,
                             g_pa: None,
+                            dofs_per_grain: None,
                             rel_to_finest: None,
                             valid: false,
                             note: format!("failed: {e}"),
@@ -484,7 +533,31 @@ pub fn richardson(h: [f64; 3], g: [f64; 3]) -> Option<(f64, f64)> {
 
 #[cfg(test)]
 mod tests {
-    use super::richardson;
+    use super::{accuracy, knob_names, richardson};
+
+    /// An unknown knob is refused before any run, by name, with the
+    /// accepted names; the mesh knobs are among them.
+    #[test]
+    fn an_unknown_knob_is_refused_before_any_run() {
+        let names = knob_names();
+        for k in ["mesh size", "void resolution", "refinement angle", "element order"] {
+            assert!(names.contains(&k), "{k} in {names:?}");
+        }
+        let mut ran = 0;
+        let e = accuracy(
+            &[crate::geometry::Design::DONUT],
+            &[1],
+            &["void resolution".to_string(), "mesh sise".to_string()],
+            &mut |_| ran += 1,
+        )
+        .unwrap_err()
+        .to_string();
+        assert_eq!(ran, 0);
+        assert!(
+            e.contains("--knobs") && e.contains("mesh sise") && e.contains("refinement angle"),
+            "{e}"
+        );
+    }
 
     #[test]
     fn richardson_recovers_a_known_order_and_limit() {

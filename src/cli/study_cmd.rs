@@ -57,6 +57,11 @@ struct AccuracyArgs {
     /// Designs as N_LOBE:A, comma-separated (default: the donut, the peanut and the extreme 42:0.30).
     #[arg(long, value_delimiter = ',', default_value = "0:0,2:0.16,42:0.30")]
     designs: Vec<String>,
+    /// `study accuracy`: the knobs to vary, comma-separated (default:
+    /// every one): mesh size, void resolution, refinement angle, element
+    /// order, time step, compression time step, mode, frames, penalty.
+    #[arg(long, value_delimiter = ',', value_name = "KNOBS")]
+    knobs: Vec<String>,
     /// Write every run and the Richardson estimates as JSON to FILE.
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
@@ -78,22 +83,25 @@ pub fn study(a: StudyArgs) -> Result<()> {
         Study::Pressure(a) => return pressure(a),
     };
     let designs: Vec<Design> = a.designs.iter().map(|s| design(s)).collect::<Result<_>>()?;
-    for &n in &a.grains {
-        crate::geometry::CellLayout::named(n, crate::geometry::DEFAULT_RADIUS_M)?;
-    }
-    println!(
-        "{:<14} {:>6} {:<14} {:<28} {:>10} {:>10} {:>8}  notes",
-        "design", "grains", "knob", "level", "G MPa", "vs finest", "wall s"
-    );
-    let (runs, rich) = crate::study::accuracy(&designs, &a.grains, &mut |r| {
+    let knobs: Vec<String> = a.knobs.iter().map(|k| k.trim().to_string()).collect();
+    check_sizes(&a.grains)?;
+    // The header with the first run (the knobs are checked before it).
+    let mut header = true;
+    let (runs, rich) = crate::study::accuracy(&designs, &a.grains, &knobs, &mut |r| {
+        if std::mem::take(&mut header) {
+            println!(
+                "{:<14} {:>6} {:<16} {:<28} {:>10} {:>7} {:>8}  notes",
+                "design", "grains", "knob", "level", "G MPa", "DOFs", "wall s"
+            );
+        }
         println!(
-            "{:<14} {:>6} {:<14} {:<28} {:>10} {:>10} {:>8.2}  {}",
+            "{:<14} {:>6} {:<16} {:<28} {:>10} {:>7} {:>8.2}  {}",
             r.design,
             r.n_grains,
             r.knob,
             format!("{}{}", r.level, if r.default { " (default)" } else { "" }),
             r.g_pa.map_or("-".into(), |g| format!("{:.5}", g * 1e-6)),
-            "",
+            r.dofs_per_grain.map_or("-".into(), |d| d.to_string()),
             r.wall_s,
             r.note
         );
@@ -101,7 +109,7 @@ pub fn study(a: StudyArgs) -> Result<()> {
     println!("\nrelative to the finest setting of each knob:");
     for r in &runs {
         println!(
-            "{:<14} {:>6} {:<14} {:<28} {:>10} {:>10}",
+            "{:<14} {:>6} {:<16} {:<28} {:>10} {:>10}",
             r.design,
             r.n_grains,
             r.knob,
@@ -110,7 +118,9 @@ pub fn study(a: StudyArgs) -> Result<()> {
             r.rel_to_finest.map_or("-".into(), |d| format!("{:+.2} %", 100.0 * d))
         );
     }
-    println!("\nRichardson (mesh 0.5, 0.35, 0.25 mm):");
+    if !rich.is_empty() {
+        println!("\nRichardson (mesh 0.5, 0.35, 0.25 mm):");
+    }
     for r in &rich {
         match (r.order, r.g_extrapolated_pa, r.default_error_rel) {
             (Some(p), Some(g), Some(e)) => println!(
@@ -203,6 +213,13 @@ fn finish(
 }
 
 fn presets(a: AccuracyArgs) -> Result<()> {
+    if let Some(k) = a.knobs.first() {
+        return Err(Error::invalid(
+            "--knobs",
+            k,
+            "nothing: study presets runs its presets' settings (--knobs is for study accuracy)",
+        ));
+    }
     let designs: Vec<Design> = a.designs.iter().map(|s| design(s)).collect::<Result<_>>()?;
     check_sizes(&a.grains)?;
     let runs = crate::study::presets(&designs, &a.grains, &progress_line)?;
