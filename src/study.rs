@@ -64,18 +64,29 @@ pub struct Richardson {
 /// One level of a knob: its label, whether it is the default, and how it sets the parameters.
 type Level = (String, bool, Box<dyn Fn(&mut SimulationParams)>);
 
+/// The levels of a knob that is one number: `values` (the last the
+/// finest), `default` marked, each labelled by `label` and set by `set`.
+fn numeric(values: &[f64], default: f64, label: fn(f64) -> String, set: fn(&mut SimulationParams, f64)) -> Vec<Level> {
+    values
+        .iter()
+        .map(|&v| {
+            let f: Box<dyn Fn(&mut SimulationParams)> = Box::new(move |p| set(p, v));
+            (label(v), v == default, f)
+        })
+        .collect()
+}
+
 /// The study's knobs and levels (the last of each is its finest).
 fn levels() -> Vec<(&'static str, Vec<Level>)> {
     let mut knobs: Vec<(&'static str, Vec<Level>)> = Vec::new();
     knobs.push((
         "mesh size",
-        [1.0, 0.7, 0.5, 0.35, 0.25]
-            .into_iter()
-            .map(|h: f64| {
-                let f: Box<dyn Fn(&mut SimulationParams)> = Box::new(move |p| p.mesh.size_m = h * 1e-3);
-                (format!("{h} mm"), h == 0.5, f)
-            })
-            .collect(),
+        numeric(
+            &[1.0, 0.7, 0.5, 0.35, 0.25],
+            0.5,
+            |h| format!("{h} mm"),
+            |p, h| p.mesh.size_m = h * 1e-3,
+        ),
     ));
     // The void's own resolution (segments per lobe width at the default
     // size) and the refinement's angle bound: together they set how many
@@ -83,23 +94,21 @@ fn levels() -> Vec<(&'static str, Vec<Level>)> {
     // from it (the DOFs of the high lobe numbers).
     knobs.push((
         "void resolution",
-        [1.5, 2.0, 3.0, 4.5, 6.0]
-            .into_iter()
-            .map(|r: f64| {
-                let f: Box<dyn Fn(&mut SimulationParams)> = Box::new(move |p| p.mesh.lobe_resolution = r);
-                (format!("{r} a lobe width"), r == 3.0, f)
-            })
-            .collect(),
+        numeric(
+            &[1.5, 2.0, 3.0, 4.5, 6.0],
+            3.0,
+            |r| format!("{r} a lobe width"),
+            |p, r| p.mesh.lobe_resolution = r,
+        ),
     ));
     knobs.push((
         "refinement angle",
-        [20.0, 24.0, 28.0, 30.0]
-            .into_iter()
-            .map(|a: f64| {
-                let f: Box<dyn Fn(&mut SimulationParams)> = Box::new(move |p| p.mesh.refine_angle_deg = a);
-                (format!("{a} deg"), a == 28.0, f)
-            })
-            .collect(),
+        numeric(
+            &[20.0, 24.0, 28.0, 30.0],
+            28.0,
+            |a| format!("{a} deg"),
+            |p, a| p.mesh.refine_angle_deg = a,
+        ),
     ));
     knobs.push((
         "element order",
@@ -113,13 +122,12 @@ fn levels() -> Vec<(&'static str, Vec<Level>)> {
     ));
     knobs.push((
         "time step",
-        [8e-5, 4e-5, 2e-5]
-            .into_iter()
-            .map(|dt: f64| {
-                let f: Box<dyn Fn(&mut SimulationParams)> = Box::new(move |p| p.mode = Mode::Dynamic { dt_s: dt });
-                (format!("{dt:e} s"), dt == 4e-5, f)
-            })
-            .collect(),
+        numeric(
+            &[8e-5, 4e-5, 2e-5],
+            4e-5,
+            |dt| format!("{dt:e} s"),
+            |p, dt| p.mode = Mode::Dynamic { dt_s: dt },
+        ),
     ));
     // The dynamic compression's own step and rule (version 19: four times
     // the shear's, Newmark's gamma_N = 0.6), the shear's held at its
@@ -170,13 +178,12 @@ fn levels() -> Vec<(&'static str, Vec<Level>)> {
     ));
     knobs.push((
         "penalty",
-        [300.0, 1000.0, 3000.0, 10000.0]
-            .into_iter()
-            .map(|e: f64| {
-                let f: Box<dyn Fn(&mut SimulationParams)> = Box::new(move |p| p.contact.penalty_factor = e);
-                (format!("{e} E/h"), e == 1000.0, f)
-            })
-            .collect(),
+        numeric(
+            &[300.0, 1000.0, 3000.0, 10000.0],
+            1000.0,
+            |e| format!("{e} E/h"),
+            |p, e| p.contact.penalty_factor = e,
+        ),
     ));
     knobs
 }
@@ -533,7 +540,47 @@ pub fn richardson(h: [f64; 3], g: [f64; 3]) -> Option<(f64, f64)> {
 
 #[cfg(test)]
 mod tests {
-    use super::{accuracy, knob_names, richardson};
+    use super::{accuracy, knob_names, levels, richardson};
+
+    /// Every knob has exactly one default level; the numeric knobs'
+    /// labels, defaults and order (finest last) are as the tables print them.
+    #[test]
+    fn every_knob_has_one_default_and_its_levels_in_order() {
+        for (knob, lv) in levels() {
+            assert_eq!(lv.iter().filter(|l| l.1).count(), 1, "{knob}");
+        }
+        let of = |name: &str| -> Vec<(String, bool)> {
+            let (_, lv) = levels().into_iter().find(|(k, _)| *k == name).expect("a knob");
+            lv.into_iter().map(|(l, d, _)| (l, d)).collect()
+        };
+        let want = |labels: &[&str], default: usize| -> Vec<(String, bool)> {
+            labels
+                .iter()
+                .enumerate()
+                .map(|(i, l)| (l.to_string(), i == default))
+                .collect()
+        };
+        assert_eq!(
+            of("mesh size"),
+            want(&["1 mm", "0.7 mm", "0.5 mm", "0.35 mm", "0.25 mm"], 2)
+        );
+        assert_eq!(of("time step"), want(&["8e-5 s", "4e-5 s", "2e-5 s"], 1));
+        assert_eq!(
+            of("penalty"),
+            want(&["300 E/h", "1000 E/h", "3000 E/h", "10000 E/h"], 1)
+        );
+        assert_eq!(
+            of("refinement angle"),
+            want(&["20 deg", "24 deg", "28 deg", "30 deg"], 2)
+        );
+        let mut p = crate::experiment::SimulationParams::new(crate::geometry::Design::DONUT, 1, 1);
+        let (_, lv) = levels()
+            .into_iter()
+            .find(|(k, _)| *k == "void resolution")
+            .expect("a knob");
+        (lv[1].2)(&mut p);
+        assert_eq!(p.mesh.lobe_resolution, 2.0);
+    }
 
     /// An unknown knob is refused before any run, by name, with the
     /// accepted names; the mesh knobs are among them.
