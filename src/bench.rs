@@ -134,9 +134,10 @@ pub fn fem(repeats: usize) -> Result<Vec<FemRow>> {
                 xs.copy_from_slice(&many);
                 chol.solve_rows_in_factor_order(&mut xs, BATCH);
             });
-            let reach = chol.reach(&model.outer_dofs());
+            let outer = model.outer_dofs();
+            let reach = chol.reach(&outer);
             let mut loads = vec![0.0; model.n_dofs() * BATCH];
-            for (j, &d) in model.outer_dofs().iter().enumerate() {
+            for (j, &d) in outer.iter().enumerate() {
                 let i = chol.factor_position(d);
                 for c in 0..BATCH {
                     loads[i * BATCH + c] = ((j + c) % 7) as f64 - 3.0;

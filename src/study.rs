@@ -210,9 +210,6 @@ pub fn accuracy(
             format!("knob names, comma-separated: {}", names.join(", ")),
         ));
     }
-    for &n in sizes {
-        CellLayout::named(n, DEFAULT_RADIUS_M)?;
-    }
     let mut runs = Vec::new();
     let mut rich = Vec::new();
     for &n in sizes {

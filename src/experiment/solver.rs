@@ -735,22 +735,22 @@ impl Batch {
     /// only the reached rows are zeroed before the loads are set.
     fn solve_boundary_loads(&mut self, factor: &Cholesky, b: &BoundaryCompliance, x: &[f64], n_grains: usize) -> bool {
         self.columns(factor, n_grains);
-        if !self.by_rows() {
-            self.zero();
-            let loaded = self.set_boundary(factor, &b.dofs, x);
-            if loaded {
-                self.solve(factor);
-            }
-            return loaded;
-        }
-        let k = self.k;
-        for r in b.reach.rows() {
-            self.x[r.start * k..r.end * k].fill(0.0);
+        let (by_rows, k) = (self.by_rows(), self.k);
+        match by_rows {
+            true => b
+                .reach
+                .rows()
+                .iter()
+                .for_each(|r| self.x[r.start * k..r.end * k].fill(0.0)),
+            false => self.zero(),
         }
         let loaded = self.set_boundary(factor, &b.dofs, x);
-        match loaded {
-            true => factor.solve_rows_from_reach(&mut self.x, k, &b.reach),
-            false => self.zero(),
+        match (loaded, by_rows) {
+            (true, true) => factor.solve_rows_from_reach(&mut self.x, k, &b.reach),
+            (true, false) => self.solve(factor),
+            // By rows, the rows outside the reach hold an earlier solve's values.
+            (false, true) => self.zero(),
+            (false, false) => {}
         }
         loaded
     }
