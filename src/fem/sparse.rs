@@ -538,7 +538,7 @@ impl Cholesky {
     /// products (no fused multiply-add) taken in one fixed order, lane by
     /// lane, each lane alone: a column's solution is the same to the bit
     /// whatever the batch, the machine and the vector width the code runs
-    /// at (AVX2 where the CPU has it).
+    /// at (AVX-512 or AVX2 where the CPU has it).
     pub fn solve_rows_in_factor_order(&self, x: &mut [f64], k: usize) {
         self.solve_rows_dispatch(x, k, None)
     }
@@ -562,11 +562,24 @@ impl Cholesky {
 
     fn solve_rows_dispatch(&self, x: &mut [f64], k: usize, reach: Option<&Reach>) {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has AVX2, checked just above.
-            unsafe { self.solve_rows_avx2(x, k, reach) };
-            return;
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU has AVX-512F, checked just above.
+                unsafe { self.solve_rows_avx512(x, k, reach) };
+                return;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2, checked just above.
+                unsafe { self.solve_rows_avx2(x, k, reach) };
+                return;
+            }
         }
+        self.solve_rows(x, k, reach)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn solve_rows_avx512(&self, x: &mut [f64], k: usize, reach: Option<&Reach>) {
         self.solve_rows(x, k, reach)
     }
 
@@ -899,7 +912,8 @@ mod tests {
     /// matrix, for batch sizes across its lane widths: the same solutions
     /// to round-off (they sum in other orders), residuals at round-off. A
     /// column's solution is the same to the bit whatever the batch and its
-    /// place in it, and on the portable path as on the AVX2 one.
+    /// place in it, and on the portable and AVX2 paths as on the one the
+    /// CPU takes (AVX-512 where it has it).
     #[test]
     fn the_row_solve_equals_the_column_solve() {
         for a in [random_blocks(40, 7), grid_blocks(30, 20)] {
@@ -927,6 +941,18 @@ mod tests {
                     portable.iter().zip(&rows).all(|(p, q)| p.to_bits() == q.to_bits()),
                     "n {n} k {k}"
                 );
+                // The dispatch takes the widest vectors the CPU has; the
+                // narrower path gives the same bits.
+                #[cfg(target_arch = "x86_64")]
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    let mut avx2: Vec<f64> = (0..n * k).map(|p| value(p / k, p % k)).collect();
+                    // SAFETY: the CPU has AVX2, checked just above.
+                    unsafe { chol.solve_rows_avx2(&mut avx2, k, None) };
+                    assert!(
+                        avx2.iter().zip(&rows).all(|(p, q)| p.to_bits() == q.to_bits()),
+                        "n {n} k {k}: AVX2"
+                    );
+                }
                 if k == 1 {
                     alone = (0..77)
                         .map(|c| {
