@@ -390,7 +390,7 @@ fn state_images_follow_the_state_over_a_long_loaded_run() {
             factor.cholesky.solve_in_place(&mut du, &mut ws);
             // The fused pass leaves the next step's right-hand side in `r`:
             // the one the images give.
-            kinetic = stepper.advance_with_images(&mut tracked, &mut images, &du, &mut r, &load(k + 1));
+            kinetic = stepper.advance_with_images(&mut tracked, &mut images, &du, &mut r, Some(&load(k + 1)));
             let (again, ke_again) = stepper.effective_rhs_from_images(&images, &tracked.v, &load(k + 1));
             assert!(
                 again == r.as_slice() && ke_again == kinetic,

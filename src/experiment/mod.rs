@@ -156,7 +156,18 @@ use std::time::Instant;
 /// compressed packing moves within the looser tolerance, `G` by about
 /// 1e-5 (39 peanuts 0.094431 MPa both, 137 peanuts +1.4e-5); high
 /// friction and quasi-static mode unchanged, bit for bit.
-pub const MODEL_VERSION: u32 = 21;
+/// 22: a batch of eight grains or more (39 and 137) solves a step's
+/// increments as `du = L^-T (L^-1 r - L^-1 B^T f)`, one backward pass of
+/// the difference, instead of `L^-T L^-1 r - L^-T L^-1 B^T f`; the free
+/// increments' boundary values come from a backward pass over the outer
+/// boundary's reach (the rounding of `du` differs in its last bits). A
+/// job per design, seed 1, side by side with version 21: `G` within
+/// 4.4e-8 relative on six 39-grain and five 137-grain designs, 1.8e-6 on
+/// 137 donuts (a poor fit, `R^2` 0.58); six 137-grain jobs in 0.967 of
+/// the time, six 39-grain ones in 0.944. One and five grains (a batch
+/// solved by faer in place) and every quasi-static run of them unchanged,
+/// bit for bit.
+pub const MODEL_VERSION: u32 = 22;
 
 use crate::error::Result;
 

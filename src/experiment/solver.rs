@@ -544,9 +544,19 @@ const GROUP: usize = 8;
 /// column through a staging copy (the grains' vectors are put in and out of
 /// the factor's order there). A batch of [`GROUP`] columns or more is
 /// solved row by row (`n x k`, the `k` values of a row contiguous, by
-/// [`Cholesky::solve_rows_in_factor_order`]), moved to and from the rows by
-/// tiles; a smaller one, where that solve is no faster (one to seven
-/// grains), by faer's column-major solve in the staging copy itself.
+/// [`Cholesky::forward_rows`] and [`Cholesky::backward_rows`]), moved to
+/// and from the rows by tiles; a smaller one, where that solve is no faster
+/// (one to seven grains), by faer's column-major solve in the staging copy
+/// itself.
+///
+/// A step solves the grains' contact-free increments (`K_eff^-1 r`) and,
+/// once Newton has the contact forces, their response (`K_eff^-1 B^T f`).
+/// By rows it makes three passes over the whole factor, not four: the
+/// free increments' forward pass ([`Batch::solve_staged`]), their outer
+/// boundary's values from a backward pass over the boundary's reach alone
+/// ([`Batch::free_boundary`]), the loads' forward pass over the reach
+/// ([`Batch::solve_boundary_loads`]), and one backward pass of the
+/// difference ([`Batch::stage_out`]): `du = L^-T (L^-1 r - L^-1 B^T f)`.
 #[derive(Default)]
 struct Batch {
     /// The columns row by row (a batch solved by rows).
@@ -664,14 +674,10 @@ impl Batch {
         }
     }
 
-    /// Column `c`'s entry at the matrix's row `r`, solved.
-    #[cfg(test)]
-    fn at(&self, factor: &Cholesky, c: usize, r: usize) -> f64 {
-        self.values()[self.index(factor.n(), c, factor.factor_position(r))]
-    }
 
-    /// Solves the columns of the staging copy in place (by rows: moved to
-    /// the rows first, by tiles).
+    /// Solves the columns of the staging copy in place; by rows, moved to
+    /// the rows first, by tiles, and solved forward alone (the backward
+    /// pass is [`Batch::stage_out`]'s, of the difference with the loads).
     fn solve_staged(&mut self, factor: &Cholesky) {
         if !self.by_rows() {
             return self.solve(factor);
@@ -686,7 +692,26 @@ impl Batch {
                 }
             }
         }
-        self.solve(factor);
+        factor.forward_rows(&mut self.x[..n * k], k, None);
+    }
+
+    /// The solved columns' values at the outer-boundary DOFs `b.dofs` into
+    /// `out` (as [`Batch::get_boundary`]). By rows, where the batch holds
+    /// the forward pass's values ([`Batch::solve_staged`]), from a backward
+    /// pass over the boundary's reach alone (`b.reach`: the boundary's
+    /// rows, and every row their solution reads), made on a copy of the
+    /// reached rows in `scratch`, another batch of the factor.
+    fn free_boundary(&self, factor: &Cholesky, b: &BoundaryCompliance, scratch: &mut Batch, out: &mut [f64]) {
+        if !self.by_rows() {
+            return self.get_boundary(factor, &b.dofs, out);
+        }
+        scratch.columns(factor, self.m);
+        let k = self.k;
+        for r in b.reach.rows() {
+            scratch.x[r.start * k..r.end * k].copy_from_slice(&self.x[r.start * k..r.end * k]);
+        }
+        factor.backward_rows(&mut scratch.x, k, Some(&b.reach));
+        scratch.get_boundary(factor, &b.dofs, out);
     }
 
     /// Solves the columns in place, where they are.
@@ -701,9 +726,12 @@ impl Batch {
         }
     }
 
-    /// The solved columns, less `minus`'s (a batch of the same shape) if
-    /// given, into the staging copy (by rows: by tiles).
-    fn stage_out(&mut self, factor: &Cholesky, minus: Option<&Batch>) {
+    /// The solved columns, less `minus`'s (the boundary loads' batch, of
+    /// the same shape, after [`Batch::solve_boundary_loads`]) if given,
+    /// into the staging copy. By rows, where both hold forward values
+    /// (`minus`'s non-zero on the rows of `reach` alone), the difference
+    /// is taken there and solved backward, then moved out by tiles.
+    fn stage_out(&mut self, factor: &Cholesky, minus: Option<&Batch>, reach: &crate::fem::sparse::Reach) {
         let (m, k, n) = (self.m, self.k, factor.n());
         if !self.by_rows() {
             if let Some(b) = minus {
@@ -713,15 +741,21 @@ impl Batch {
             }
             return;
         }
+        if let Some(b) = minus {
+            for r in reach.rows() {
+                let rows = r.start * k..r.end * k;
+                for (a, l) in self.x[rows.clone()].iter_mut().zip(&b.x[rows]) {
+                    *a -= l;
+                }
+            }
+        }
+        factor.backward_rows(&mut self.x[..n * k], k, None);
         let (x, st) = (&self.x, &mut self.staged);
         for i0 in (0..n).step_by(GROUP) {
             let i1 = (i0 + GROUP).min(n);
             for c in 0..m {
                 let out = &mut st[c * n + i0..c * n + i1];
-                match minus {
-                    Some(b) => (i0..i1).zip(out).for_each(|(i, o)| *o = x[i * k + c] - b.x[i * k + c]),
-                    None => (i0..i1).zip(out).for_each(|(i, o)| *o = x[i * k + c]),
-                }
+                (i0..i1).zip(out).for_each(|(i, o)| *o = x[i * k + c]);
             }
         }
     }
@@ -730,9 +764,10 @@ impl Batch {
     /// of the boundary vector `x`, `b.dofs.len()` values per grain, `b`
     /// the design's boundary compliance), solved at once; whether any
     /// block was loaded (if none, nothing is solved and the columns are
-    /// zero). By rows, the forward solve runs over the boundary's reach
-    /// alone ([`Cholesky::solve_rows_from_reach`]: the same numbers), and
-    /// only the reached rows are zeroed before the loads are set.
+    /// zero). By rows, only the forward pass, over the boundary's reach
+    /// alone: the reached rows are zeroed, the loads set, and
+    /// [`Batch::stage_out`] takes them from there (the rows outside the
+    /// reach hold whatever an earlier use left).
     fn solve_boundary_loads(&mut self, factor: &Cholesky, b: &BoundaryCompliance, x: &[f64], n_grains: usize) -> bool {
         self.columns(factor, n_grains);
         let (by_rows, k) = (self.by_rows(), self.k);
@@ -746,11 +781,9 @@ impl Batch {
         }
         let loaded = self.set_boundary(factor, &b.dofs, x);
         match (loaded, by_rows) {
-            (true, true) => factor.solve_rows_from_reach(&mut self.x, k, &b.reach),
+            (true, true) => factor.forward_rows(&mut self.x, k, Some(&b.reach)),
             (true, false) => self.solve(factor),
-            // By rows, the rows outside the reach hold an earlier solve's values.
-            (false, true) => self.zero(),
-            (false, false) => {}
+            (false, _) => {}
         }
         loaded
     }
@@ -1031,9 +1064,9 @@ impl StepSolver {
             }
         }
         // b: the contact-free boundary increments; the platen's own compliance.
-        let outer_dofs = &scene_ref.design.compliance.dofs;
         let mut b = vec![0.0; nz];
-        self.batch.get_boundary(&factor.cholesky, outer_dofs, &mut b);
+        let compliance = &scene_ref.design.compliance;
+        (self.batch).free_boundary(&factor.cholesky, compliance, &mut self.loads, &mut b);
         let mut s_platen = 0.0;
         if let PlatenDrive::Force { force_y } = drive {
             let p = &scene_ref.platen;
@@ -1768,7 +1801,7 @@ impl StepSolver {
         let loaded = self
             .loads
             .solve_boundary_loads(&factor.cholesky, &compliance, f, n_grains);
-        self.batch.stage_out(&factor.cholesky, loaded.then_some(&self.loads));
+        (self.batch).stage_out(&factor.cholesky, loaded.then_some(&self.loads), &compliance.reach);
         let mut du = vec![0.0; n];
         for (g, grain) in scene.grains.iter_mut().enumerate() {
             factor
@@ -1801,7 +1834,7 @@ impl StepSolver {
                     for (j, &d) in dofs.iter().enumerate() {
                         p.rhs[d] -= f[nb * g + j];
                     }
-                    p.kinetic = stepper.advance_with_images(&mut grain.state, img, &du, &mut p.rhs, &zero);
+                    p.kinetic = stepper.advance_with_images(&mut grain.state, img, &du, &mut p.rhs, None);
                 }
                 // The first step (or a quasi-static one): the next
                 // right-hand side and this state's kinetic energy from one
@@ -2150,8 +2183,13 @@ fn apply_s_by_solves(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
     let chol = &design.factor.cholesky;
     let dofs = &design.compliance.dofs;
     let mut batch = Batch::default();
-    batch.solve_boundary_loads(chol, &design.compliance, x, fr.n_grains);
     let mut y = vec![0.0; x.len()];
+    if batch.solve_boundary_loads(chol, &design.compliance, x, fr.n_grains) && batch.by_rows() {
+        // The boundary's values from a backward pass over its reach (the
+        // same operations as the whole pass's on those rows).
+        let k = batch.k;
+        chol.backward_rows(&mut batch.x, k, Some(&design.compliance.reach));
+    }
     batch.get_boundary(chol, dofs, &mut y);
     add_rigid(fr, x, &mut y, Rows::All);
     if fr.platen_free {
@@ -3604,10 +3642,13 @@ mod tests {
     }
 
     /// A batch of 7 columns (solved in the staging copy by faer) and of 8
-    /// and 13 (by rows, padded to 8 and 16): every column as a solve of
-    /// its own with the grain's factor, to round-off; the loads' batch of
-    /// boundary entries equals its full columns' solves; the difference
-    /// staged out is the two solutions' difference; padding stays zero.
+    /// and 13 (by rows, padded to 8 and 16), as a step uses it: the free
+    /// columns' boundary values, and the difference staged out of the
+    /// free columns and their boundary loads, each as solves of their own
+    /// with the grain's factor, to round-off; padding stays zero. By rows
+    /// the loads' batch is solved forward over the boundary's reach alone
+    /// and the difference is taken there: a loads batch whose rows are NaN
+    /// outside the reach gives the same bits as a fresh one.
     #[test]
     fn a_batch_solves_its_columns_by_rows_or_in_place() {
         let p = SimulationParams::new(crate::geometry::Design::new(2, 0.16).unwrap(), 2, 3);
@@ -3615,6 +3656,7 @@ mod tests {
         let chol = &design.factor.cholesky;
         let n = chol.n();
         let dofs = &design.compliance.dofs;
+        let nb = dofs.len();
         let column = |c: usize| -> Vec<f64> {
             (0..n)
                 .map(|i| (((i * 31 + c * 17) % 23) as f64 - 11.0) * 1e-3)
@@ -3626,18 +3668,23 @@ mod tests {
             x
         };
         let close = |a: &[f64], b: &[f64], what: &str| {
+            assert!(a.iter().all(|v| v.is_finite()), "{what}: not finite");
             let scale = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
             let worst = a.iter().zip(b).fold(0.0f64, |m, (p, q)| m.max((p - q).abs()));
             assert!(worst <= 1e-12 * scale, "{what}: {worst:.2e} of {scale:.2e}");
         };
         for k in [7, 8, 13] {
-            let mut batch = Batch::default();
-            batch.columns(chol, k);
+            let free = || {
+                let mut batch = Batch::default();
+                batch.columns(chol, k);
+                for c in 0..k {
+                    chol.to_factor_order(&column(c), batch.staged_mut(chol, c));
+                }
+                batch.solve_staged(chol);
+                batch
+            };
+            let mut batch = free();
             assert_eq!(batch.by_rows(), k >= GROUP, "k {k}");
-            for c in 0..k {
-                chol.to_factor_order(&column(c), batch.staged_mut(chol, c));
-            }
-            batch.solve_staged(chol);
             if batch.by_rows() {
                 assert!(
                     batch
@@ -3647,8 +3694,19 @@ mod tests {
                     "padding"
                 );
             }
+            // The free columns' boundary values, through a scratch batch
+            // dirtied by another use.
+            let mut scratch = Batch::default();
+            scratch.columns(chol, k);
+            scratch.values_mut().fill(f64::NAN);
+            let mut got = vec![0.0; nb * k];
+            batch.free_boundary(chol, &design.compliance, &mut scratch, &mut got);
+            for c in 0..k {
+                let x = alone(&column(c));
+                let want: Vec<f64> = dofs.iter().map(|&d| x[d]).collect();
+                close(&got[nb * c..nb * (c + 1)], &want, &format!("k {k}: column {c}'s boundary"));
+            }
             // Boundary loads on every grain, one of them left unloaded.
-            let nb = dofs.len();
             let f: Vec<f64> = (0..nb * k)
                 .map(|j| {
                     if j / nb == 2 {
@@ -3658,44 +3716,29 @@ mod tests {
                     }
                 })
                 .collect();
-            // The loads' batch reused (its rows outside the boundary's
-            // reach left as another solve left them), against the full
-            // solve of the same loads in a fresh batch: the same numbers,
-            // bit for bit.
-            let mut loads = Batch::default();
-            let other: Vec<f64> = f.iter().map(|v| 3.0 * v + 1e-3).collect();
-            assert!(loads.solve_boundary_loads(chol, &design.compliance, &other, k));
-            assert!(loads.solve_boundary_loads(chol, &design.compliance, &f, k));
             let mut fresh = Batch::default();
-            fresh.columns(chol, k);
-            fresh.zero();
-            assert!(fresh.set_boundary(chol, dofs, &f));
-            fresh.solve(chol);
+            assert!(fresh.solve_boundary_loads(chol, &design.compliance, &f, k));
+            let mut loads = scratch;
+            if loads.by_rows() {
+                loads.values_mut().fill(f64::NAN);
+            }
+            assert!(loads.solve_boundary_loads(chol, &design.compliance, &f, k));
+            batch.stage_out(chol, Some(&loads), &design.compliance.reach);
+            let mut again = free();
+            again.stage_out(chol, Some(&fresh), &design.compliance.reach);
             assert!(
-                loads
-                    .values()
-                    .iter()
-                    .zip(fresh.values())
-                    .all(|(p, q)| p.to_bits() == q.to_bits()),
-                "k {k}: the loads from the reach against a full solve"
+                (batch.staged.iter().zip(&again.staged)).all(|(p, q)| p.to_bits() == q.to_bits()),
+                "k {k}: a reused loads batch against a fresh one"
             );
             for c in 0..k {
+                let mut got = vec![0.0; n];
+                chol.from_factor_order(batch.staged(chol, c), &mut got);
                 let mut full = vec![0.0; n];
                 for (j, &d) in dofs.iter().enumerate() {
                     full[d] = f[nb * c + j];
                 }
-                let want = alone(&full);
-                let got: Vec<f64> = (0..n).map(|r| loads.at(chol, c, r)).collect();
-                close(&got, &want, &format!("k {k}: the loads of column {c}"));
-                let got: Vec<f64> = (0..n).map(|r| batch.at(chol, c, r)).collect();
-                close(&got, &alone(&column(c)), &format!("k {k}: column {c}"));
-            }
-            batch.stage_out(chol, Some(&loads));
-            for c in 0..k {
-                let mut got = vec![0.0; n];
-                chol.from_factor_order(batch.staged(chol, c), &mut got);
-                let free = alone(&column(c));
-                let want: Vec<f64> = (0..n).map(|r| free[r] - loads.at(chol, c, r)).collect();
+                let (x, l) = (alone(&column(c)), alone(&full));
+                let want: Vec<f64> = (0..n).map(|r| x[r] - l[r]).collect();
                 close(&got, &want, &format!("k {k}: column {c} less its loads"));
             }
         }

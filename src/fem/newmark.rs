@@ -339,7 +339,8 @@ impl<'a> GrainStepper<'a> {
     /// `K_eff du = r`, advancing the images `img` of `state` with it (one
     /// product with `K`; see [`StateImages`]), in one pass that leaves in
     /// `r` the next step's effective right-hand side under the force
-    /// `f_next`; returns the new state's kinetic energy (J/m).
+    /// `f_next` (`None`: no force, the same numbers as a zero force's
+    /// without reading one); returns the new state's kinetic energy (J/m).
     ///
     /// Panics for the quasi-static scheme.
     pub fn advance_with_images(
@@ -348,7 +349,22 @@ impl<'a> GrainStepper<'a> {
         img: &mut StateImages,
         du: &[f64],
         r: &mut [f64],
-        f_next: &[f64],
+        f_next: Option<&[f64]>,
+    ) -> f64 {
+        match f_next {
+            Some(f) => self.advance_with_images_under(state, img, du, r, |i| f[i]),
+            None => self.advance_with_images_under(state, img, du, r, |_| 0.0),
+        }
+    }
+
+    #[inline(always)]
+    fn advance_with_images_under(
+        &mut self,
+        state: &mut NewmarkState,
+        img: &mut StateImages,
+        du: &[f64],
+        r: &mut [f64],
+        f_next: impl Fn(usize) -> f64,
     ) -> f64 {
         let c = Coefficients::of(self.factor);
         let kdu = &mut self.tmp;
@@ -372,7 +388,7 @@ impl<'a> GrainStepper<'a> {
                 0.0
             };
             (img.mv[i], img.ma[i]) = rule.rates(md, img.mv[i], img.ma[i]);
-            r[i] = c.rhs(f_next[i], img.ku[i], img.kv[i], ka, img.mv[i], img.ma[i]);
+            r[i] = c.rhs(f_next(i), img.ku[i], img.kv[i], ka, img.mv[i], img.ma[i]);
             kinetic += v[i] * img.mv[i];
         }
         0.5 * kinetic

@@ -540,7 +540,7 @@ impl Cholesky {
     /// whatever the batch, the machine and the vector width the code runs
     /// at (AVX-512 or AVX2 where the CPU has it).
     pub fn solve_rows_in_factor_order(&self, x: &mut [f64], k: usize) {
-        self.solve_rows_dispatch(x, k, None)
+        self.solve_rows_dispatch(x, k, Pass::Over(None), Pass::Over(None))
     }
 
     /// [`Cholesky::solve_rows_in_factor_order`] for right-hand sides whose
@@ -552,41 +552,75 @@ impl Cholesky {
     /// supernode's values are zeros, and the products it would subtract
     /// are zeros.
     pub fn solve_rows_from_reach(&self, x: &mut [f64], k: usize, reach: &Reach) {
-        assert_eq!(
-            reach.reached.len(),
-            self.supernodal().n_supernodes(),
-            "a reach of another factor"
-        );
-        self.solve_rows_dispatch(x, k, Some(reach))
+        self.forward_rows(x, k, Some(reach));
+        // The skipped supernodes' forward values, zeros, not read from `x`
+        // (each supernode's rows are read in the backward pass only after
+        // it is solved, by the supernodes below it).
+        let (begin, end) = (self.supernodal().supernode_begin(), self.supernodal().supernode_end());
+        for s in (0..reach.reached.len()).filter(|&s| !reach.reached[s]) {
+            x[begin[s] * k..end[s] * k].fill(0.0);
+        }
+        self.backward_rows(x, k, None);
     }
 
-    fn solve_rows_dispatch(&self, x: &mut [f64], k: usize, reach: Option<&Reach>) {
+    /// The forward half of [`Cholesky::solve_rows_in_factor_order`], `L y =
+    /// b`, over every supernode or over `reach`'s alone (for a right-hand
+    /// side whose non-zeros lie on the rows it was made from: elsewhere
+    /// the values of `y` are zeros, and `x` is neither read nor written
+    /// there). The same operations, in the same order, as the whole solve's.
+    pub fn forward_rows(&self, x: &mut [f64], k: usize, reach: Option<&Reach>) {
+        self.solve_rows_dispatch(x, k, Pass::Over(reach), Pass::Skip)
+    }
+
+    /// The backward half of [`Cholesky::solve_rows_in_factor_order`], `L^T
+    /// x = y` (`x` holds `y`), over every supernode or over `reach`'s
+    /// alone: a reach holds every ancestor of its supernodes, so the
+    /// solution on its rows reads `x` on its rows alone, and the values
+    /// outside it are neither read nor written. The same operations, in
+    /// the same order, as the whole solve's on those rows.
+    pub fn backward_rows(&self, x: &mut [f64], k: usize, reach: Option<&Reach>) {
+        self.solve_rows_dispatch(x, k, Pass::Skip, Pass::Over(reach))
+    }
+
+    fn check_reach(&self, pass: Pass) {
+        if let Pass::Over(Some(reach)) = pass {
+            assert_eq!(
+                reach.reached.len(),
+                self.supernodal().n_supernodes(),
+                "a reach of another factor"
+            );
+        }
+    }
+
+    fn solve_rows_dispatch(&self, x: &mut [f64], k: usize, forward: Pass, backward: Pass) {
+        self.check_reach(forward);
+        self.check_reach(backward);
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx512f") {
                 // SAFETY: the CPU has AVX-512F, checked just above.
-                unsafe { self.solve_rows_avx512(x, k, reach) };
+                unsafe { self.solve_rows_avx512(x, k, forward, backward) };
                 return;
             }
             if std::arch::is_x86_feature_detected!("avx2") {
                 // SAFETY: the CPU has AVX2, checked just above.
-                unsafe { self.solve_rows_avx2(x, k, reach) };
+                unsafe { self.solve_rows_avx2(x, k, forward, backward) };
                 return;
             }
         }
-        self.solve_rows(x, k, reach)
+        self.solve_rows(x, k, forward, backward)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
-    unsafe fn solve_rows_avx512(&self, x: &mut [f64], k: usize, reach: Option<&Reach>) {
-        self.solve_rows(x, k, reach)
+    unsafe fn solve_rows_avx512(&self, x: &mut [f64], k: usize, forward: Pass, backward: Pass) {
+        self.solve_rows(x, k, forward, backward)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn solve_rows_avx2(&self, x: &mut [f64], k: usize, reach: Option<&Reach>) {
-        self.solve_rows(x, k, reach)
+    unsafe fn solve_rows_avx2(&self, x: &mut [f64], k: usize, forward: Pass, backward: Pass) {
+        self.solve_rows(x, k, forward, backward)
     }
 
     /// The supernodal structure of a grain factor.
@@ -643,20 +677,19 @@ impl Cholesky {
     }
 
     #[inline(always)]
-    fn solve_rows(&self, x: &mut [f64], k: usize, reach: Option<&Reach>) {
+    fn solve_rows(&self, x: &mut [f64], k: usize, forward: Pass, backward: Pass) {
         let n = self.n();
         assert_eq!(x.len(), n * k, "right-hand sides' length");
         let sn = self.supernodal();
         if k == 0 {
             return;
         }
-        let skipped = |s: usize| reach.is_some_and(|r| !r.reached[s]);
         let (begin, end) = (sn.supernode_begin(), sn.supernode_end());
         let (rp, ri, vp) = (sn.col_ptr_for_row_idx(), sn.row_idx(), sn.col_ptr_for_val());
         let ns = sn.n_supernodes();
         // L y = b: each supernode's diagonal block, then its rows below.
         for s in 0..ns {
-            if skipped(s) {
+            if !forward.visits(s) {
                 continue;
             }
             let (j0, w) = (begin[s], end[s] - begin[s]);
@@ -685,6 +718,9 @@ impl Cholesky {
         }
         // L^T x = y, the supernodes in reverse.
         for s in (0..ns).rev() {
+            if !backward.visits(s) {
+                continue;
+            }
             let (j0, w) = (begin[s], end[s] - begin[s]);
             let pattern = &ri[rp[s]..rp[s + 1]];
             let ld = w + pattern.len();
@@ -692,10 +728,6 @@ impl Cholesky {
             let (head, rest) = x.split_at_mut((j0 + w) * k);
             let rest: &[f64] = rest;
             let top = &mut head[j0 * k..];
-            if skipped(s) {
-                // Its forward values, zeros, not read from `x`.
-                top.fill(0.0);
-            }
             for j in 0..w {
                 rows_sub(
                     &mut top[j * k..(j + 1) * k],
@@ -775,6 +807,26 @@ fn lanes_sub<'a, const L: usize>(
         }
     }
     y[c0..c0 + L].copy_from_slice(&acc);
+}
+
+/// Which supernodes a pass of the row solve visits.
+#[derive(Clone, Copy)]
+enum Pass<'a> {
+    /// None: the pass is not made.
+    Skip,
+    /// Every one (`None`) or a reach's.
+    Over(Option<&'a Reach>),
+}
+
+impl Pass<'_> {
+    #[inline(always)]
+    fn visits(&self, s: usize) -> bool {
+        match self {
+            Pass::Skip => false,
+            Pass::Over(None) => true,
+            Pass::Over(Some(r)) => r.reached[s],
+        }
+    }
 }
 
 /// The part of a factor that a right-hand side with its non-zeros on a
@@ -936,7 +988,7 @@ mod tests {
                     }
                 }
                 let mut portable: Vec<f64> = (0..n * k).map(|p| value(p / k, p % k)).collect();
-                chol.solve_rows(&mut portable, k, None);
+                chol.solve_rows(&mut portable, k, Pass::Over(None), Pass::Over(None));
                 assert!(
                     portable.iter().zip(&rows).all(|(p, q)| p.to_bits() == q.to_bits()),
                     "n {n} k {k}"
@@ -947,7 +999,7 @@ mod tests {
                 if std::arch::is_x86_feature_detected!("avx2") {
                     let mut avx2: Vec<f64> = (0..n * k).map(|p| value(p / k, p % k)).collect();
                     // SAFETY: the CPU has AVX2, checked just above.
-                    unsafe { chol.solve_rows_avx2(&mut avx2, k, None) };
+                    unsafe { chol.solve_rows_avx2(&mut avx2, k, Pass::Over(None), Pass::Over(None)) };
                     assert!(
                         avx2.iter().zip(&rows).all(|(p, q)| p.to_bits() == q.to_bits()),
                         "n {n} k {k}: AVX2"
