@@ -589,10 +589,7 @@ pub fn export(a: ExportArgs) -> Result<()> {
                     .into_iter()
                     .map(|v| match v {
                         serde_json::Value::Null => String::new(),
-                        serde_json::Value::String(t) if t.contains([',', '"', '\n']) => {
-                            format!("\"{}\"", t.replace('"', "\"\""))
-                        }
-                        serde_json::Value::String(t) => t,
+                        serde_json::Value::String(t) => crate::io::csv_field(&t).into_owned(),
                         other => other.to_string(),
                     })
                     .collect();

@@ -464,7 +464,7 @@ pub fn csv(fig: &Figure) -> String {
         for p in &ser.points {
             s.push_str(&format!(
                 "{},{},{},{},{},{}\n",
-                ser.label,
+                crate::io::csv_field(&ser.label),
                 p.x,
                 p.y,
                 blank(p.error.map(|v| v.to_string())),
@@ -508,4 +508,37 @@ pub fn report(store: &Store, out: &Path) -> Result<Vec<Figure>> {
     html.push_str("</body></html>\n");
     write_atomic(&out.join("index.html"), html.as_bytes())?;
     Ok(figs)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A series label with a comma (the anisotropy figure's "campaign 2
+    /// (mu = 0.001, 39 grains)") is one quoted field: every data row has
+    /// the header's six fields. Up to session 26 such rows had seven.
+    #[test]
+    fn a_figure_csv_row_has_the_header_fields_whatever_its_label() {
+        let fig = Figure {
+            name: "f".into(),
+            title: "t".into(),
+            x_label: "x".into(),
+            y_label: "y".into(),
+            series: vec![Series {
+                label: "campaign 2 (mu = 0.001, 39 grains)".into(),
+                points: vec![Point {
+                    x: 0.19,
+                    y: 0.99,
+                    error: Some(0.01),
+                    members: Some((5, 0)),
+                }],
+            }],
+            polar: false,
+            status: vec![],
+            complete: true,
+        };
+        let text = csv(&fig);
+        let row = text.lines().last().unwrap();
+        assert_eq!(row, "\"campaign 2 (mu = 0.001, 39 grains)\",0.19,0.99,0.01,5,0");
+    }
 }
