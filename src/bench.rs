@@ -41,6 +41,13 @@ pub struct FemRow {
     /// correction makes them: the forward solve over the boundary's reach
     /// ([`Cholesky::solve_rows_from_reach`]) (s).
     pub batch_loads_s: f64,
+    /// A step's two batch solves as the step loop makes them since model
+    /// version 22: the free increments' forward pass, their boundary
+    /// values by a backward pass over the reach, the loads' forward pass
+    /// over the reach, and one backward pass of the difference (s). Up to
+    /// version 21 the same solves took [`FemRow::batch_rows_s`] plus
+    /// [`FemRow::batch_loads_s`].
+    pub step_solves_s: f64,
     /// The boundary's reach: its share of the factor's values.
     pub reach_share: f64,
     /// `K x` over both triangles in compressed columns (s).
@@ -147,6 +154,24 @@ pub fn fem(repeats: usize) -> Result<Vec<FemRow>> {
                 xs.copy_from_slice(&loads);
                 chol.solve_rows_from_reach(&mut xs, BATCH, &reach);
             });
+            let mut part = vec![0.0; model.n_dofs() * BATCH];
+            let step_solves_s = median_time(repeats * 2, || {
+                xs.copy_from_slice(&many);
+                chol.forward_rows(&mut xs, BATCH, None);
+                let rows = |r: &std::ops::Range<usize>| r.start * BATCH..r.end * BATCH;
+                for r in reach.rows() {
+                    part[rows(r)].copy_from_slice(&xs[rows(r)]);
+                }
+                chol.backward_rows(&mut part, BATCH, Some(&reach));
+                for r in reach.rows() {
+                    part[rows(r)].copy_from_slice(&loads[rows(r)]);
+                }
+                chol.forward_rows(&mut part, BATCH, Some(&reach));
+                for r in reach.rows() {
+                    xs[rows(r)].iter_mut().zip(&part[rows(r)]).for_each(|(a, l)| *a -= l);
+                }
+                chol.backward_rows(&mut xs, BATCH, None);
+            });
             let mut y = vec![0.0; model.n_dofs()];
             let k_product_csc_s = median_time(repeats * 20, || sparse::matvec(model.stiffness(), &b, &mut y));
             let k_product_s = median_time(repeats * 20, || model.stiffness_product(&b, &mut y));
@@ -164,6 +189,7 @@ pub fn fem(repeats: usize) -> Result<Vec<FemRow>> {
                 batch_columns_s,
                 batch_rows_s,
                 batch_loads_s,
+                step_solves_s,
                 reach_share: reach.value_share(),
                 k_product_csc_s,
                 k_product_s,

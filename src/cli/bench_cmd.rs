@@ -39,7 +39,7 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         a.repeat
     );
     println!(
-        "{:<12} {:>5} {:>7} {:>9} {:>8} {:>9} {:>9} {:>9} {:>11} {:>7} {:>9} {:>9} {:>9} {:>6} {:>10} {:>6} {:>6} {:>10} {:>10} {:>6}",
+        "{:<12} {:>5} {:>7} {:>9} {:>8} {:>9} {:>9} {:>9} {:>11} {:>7} {:>9} {:>9} {:>9} {:>6} {:>10} {:>6} {:>11} {:>6} {:>6} {:>10} {:>10} {:>6}",
         "design",
         "order",
         "DOFs",
@@ -56,6 +56,8 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         "ratio",
         "40 load ms",
         "ratio",
+        "40 step ms",
+        "v21/v22",
         "reach",
         "Kx csc us",
         "Kx blk us",
@@ -63,7 +65,7 @@ pub fn bench(a: BenchArgs) -> Result<()> {
     );
     for r in &rows {
         println!(
-            "{:<12} {:>5} {:>7} {:>9} {:>8.2} {:>9.2} {:>9.2} {:>9.2} {:>11.2} {:>7.2} {:>9.3} {:>9.2} {:>9.2} {:>6.2} {:>10.2} {:>6.2} {:>6.2} {:>10.1} {:>10.1} {:>6.2}",
+            "{:<12} {:>5} {:>7} {:>9} {:>8.2} {:>9.2} {:>9.2} {:>9.2} {:>11.2} {:>7.2} {:>9.3} {:>9.2} {:>9.2} {:>6.2} {:>10.2} {:>6.2} {:>11.2} {:>6.2} {:>6.2} {:>10.1} {:>10.1} {:>6.2}",
             r.design,
             r.order,
             r.dofs,
@@ -80,6 +82,8 @@ pub fn bench(a: BenchArgs) -> Result<()> {
             r.batch_columns_s / r.batch_rows_s,
             r.batch_loads_s * 1e3,
             r.batch_rows_s / r.batch_loads_s,
+            r.step_solves_s * 1e3,
+            (r.batch_rows_s + r.batch_loads_s) / r.step_solves_s,
             r.reach_share,
             r.k_product_csc_s * 1e6,
             r.k_product_s * 1e6,
