@@ -674,7 +674,6 @@ impl Batch {
         }
     }
 
-
     /// Solves the columns of the staging copy in place; by rows, moved to
     /// the rows first, by tiles, and solved forward alone (the backward
     /// pass is [`Batch::stage_out`]'s, of the difference with the loads).
@@ -3704,7 +3703,11 @@ mod tests {
             for c in 0..k {
                 let x = alone(&column(c));
                 let want: Vec<f64> = dofs.iter().map(|&d| x[d]).collect();
-                close(&got[nb * c..nb * (c + 1)], &want, &format!("k {k}: column {c}'s boundary"));
+                close(
+                    &got[nb * c..nb * (c + 1)],
+                    &want,
+                    &format!("k {k}: column {c}'s boundary"),
+                );
             }
             // Boundary loads on every grain, one of them left unloaded.
             let f: Vec<f64> = (0..nb * k)
