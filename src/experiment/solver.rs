@@ -713,15 +713,14 @@ impl Batch {
         scratch.get_boundary(factor, &b.dofs, out);
     }
 
-    /// Solves the columns in place, where they are.
+    /// Solves the columns of a batch solved in place (fewer than
+    /// [`GROUP`]) where they are: forward and backward by faer. A batch by
+    /// rows makes its passes where the step needs them.
     fn solve(&mut self, factor: &Cholesky) {
+        assert!(!self.by_rows(), "a batch by rows is solved pass by pass");
         let n = factor.n();
-        match self.by_rows() {
-            true => factor.solve_rows_in_factor_order(&mut self.x[..n * self.k], self.k),
-            false if self.k > 0 => {
-                factor.solve_many_in_factor_order(&mut self.staged[..n * self.k], self.k, &mut self.ws)
-            }
-            false => {}
+        if self.k > 0 {
+            factor.solve_many_in_factor_order(&mut self.staged[..n * self.k], self.k, &mut self.ws)
         }
     }
 
