@@ -37,9 +37,10 @@ pub struct FemRow {
     /// The same by the row-major solve the step loop makes
     /// ([`Cholesky::solve_rows_in_factor_order`]) (s).
     pub batch_rows_s: f64,
-    /// [`BATCH`] solves of loads on the outer boundary alone, as the
-    /// correction makes them: the forward solve over the boundary's reach
-    /// ([`Cholesky::solve_rows_from_reach`]) (s).
+    /// [`BATCH`] solves of loads on the outer boundary alone, the forward
+    /// pass over the boundary's reach and a full backward pass
+    /// ([`Cholesky::solve_rows_from_reach`]), as the correction made them
+    /// up to model version 21 (s).
     pub batch_loads_s: f64,
     /// A step's two batch solves as the step loop makes them since model
     /// version 22: the free increments' forward pass, their boundary
