@@ -696,9 +696,20 @@ impl Batch {
 
     /// The solved columns' values at the outer-boundary DOFs `b.dofs` into
     /// `out` (as [`Batch::get_boundary`]). By rows, where the batch holds
-    /// the forward pass's values ([`Batch::solve_staged`]), from a backward
-    /// pass over the boundary's reach alone (`b.reach`: the boundary's
-    /// rows, and every row their solution reads), made on a copy of the
+    /// forward values ([`Batch::solve_staged`], [`Batch::solve_boundary_loads`]),
+    /// from a backward pass over the boundary's reach alone, in place
+    /// (`b.reach`: the boundary's rows, and every row their solution
+    /// reads; the rows outside it neither read nor written).
+    fn boundary_values(&mut self, factor: &Cholesky, b: &BoundaryCompliance, out: &mut [f64]) {
+        if self.by_rows() {
+            let k = self.k;
+            factor.backward_rows(&mut self.x, k, Some(&b.reach));
+        }
+        self.get_boundary(factor, &b.dofs, out);
+    }
+
+    /// [`Batch::boundary_values`] of the free columns, leaving them as
+    /// they are for [`Batch::stage_out`]: by rows, made on a copy of the
     /// reached rows in `scratch`, another batch of the factor.
     fn free_boundary(&self, factor: &Cholesky, b: &BoundaryCompliance, scratch: &mut Batch, out: &mut [f64]) {
         if !self.by_rows() {
@@ -709,8 +720,7 @@ impl Batch {
         for r in b.reach.rows() {
             scratch.x[r.start * k..r.end * k].copy_from_slice(&self.x[r.start * k..r.end * k]);
         }
-        factor.backward_rows(&mut scratch.x, k, Some(&b.reach));
-        scratch.get_boundary(factor, &b.dofs, out);
+        scratch.boundary_values(factor, b, out);
     }
 
     /// Solves the columns of a batch solved in place (fewer than
@@ -2179,16 +2189,11 @@ fn add_rigid(fr: &Frame, x: &[f64], y: &mut [f64], rows: Rows) {
 fn apply_s_by_solves(fr: &Frame, s_platen: f64, x: &[f64]) -> Vec<f64> {
     let design = &fr.scene.design;
     let chol = &design.factor.cholesky;
-    let dofs = &design.compliance.dofs;
     let mut batch = Batch::default();
     let mut y = vec![0.0; x.len()];
-    if batch.solve_boundary_loads(chol, &design.compliance, x, fr.n_grains) && batch.by_rows() {
-        // The boundary's values from a backward pass over its reach (the
-        // same operations as the whole pass's on those rows).
-        let k = batch.k;
-        chol.backward_rows(&mut batch.x, k, Some(&design.compliance.reach));
+    if batch.solve_boundary_loads(chol, &design.compliance, x, fr.n_grains) {
+        batch.boundary_values(chol, &design.compliance, &mut y);
     }
-    batch.get_boundary(chol, dofs, &mut y);
     add_rigid(fr, x, &mut y, Rows::All);
     if fr.platen_free {
         y[fr.zp()] = s_platen * x[fr.zp()];

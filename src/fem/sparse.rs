@@ -550,7 +550,8 @@ impl Cholesky {
     /// values outside the reach are not read (taken as zero). The
     /// solutions are those of the full solve to the bit: a skipped
     /// supernode's values are zeros, and the products it would subtract
-    /// are zeros.
+    /// are zeros. (The contact loads' solve up to model version 21; the
+    /// bench's baseline for version 22's passes.)
     pub fn solve_rows_from_reach(&self, x: &mut [f64], k: usize, reach: &Reach) {
         self.forward_rows(x, k, Some(reach));
         // The skipped supernodes' forward values, zeros, not read from `x`
@@ -831,6 +832,7 @@ impl Pass<'_> {
 
 /// The part of a factor that a right-hand side with its non-zeros on a
 /// few rows reaches in the forward solve ([`Cholesky::reach`]), for
+/// [`Cholesky::forward_rows`], [`Cholesky::backward_rows`] and
 /// [`Cholesky::solve_rows_from_reach`]. The default reaches nothing of
 /// any factor (a solve from it is refused).
 #[derive(Debug, Clone, Default)]
