@@ -219,80 +219,47 @@ impl Job {
     }
 }
 
-/// Rough single-core cost of one job (s), from the benchmark (`metagrain
-/// bench --simulate`, model version 9, peanuts at the default mesh: 0.17 s
-/// for 1 grain, 0.65 s for 5, 12.2 s for 39, 115 s for 137; version 10
-/// 1.12 and 1.11 times faster on 39 and 137 side by side; version 12's
-/// compression 1.2 times fewer Newton iterations on 137, 1.07 on 39, 1.07
-/// times more on 5; version 13's narrower penalty band and force-balanced
-/// compression 0.95 times the wall time on 39 side by side, on 137 and 5
-/// the same, on one grain 1.05 times the Newton iterations), interpolated
-/// as a power law between those sizes (and extended from the nearest
-/// pair), scaled by the steps (time step, or increments), the friction,
-/// and the grain's size: a 39-grain step costs about `7.7 b + 0.0014 D` ms (since version 17 `7.0 b`;
-/// the proportion kept since version 18, whose 39 grains of `N_lobe = 42` took 0.75 of version 17's time)
-/// with `D` the DOFs of one grain (`dofs_per_grain`) and `b` the
-/// outer-boundary node count relative to the default (element order over
-/// mesh size), fitted to the 31 low-friction 39-grain jobs of a campaign
-/// slice at version 9 (2518 to 11942 DOFs, 8.4 to 28 ms a step, within
-/// 30 %; the peanut: 2562 DOFs, 11.3 ms).
+/// Rough single-core cost of one job (s): a peanut's time at each system
+/// size (1, 5, 39, 137 grains), interpolated as a power law between those
+/// sizes (and extended from the nearest pair), scaled by the steps (time
+/// step, or increments), the friction, and the grain's size: a step costs
+/// in proportion to `7.0 b + 0.0014 D`, with `D` the DOFs of one grain
+/// (`dofs_per_grain`) and `b` the outer-boundary node count relative to
+/// the default (element order over mesh size), a fit to 39-grain campaign
+/// slices of versions 9 and 20 (within 27 to 30 %).
+///
+/// Calibrated on the paper campaigns run whole in one store on 2 workers
+/// (1217 jobs, model version 22, session 26: 2.48 core-hours): each size
+/// class's peanut time and the friction factor are scaled so that the
+/// model prices each class of that run at its measured total. Version
+/// 21's calibration (session 24's run) priced it at 4.21 core-hours: 1
+/// grain 33 s against 28 s measured, 5 grains 178 / 135 s, 39 grains at
+/// low friction 5933 / 3075 s, at high friction 2263 / 1227 s, 137 grains
+/// 6794 / 4477 s. Within a class the heavy designs are priced high: the
+/// 39-grain random campaign at 1.075 of its time, the uniform one at
+/// 0.87 (its donuts and light designs); jobs that end early (collapsed
+/// packings, the extreme amplitude) are priced as whole runs. The
+/// history of the earlier calibrations (model versions 9 to 21) is in
+/// this function's git log.
 pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     let n = p.layout().map(|l| l.n_grains()).unwrap_or(1) as f64;
-    // Version 9's bench (peanuts, one core), scaled by version 10's
-    // side-by-side speed-ups (1.12 on 39 peanuts, 1.11 on 137) and by
-    // version 12's Newton iterations against version 11's (137 peanuts
-    // 5930 -> 5007, 39: 2952 -> 2755, 5: 1165 -> 1247; one grain 642 -> 633:
-    // its wall time within the machine's noise), and by version 13's
-    // against version 12's, side by side (39 peanuts 17.61 -> 17.09 and
-    // 21.27 -> 19.73 s with the cores swapped, 0.95; 137 peanuts 132.0 ->
-    // 133.9 s, its compression 120 steps longer to come into balance;
-    // five 1247 -> 1234 iterations; one grain 633 -> 664), and by version
-    // 16's against version 15's, side by side (39 peanuts 0.93, the median
-    // of four pairs; 137 peanuts 0.92, two pairs), and by version 17's
-    // against version 16's (39 peanuts 0.94, four pairs; 137 peanuts 0.92,
-    // two pairs, and 0.98 more from the border's sparse rows; one and five
-    // grains within the noise), and by version 18's against version 17's
-    // (the compression at twice the time step: 39 peanuts 0.79, the median
-    // of four pairs side by side; 137 peanuts 0.85, two pairs; one and
-    // five grains 0.86 and 0.81, medians of three), and by version 19's
-    // against version 18's (the compression at four times the time step by
-    // a dissipative Newmark rule: 39 peanuts 0.91, the median of four
-    // pairs side by side; 137 peanuts 0.945, two pairs; one and five
-    // grains 0.67 and 0.84, `bench` medians of three), and by version 20's
-    // against version 19's (the grains' batched solves by rows: 39 peanuts
-    // 0.91, the median of three pairs side by side; 137 peanuts 0.89, two
-    // pairs side by side, the cores swapped; one and five grains solved as
-    // before, bit for bit), and by version 21's against version 20's (the
-    // compression solved to ten times the tolerance at low friction, and
-    // Newton's vectors on the near rows alone), the same 103 jobs of a
-    // campaign slice run by both, one after the other: 39 grains at low
-    // friction 0.958 of the time, 137 grains 0.967, one and five grains
-    // 0.99 (left as they were). Session 24 refitted the four sizes on the
-    // whole of the paper campaigns run in one store on 2 workers (1217
-    // jobs, model version 21): those times had priced them at 3.17
-    // core-hours against 4.12 measured (1 grain 0.4 against 0.5
-    // core-minutes, 5 grains 2.0 / 2.9, 39 at low friction 69 / 96, at high
-    // friction 25 / 37, 137 grains 93 / 111; the slices they came from
-    // ran faster hours and, for 137 grains, light designs only). A
-    // relative least-squares fit of each class's job times against the
-    // grain's DOFs, `a + b D` (39 grains at low friction `4.51 + 0.00121
-    // D` s, 137 grains `44.4 + 0.00639 D`, 10 and 11 % median error),
-    // gives the peanut's 7.6 s and 60.7 s; the one- and five-grain sizes
-    // are scaled by their classes' totals (1.25 and 1.45). With them the
-    // model prices that run at 4.2 core-hours, each class within 4 %.
-    const BENCH: [(f64, f64); 4] = [(1.0, 0.13), (5.0, 0.70), (39.0, 7.6), (137.0, 60.7)];
+    // Session 24's peanut times (0.13, 0.70, 7.6 and 60.7 s) times the
+    // measured over priced totals of session 26's run: 0.855, 0.759,
+    // 0.518 and 0.659.
+    const BENCH: [(f64, f64); 4] = [(1.0, 0.111), (5.0, 0.531), (39.0, 3.94), (137.0, 40.0)];
     let k = BENCH.windows(2).position(|w| n <= w[1].0).unwrap_or(BENCH.len() - 2);
     let ((n0, t0), (n1, t1)) = (BENCH[k], BENCH[k + 1]);
     let base = t0 * (n / n0).powf((t1 / t0).ln() / (n1 / n0).ln());
     let steps = match p.mode {
         Mode::Dynamic { dt_s } => 4e-5 / dt_s,
-        // Quasi-static against a dynamic run of the same cell (version 11,
-        // peanuts, 60 increments): 1.32 on one grain (0.33 s), 5.7 on five
-        // (3.61 s), 25 on 39 (263 s); version 14's mixed Newton iterations
-        // took five 0.74 to 0.81 times and 39 0.61 times version 13's time
-        // side by side (one grain the same): about 4.4 and 15; `1.35
-        // n^0.65` is within 15 %.
-        Mode::QuasiStatic { .. } => 1.35 * n.powf(0.65),
+        // Quasi-static against a dynamic run of the same cell (model
+        // version 22, peanuts, 60 increments, one after the other on one
+        // machine: 1.84 on one grain (0.19 s, medians of three), 6.4 on
+        // five (2.08 s), 24.2 on 39 at random orientations, seed 1 (105.5
+        // s against 4.36): `1.84 n^0.70`, within 11 %; 137 grains are
+        // extrapolated. Version 14's `1.35 n^0.65` had the dynamic runs of
+        // its day, three to four times slower on 39 grains since.
+        Mode::QuasiStatic { .. } => 1.84 * n.powf(0.70),
     };
     let order = match p.order {
         ElementOrder::Linear => 1.0,
@@ -312,31 +279,9 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     // model underpriced the heavy designs then).
     let size = (7.0 * boundary + 0.0014 * dofs_per_grain as f64) / (7.0 + 0.0014 * 2562.0);
     // Friction from 0.05 on (LU of C, more Newton iterations and rounds):
-    // version 9's slice's five 39-grain jobs at mu = 0.5 and 0.9 took 1.9
-    // to 3.0 times the low-friction fit's time (2.35); version 10 made
-    // them 1.30 times faster against 1.12 at low friction; version 12's
-    // compression left them as they were (39 grains of N_lobe = 4, seed 1,
-    // at mu 0.5: 4159 -> 4174 Newton iterations) against 1.07 times fewer
-    // at low friction; version 13 0.92 times the time of version 12 there
-    // (42.54 -> 39.12 s side by side) against 0.95 at low friction;
-    // version 16 0.60 times version 15's time there (39 grains of `N_lobe =
-    // 4`, seed 1, at mu 0.5 and 0.9, two pairs each side by side: 4165 ->
-    // 2165 and 4209 -> 2146 Newton iterations) against 0.93; version 17
-    // 0.80 times version 16's there (the same runs, 0.80 and 0.79, two
-    // pairs each: the LU factorisations it saves are dear) against 0.94;
-    // version 18 left them as they were (their compression at the shear's
-    // time step: the same records, bit for bit) against 0.79: 1.15 / 0.79;
-    // version 19 0.74 and 0.83 times version 18's there (39 grains of
-    // `N_lobe = 4`, seed 1, at mu 0.5, two pairs, and at 0.9, one pair:
-    // their compression at four times the step too) against 0.91: 1.46 x
-    // 0.77 / 0.91; version 20 0.89 times version 19's there (the median
-    // of five pairs at mu 0.5: 0.83 to 1.04) against 0.91: 1.24 x 0.89 /
-    // 0.91; version 21 left their records as they were, bit for bit, and
-    // their time within the noise (the slice's ten: 1.05) against 0.958 at
-    // low friction: 1.21 / 0.958.
-    // Session 24's whole run: the high-friction fit's peanut 10.1 s
-    // against the low-friction fit's 7.6 (1.33).
-    let friction = if p.contact.friction >= 0.05 { 1.33 } else { 1.0 };
+    // session 24's 1.33 times 0.542 / 0.518, the high-friction class's
+    // measured over priced total against the low-friction one's.
+    let friction = if p.contact.friction >= 0.05 { 1.39 } else { 1.0 };
     base * steps * size * friction
 }
 
