@@ -17,6 +17,7 @@ pub mod model;
 pub mod modes;
 pub mod newmark;
 pub mod quadrature;
+pub mod simd;
 pub mod space;
 pub mod sparse;
 pub mod statics;

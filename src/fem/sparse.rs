@@ -594,34 +594,18 @@ impl Cholesky {
     }
 
     fn solve_rows_dispatch(&self, x: &mut [f64], k: usize, forward: Pass, backward: Pass) {
+        self.solve_rows_at(super::simd::Width::widest(), x, k, forward, backward)
+    }
+
+    /// The row solve compiled for `width` (the same bits at every width).
+    fn solve_rows_at(&self, width: super::simd::Width, x: &mut [f64], k: usize, forward: Pass, backward: Pass) {
         self.check_reach(forward);
         self.check_reach(backward);
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU has AVX-512F, checked just above.
-                unsafe { self.solve_rows_avx512(x, k, forward, backward) };
-                return;
-            }
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU has AVX2, checked just above.
-                unsafe { self.solve_rows_avx2(x, k, forward, backward) };
-                return;
-            }
-        }
-        self.solve_rows(x, k, forward, backward)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    unsafe fn solve_rows_avx512(&self, x: &mut [f64], k: usize, forward: Pass, backward: Pass) {
-        self.solve_rows(x, k, forward, backward)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn solve_rows_avx2(&self, x: &mut [f64], k: usize, forward: Pass, backward: Pass) {
-        self.solve_rows(x, k, forward, backward)
+        super::simd::run(
+            width,
+            #[inline(always)]
+            || self.solve_rows(x, k, forward, backward),
+        )
     }
 
     /// The supernodal structure of a grain factor.
@@ -875,6 +859,7 @@ impl SolveWorkspace {
 
 #[cfg(test)]
 mod tests {
+    use super::super::simd::Width;
     use super::*;
 
     /// A symmetric matrix of `nodes` nodes with node blocks on a random
@@ -989,23 +974,17 @@ mod tests {
                         assert!((p - q).abs() <= 1e-13 * scale, "n {n} k {k}: {p} against {q}");
                     }
                 }
-                let mut portable: Vec<f64> = (0..n * k).map(|p| value(p / k, p % k)).collect();
-                chol.solve_rows(&mut portable, k, Pass::Over(None), Pass::Over(None));
-                assert!(
-                    portable.iter().zip(&rows).all(|(p, q)| p.to_bits() == q.to_bits()),
-                    "n {n} k {k}"
-                );
-                // The dispatch takes the widest vectors the CPU has; the
-                // narrower path gives the same bits.
-                #[cfg(target_arch = "x86_64")]
-                if std::arch::is_x86_feature_detected!("avx2") {
-                    let mut avx2: Vec<f64> = (0..n * k).map(|p| value(p / k, p % k)).collect();
-                    // SAFETY: the CPU has AVX2, checked just above.
-                    unsafe { chol.solve_rows_avx2(&mut avx2, k, Pass::Over(None), Pass::Over(None)) };
-                    assert!(
-                        avx2.iter().zip(&rows).all(|(p, q)| p.to_bits() == q.to_bits()),
-                        "n {n} k {k}: AVX2"
-                    );
+                // The dispatch takes the widest vectors the CPU has; every
+                // width gives the same bits.
+                for width in [Width::Portable, Width::Avx2, Width::Avx512] {
+                    if width.available() {
+                        let mut at: Vec<f64> = (0..n * k).map(|p| value(p / k, p % k)).collect();
+                        chol.solve_rows_at(width, &mut at, k, Pass::Over(None), Pass::Over(None));
+                        assert!(
+                            at.iter().zip(&rows).all(|(p, q)| p.to_bits() == q.to_bits()),
+                            "n {n} k {k}: {width:?}"
+                        );
+                    }
                 }
                 if k == 1 {
                     alone = (0..77)
