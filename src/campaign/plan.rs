@@ -220,36 +220,35 @@ impl Job {
 }
 
 /// Rough single-core cost of one job (s): a peanut's time at each system
-/// size (1, 5, 39, 137 grains), interpolated as a power law between those
-/// sizes (and extended from the nearest pair), scaled by the steps (time
-/// step, or increments), the friction, and the grain's size: a step costs
-/// in proportion to `7.0 b + 0.0014 D`, with `D` the DOFs of one grain
-/// (`dofs_per_grain`) and `b` the outer-boundary node count relative to
-/// the default (element order over mesh size), a fit to 39-grain campaign
-/// slices of versions 9 and 20 (within 27 to 30 %).
+/// size (1, 5, 39, 137 grains), scaled by the steps (time step, or
+/// increments), the friction, and the grain's size: a step costs in
+/// proportion to `b + w D`, with `D` the DOFs of one grain
+/// (`dofs_per_grain`), `b` the outer-boundary node count relative to the
+/// default (element order over mesh size) and `w` a weight per DOF that
+/// falls with the system size (contacts take over). Both the peanut's
+/// time and `w` are interpolated as power laws between the sizes (and
+/// extended from the nearest pair).
 ///
 /// Calibrated on the paper campaigns run whole in one store on 2 workers
-/// (1217 jobs, model version 22, session 26: 2.48 core-hours): each size
-/// class's peanut time and the friction factor are scaled so that the
-/// model prices each class of that run at its measured total. Version
-/// 21's calibration (session 24's run) priced it at 4.21 core-hours: 1
-/// grain 33 s against 28 s measured, 5 grains 178 / 135 s, 39 grains at
-/// low friction 5933 / 3075 s, at high friction 2263 / 1227 s, 137 grains
-/// 6794 / 4477 s. Within a class the heavy designs are priced high: the
-/// 39-grain random campaign at 1.075 of its time, the uniform one at
-/// 0.87 (its donuts and light designs); jobs that end early (collapsed
-/// packings, the extreme amplitude) are priced as whole runs. The
-/// history of the earlier calibrations (model versions 9 to 21) is in
-/// this function's git log.
+/// (1217 jobs, model version 22, session 26: 2.48 core-hours): `w` fitted
+/// by size to that run's milliseconds a step, then each size's peanut
+/// time and the friction factor scaled so that the model prices each
+/// class of the run at its measured total. Version 21's calibration
+/// (session 24's run) priced it at 4.21 core-hours: 1 grain 33 s against
+/// 28 s measured, 5 grains 178 / 135 s, 39 grains at low friction 5933 /
+/// 3075 s, at high friction 2263 / 1227 s, 137 grains 6794 / 4477 s.
+/// Within the 39-grain class the random campaign is priced at 1.08 of its
+/// time and the uniform one at 0.87: jobs that end early (collapsed
+/// packings, most of the extreme amplitude's) are priced as whole runs.
+/// The history of the earlier calibrations (model versions 9 to 21) is
+/// in this function's git log.
 pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     let n = p.layout().map(|l| l.n_grains()).unwrap_or(1) as f64;
-    // Session 24's peanut times (0.13, 0.70, 7.6 and 60.7 s) times the
-    // measured over priced totals of session 26's run: 0.855, 0.759,
-    // 0.518 and 0.659.
-    const BENCH: [(f64, f64); 4] = [(1.0, 0.111), (5.0, 0.531), (39.0, 3.94), (137.0, 40.0)];
-    let k = BENCH.windows(2).position(|w| n <= w[1].0).unwrap_or(BENCH.len() - 2);
-    let ((n0, t0), (n1, t1)) = (BENCH[k], BENCH[k + 1]);
-    let base = t0 * (n / n0).powf((t1 / t0).ln() / (n1 / n0).ln());
+    // The peanut's time by size: with the DOF weights below, session 26's
+    // run priced at its measured total class by class (1 grain 28.2 s, 5
+    // grains 134.7, 39 at low friction 3075.2, 137 grains 4476.5).
+    const BENCH: [(f64, f64); 4] = [(1.0, 0.0819), (5.0, 0.420), (39.0, 3.817), (137.0, 43.8)];
+    let base = power_law(&BENCH, n);
     let steps = match p.mode {
         Mode::Dynamic { dt_s } => 4e-5 / dt_s,
         // Quasi-static against a dynamic run of the same cell (model
@@ -266,23 +265,33 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
         ElementOrder::Quadratic => 2.0,
     };
     let boundary = order * crate::mesh::DEFAULT_SIZE_M / p.mesh.size_m;
-    // Version 17 made the contact part of a step 0.91 times as dear (the
-    // peanut's step 0.94 times): 7.7 -> 7.0, which puts 39 grains of
-    // `N_lobe = 42` (16 500 DOFs) at 0.978 of version 16's time, measured
-    // 0.976 (two pairs side by side). Version 20 made the grains' share
-    // cheaper (39 grains of `N_lobe = 42` 0.745 times version 19's time,
-    // two pairs side by side, against 0.91 for peanuts); a relative
-    // least-squares fit of the milliseconds a step of version 20's campaign
-    // slice (48 low-friction 39-grain jobs, two at a time, 2450 to 16 500
-    // DOFs) gives `7.0 b + 0.00143 D`, within 27 %: the proportion stands
-    // (at version 19 the slice's fit was `7.0 b + 0.0026 D`, so that the
-    // model underpriced the heavy designs then).
-    let size = (7.0 * boundary + 0.0014 * dofs_per_grain as f64) / (7.0 + 0.0014 * 2562.0);
+    // A step's cost against the grain's DOFs `D`, by size: `a (b + w D)`,
+    // relative least-squares fits of the milliseconds a step of session
+    // 26's run (jobs at `A` = 0 and 0.16, low friction, not collapsed: 199,
+    // 197, 279 and 79 of them; median errors 3, 7, 19 and 9 %). A grain
+    // alone is all DOFs (`w` = 3.5e-3 per DOF), 137 grains mostly contacts
+    // (1.2e-4; the sixteen jobs of campaign 4 alone on one core, session
+    // 27, give 8.3e-5, within 3 %). Up to session 26 one weight, 2e-4
+    // (`7.0 b + 0.0014 D`, a 39-grain fit of version 20), served every
+    // size: it priced one grain of `N_lobe = 42` (16 500 DOFs) at 2.8
+    // times a peanut against 5.9 measured, and 137 of them at 2.8 against
+    // 1.9.
+    const DOF_WEIGHT: [(f64, f64); 4] = [(1.0, 3.5e-3), (5.0, 1.2e-3), (39.0, 2.4e-4), (137.0, 1.2e-4)];
+    let w = power_law(&DOF_WEIGHT, n);
+    let size = (boundary + w * dofs_per_grain as f64) / (1.0 + w * 2562.0);
     // Friction from 0.05 on (LU of C, more Newton iterations and rounds):
-    // session 24's 1.33 times 0.542 / 0.518, the high-friction class's
-    // measured over priced total against the low-friction one's.
+    // the high-friction class's measured total over the low-friction
+    // fit's price for it (session 26's run: 1226.6 s against 885 s, 1.39).
     let friction = if p.contact.friction >= 0.05 { 1.39 } else { 1.0 };
     base * steps * size * friction
+}
+
+/// `table`'s value at `n`: a power law between its neighbouring entries
+/// (`(n, value)`, ascending), extended from the nearest pair.
+fn power_law(table: &[(f64, f64)], n: f64) -> f64 {
+    let k = table.windows(2).position(|w| n <= w[1].0).unwrap_or(table.len() - 2);
+    let ((n0, t0), (n1, t1)) = (table[k], table[k + 1]);
+    t0 * (n / n0).powf((t1 / t0).ln() / (n1 / n0).ln())
 }
 
 /// The DOFs of one grain of `p`'s design, mesh and element order (it is
