@@ -271,11 +271,11 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     // 197, 279 and 79 of them; median errors 3, 7, 19 and 9 %). A grain
     // alone is all DOFs (`w` = 3.5e-3 per DOF), 137 grains mostly contacts
     // (1.2e-4; the sixteen jobs of campaign 4 alone on one core, session
-    // 27, give 8.3e-5, within 3 %). Up to session 26 one weight, 2e-4
-    // (`7.0 b + 0.0014 D`, a 39-grain fit of version 20), served every
-    // size: it priced one grain of `N_lobe = 42` (16 500 DOFs) at 2.8
-    // times a peanut against 5.9 measured, and 137 of them at 2.8 against
-    // 1.9.
+    // 27, give 8.3e-5, their median error 3 %). Up to session 26 one
+    // weight, 2e-4 (`7.0 b + 0.0014 D`, a 39-grain fit of version 20),
+    // served every size: it priced one grain of `N_lobe = 42` (16 500
+    // DOFs) at 2.8 times a peanut where the fits give 5.9, and 137 of
+    // them at 2.8 where they give 2.3 (2.0 alone).
     const DOF_WEIGHT: [(f64, f64); 4] = [(1.0, 3.5e-3), (5.0, 1.2e-3), (39.0, 2.4e-4), (137.0, 1.2e-4)];
     let w = power_law(&DOF_WEIGHT, n);
     let size = (boundary + w * dofs_per_grain as f64) / (1.0 + w * 2562.0);
@@ -300,4 +300,26 @@ pub fn grain_dofs(p: &SimulationParams) -> Result<usize> {
     let shape = crate::geometry::GrainShape::new(p.design, p.radius_m)?;
     let mesh = crate::mesh::GrainMesh::reference(&shape, &p.mesh)?;
     Ok(crate::fem::FeSpace::new(&mesh, p.order).n_dofs())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The cost tables' interpolation: the table's values at its sizes, the
+    /// geometric mean between two sizes at their geometric mean, and the
+    /// nearest pair's law beyond the ends.
+    #[test]
+    fn power_law_interpolates_the_tables_between_their_sizes() {
+        let table = [(1.0, 2.0), (4.0, 8.0), (16.0, 16.0)];
+        for (n, v) in table {
+            assert!((power_law(&table, n) - v).abs() <= 1e-12 * v, "at {n}");
+        }
+        assert!((power_law(&table, 2.0) - 4.0).abs() <= 1e-12);
+        assert!((power_law(&table, 8.0) - 8.0 * 2f64.sqrt()).abs() <= 1e-12);
+        // Beyond the ends: the first pair's law (t ~ n) below, the last
+        // pair's (t ~ n^0.5) above.
+        assert!((power_law(&table, 0.5) - 1.0).abs() <= 1e-12);
+        assert!((power_law(&table, 64.0) - 32.0).abs() <= 1e-12);
+    }
 }
