@@ -1,12 +1,14 @@
-//! The hot kernels compiled for the widest vector instructions the CPU
-//! has, chosen at run time: the crate is built for the baseline `x86-64`
-//! (SSE2, two lanes), so that one binary runs everywhere.
+//! A hot kernel compiled for the widest vector instructions the CPU has,
+//! chosen at run time: the crate is built for the baseline `x86-64`
+//! (SSE2, two lanes), so that one binary runs everywhere. The grain
+//! factor's row solve is the one kernel that gains from it (the boundary
+//! compliance's sparse product, tried, did not: its rows come from L3).
 //!
 //! A kernel runs inside [`run`] as an `#[inline(always)]` closure whose
 //! callees are `#[inline(always)]` too: the whole is then compiled again
-//! for each width. The kernels use no fused multiply-add (Rust contracts
-//! none) and reduce in a fixed order, so every width gives the same bits;
-//! the tests check it kernel by kernel against the portable path.
+//! for each width. A kernel that uses no fused multiply-add (Rust
+//! contracts none) and reduces in a fixed order gives the same bits at
+//! every width; its test checks each width against the portable path.
 
 /// A vector width to compile a kernel for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -58,12 +60,6 @@ pub fn run<R>(width: Width, kernel: impl FnOnce() -> R) -> R {
         #[cfg(not(target_arch = "x86_64"))]
         _ => unreachable!("not available"),
     }
-}
-
-/// [`run`] at the widest width this CPU has.
-#[inline(always)]
-pub fn widest<R>(kernel: impl FnOnce() -> R) -> R {
-    run(Width::widest(), kernel)
 }
 
 #[cfg(target_arch = "x86_64")]
