@@ -2376,8 +2376,6 @@ fn escaped(fr: &Frame, next: &[Contact], ev: &Evaluation) -> (Vec<Candidate>, Ve
     (missing, off)
 }
 
-/// `delta = -R + S U C^-1 V^T R`, `C = W^-1 + V^T S U` (Woodbury for the
-/// Newton matrix `I + S U W V^T`).
 /// A column's entries within one block, with block-local indices.
 #[derive(Clone, Copy)]
 struct Part {
@@ -2429,8 +2427,10 @@ fn newton_increment(
 }
 
 /// The increment of [`newton_increment`] on the terms `cols` as they are,
-/// into `delta`; with `reuse`, through the kept C where it still serves
-/// (see [`KeptC`]). Returns whether it did (no factorisation made).
+/// into `delta`, by Woodbury for the Newton matrix `I + S U W V^T`:
+/// `delta = -r + S U C^-1 V^T r`, `C = W^-1 + V^T S U`; with `reuse`,
+/// through the kept C where it still serves (see [`KeptC`]). Returns
+/// whether it did (no factorisation made).
 fn tangent_increment(
     fr: &Frame,
     s_platen: f64,
