@@ -248,17 +248,20 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     // run priced at its measured total class by class (1 grain 28.2 s, 5
     // grains 134.7, 39 at low friction 3075.2, 137 grains 4476.5).
     const BENCH: [(f64, f64); 4] = [(1.0, 0.0819), (5.0, 0.420), (39.0, 3.817), (137.0, 43.8)];
+    const QS_FACTOR: [(f64, f64); 4] = [(1.0, 1.84), (5.0, 6.4), (39.0, 24.2), (137.0, 113.0)];
     let base = power_law(&BENCH, n);
     let steps = match p.mode {
         Mode::Dynamic { dt_s } => 4e-5 / dt_s,
         // Quasi-static against a dynamic run of the same cell (model
-        // version 22, peanuts, 60 increments, one after the other on one
-        // machine: 1.84 on one grain (0.19 s, medians of three), 6.4 on
-        // five (2.08 s), 24.2 on 39 at random orientations, seed 1 (105.5
-        // s against 4.36): `1.84 n^0.70`, within 11 %; 137 grains are
-        // extrapolated. Version 14's `1.35 n^0.65` had the dynamic runs of
-        // its day, three to four times slower on 39 grains since.
-        Mode::QuasiStatic { .. } => 1.84 * n.powf(0.70),
+        // version 22, peanuts, 60 increments, on one machine within the
+        // hour): 1.84 on one grain (0.19 s, medians of three), 6.4 on five
+        // (2.08 s), 24.2 on 39 at random orientations, seed 1 (105.5 s
+        // against 4.36), 113 on 137 at `theta = 0` (3753 s, 186 032 Newton
+        // iterations, against 33.25 s, the median of three dynamic runs
+        // in that hour, whose single runs took 29.3 and 31.2 s; session
+        // 28), as a power law between them (a fit of the first three,
+        // `1.84 n^0.70`, gives 57 at 137).
+        Mode::QuasiStatic { .. } => power_law(&QS_FACTOR, n),
     };
     let order = match p.order {
         ElementOrder::Linear => 1.0,
