@@ -225,9 +225,9 @@ impl Job {
 /// proportion to `b + w D`, with `D` the DOFs of one grain
 /// (`dofs_per_grain`), `b` the outer-boundary node count relative to the
 /// default (element order over mesh size) and `w` a weight per DOF that
-/// falls with the system size (contacts take over). Both the peanut's
-/// time and `w` are interpolated as power laws between the sizes (and
-/// extended from the nearest pair).
+/// falls with the system size (contacts take over). The peanut's time,
+/// `w` and the quasi-static factor are each interpolated as a power law
+/// between the sizes (and extended from the nearest pair).
 ///
 /// Calibrated on the paper campaigns run whole in one store on 2 workers
 /// (1217 jobs, model version 22, session 26: 2.48 core-hours): `w` fitted
