@@ -245,6 +245,13 @@ struct CMemory {
     u_w: Written,
     s_u_w: Vec<f64>,
     assembly: CAssembly,
+    /// The symbolic analysis of the last symmetric C and the pattern it
+    /// was made for: the same pattern gets the same analysis. Two
+    /// consecutive quasi-static factorisations share their pattern two
+    /// times in three (the iterations of a friction round keep their
+    /// active set); dynamic ones hardly ever (35 of 845 on 39 peanuts),
+    /// where the check costs a comparison of the two patterns.
+    chol_analysis: Option<(Pattern, crate::fem::sparse::Symbolic)>,
     /// The last factorised C, for the iterations after (dynamic mode).
     kept: Option<KeptC>,
     /// A later iteration's C through the kept one's factorisation.
@@ -2735,9 +2742,22 @@ fn factorise_c(
     let cmat = SparseColMat::<usize, f64>::new(SymbolicSparseColMat::new_checked(m, m, col_ptr, None, row_idx), values);
     let result = (|| -> Result<KeptC> {
         let chol = if symmetric {
-            let chol = crate::fem::sparse::analyse_in_order(&cmat)
+            let cached = (cm.chol_analysis.as_ref())
+                .filter(|(pattern, _)| pattern.is(cmat.symbolic()))
+                .map(|(_, sym)| sym.clone());
+            #[cfg(test)]
+            let hit = cached.is_some();
+            let sym = match cached {
+                Some(sym) => Ok(sym),
+                None => crate::fem::sparse::analyse_in_order(&cmat).inspect(|sym| {
+                    cm.chol_analysis = Some((Pattern::of(cmat.symbolic()), sym.clone()));
+                }),
+            };
+            let chol = sym
                 .and_then(|sym| Cholesky::factorize_in(sym, &cmat, &mut cm.factor))
                 .map_err(|e| Error::Numerical(format!("contact matrix C is not positive definite ({e})")))?;
+            #[cfg(test)]
+            tests::check_analysis(&cmat, &chol, hit);
             Some(chol)
         } else {
             cm.lu.factorize(&cmat)?;
@@ -3642,6 +3662,62 @@ mod tests {
         let scale = y0.iter().fold(0.0f64, |a, v| a.max(v.abs()));
         let diff = (fresh.pos.iter().enumerate()).fold(0.0f64, |a, (q, &p)| a.max((w[q] - y0[p]).abs()));
         BORDER_CHECK.set(Some((n + 1, changed + usize::from(p > 0), worst.max(diff / scale))));
+    }
+
+    thread_local! {
+        /// On: (factorisations of C, of them through a kept analysis).
+        static ANALYSIS_CHECK: std::cell::Cell<Option<(usize, usize)>> = const { std::cell::Cell::new(None) };
+    }
+
+    /// With the check on, factorises C again on a fresh analysis of its
+    /// pattern and asserts that it solves as `chol` does, bit for bit
+    /// (`hit`: `chol` was made on the kept analysis).
+    pub(super) fn check_analysis(cmat: &SparseColMat<usize, f64>, chol: &Cholesky, hit: bool) {
+        let Some((n, hits)) = ANALYSIS_CHECK.get() else {
+            return;
+        };
+        let fresh = crate::fem::sparse::analyse_in_order(cmat)
+            .and_then(|sym| Cholesky::factorize(sym, cmat))
+            .expect("fresh factorisation");
+        let m = cmat.ncols();
+        let y: Vec<f64> = (0..m).map(|i| 1.0 + (i % 7) as f64 / 7.0).collect();
+        let (mut a, mut b) = (y.clone(), y);
+        chol.solve_in_place(&mut a, &mut SolveWorkspace::new(chol, 1));
+        fresh.solve_in_place(&mut b, &mut SolveWorkspace::new(&fresh, 1));
+        assert!(
+            a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()),
+            "C's factorisation on the kept analysis (hit: {hit}) solves otherwise than on a fresh one"
+        );
+        ANALYSIS_CHECK.set(Some((n + 1, hits + usize::from(hit))));
+    }
+
+    /// The kept symbolic analysis of C (for the pattern it was made for)
+    /// changes nothing: over a quasi-static shear of five grains every
+    /// factorisation solves as one on a fresh analysis would, bit for
+    /// bit, and most of them reuse it (the iterations of a friction round
+    /// keep their active set: 3224 of 4808 here). A kept analysis taken
+    /// for another pattern of the same size fails it.
+    #[test]
+    fn the_kept_analysis_of_c_factorises_as_a_fresh_one() {
+        let mut p = SimulationParams::new(crate::geometry::Design::new(2, 0.16).unwrap(), 2, 3);
+        p.mesh.size_m = 1e-3;
+        p.mode = crate::experiment::Mode::QuasiStatic {
+            compression_increments: 10,
+            shear_increments: 10,
+            regularisation_per_s2: 1e5,
+            proximal_tolerance_rel: 1e-5,
+            max_proximal_iterations: 400,
+        };
+        p.protocol.gamma_max = 0.01;
+        ANALYSIS_CHECK.set(Some((0, 0)));
+        let outcome = crate::experiment::simulate(&p, &mut |_| {});
+        let (n, hits) = ANALYSIS_CHECK.get().expect("on");
+        ANALYSIS_CHECK.set(None);
+        outcome.unwrap();
+        assert!(
+            n > 100 && 3 * hits > n,
+            "{hits} of {n} factorisations through the kept analysis"
+        );
     }
 
     /// A batch of 7 columns (solved in the staging copy by faer) and of 8
