@@ -308,6 +308,14 @@ impl Pattern {
     fn is(&self, sym: faer::sparse::SymbolicSparseColMatRef<'_, usize>) -> bool {
         self.col_ptr == sym.col_ptr() && self.row_idx == sym.row_idx()
     }
+
+    /// Made `sym`'s pattern, in this one's memory.
+    fn set(&mut self, sym: faer::sparse::SymbolicSparseColMatRef<'_, usize>) {
+        self.col_ptr.clear();
+        self.col_ptr.extend_from_slice(sym.col_ptr());
+        self.row_idx.clear();
+        self.row_idx.extend_from_slice(sym.row_idx());
+    }
 }
 
 /// The LU factorisation of a non-symmetric C (friction at or above
@@ -2749,8 +2757,12 @@ fn factorise_c(
             let hit = cached.is_some();
             let sym = match cached {
                 Some(sym) => Ok(sym),
-                None => crate::fem::sparse::analyse_in_order(&cmat).inspect(|sym| {
-                    cm.chol_analysis = Some((Pattern::of(cmat.symbolic()), sym.clone()));
+                None => crate::fem::sparse::analyse_in_order(&cmat).inspect(|sym| match &mut cm.chol_analysis {
+                    Some((pattern, kept)) => {
+                        pattern.set(cmat.symbolic());
+                        *kept = sym.clone();
+                    }
+                    None => cm.chol_analysis = Some((Pattern::of(cmat.symbolic()), sym.clone())),
                 }),
             };
             let chol = sym
