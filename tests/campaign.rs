@@ -445,7 +445,7 @@ fn a_store_of_the_first_schema_version_is_migrated_in_place_without_loss() {
     ];
     let before: Vec<Vec<String>> = tables.iter().map(|t| rows(t)).collect();
     assert_eq!(before[1].len(), 4);
-    let store = Store::open(&db).unwrap();
+    let mut store = Store::open(&db).unwrap();
     assert_eq!(store.version().unwrap(), metagrain::campaign::MIGRATIONS.len());
     let after: Vec<Vec<String>> = tables.iter().map(|t| rows(t)).collect();
     assert_eq!(after, before, "migration changed the data");
@@ -460,6 +460,56 @@ fn a_store_of_the_first_schema_version_is_migrated_in_place_without_loss() {
         .query_row("SELECT COUNT(*) FROM campaign_status", [], |r| r.get(0))
         .unwrap();
     assert_eq!(n, 1);
+    // A result stored after the migrations keeps its discarded Newton
+    // iterations beside the counted ones.
+    let me = ProcessId::current();
+    let c = store.claim(&me, "test", &Filter::default(), 60.0).unwrap().unwrap();
+    assert!(store.complete(&c, &outcome(1.0)).unwrap());
+    let (counted, discarded): (i64, Option<i64>) = store
+        .conn()
+        .query_row(
+            "SELECT newton_iterations, discarded_newton_iterations FROM results WHERE job_id = ?1",
+            [&c.job_id],
+            |r| Ok((r.get(0)?, r.get(1)?)),
+        )
+        .unwrap();
+    assert_eq!((counted, discarded), (30, Some(7)));
+}
+
+/// A result stored before migration 5 reads NULL discarded Newton
+/// iterations (not counted then), and the migration keeps the rest of it.
+#[test]
+fn a_result_stored_before_the_discarded_iterations_reads_null() {
+    let d = dir("discarded");
+    let db = d.join("c.sqlite");
+    let spec = CampaignSpec::from_json(&spec("t", &[2], &[0.0])).unwrap();
+    let jobs = expand(&spec).unwrap();
+    {
+        let mut old = Store::open_at_version(&db, 4).unwrap();
+        old.plan(&spec, &jobs).unwrap();
+        old.conn()
+            .execute(
+                "INSERT INTO results (job_id, attempt_id, g_pa, fit_r2, fit_points, anisotropy, anisotropy_contacts,
+                   compression_strain, max_strain, fx_before_shear, max_penetration_rel, max_regularisation_moment,
+                   valid, usable, flags, steps, newton_iterations, dofs_per_grain, wall_s, setup_s, steps_s,
+                   code_version, model_version, finished_at)
+                 VALUES (?1, 'a', 1e5, 0.99, 10, 0.1, 3, 0.005, 0.02, 0.0, 1e-3, 0.0, 1, 1, '[]', 10, 30, 100,
+                   0.1, 0.01, 0.09, 'old', 22, 0.0)",
+                [&jobs[0].id],
+            )
+            .unwrap();
+    }
+    let store = Store::open(&db).unwrap();
+    assert_eq!(store.version().unwrap(), metagrain::campaign::MIGRATIONS.len());
+    let (g, counted, discarded): (f64, i64, Option<i64>) = store
+        .conn()
+        .query_row(
+            "SELECT g_pa, newton_iterations, discarded_newton_iterations FROM results WHERE job_id = ?1",
+            [&jobs[0].id],
+            |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)),
+        )
+        .unwrap();
+    assert_eq!((g, counted, discarded), (1e5, 30, None));
 }
 
 /// A synthetic outcome with modulus `g`.
@@ -477,6 +527,7 @@ fn outcome(g: f64) -> Outcome {
         max_regularisation_moment: 0.0,
         steps: 10,
         newton_iterations: 30,
+        discarded_newton_iterations: 7,
         dofs_per_grain: 100,
         n_grains: 1,
         wall_s: 0.1,

@@ -20,11 +20,15 @@ use crate::error::{Error, Result};
 use crate::experiment::{Flag, Outcome, MODEL_VERSION};
 
 /// The migrations, in order: migration `i` (1-based) brings `user_version` to `i`.
-pub const MIGRATIONS: [(&str, &str); 4] = [
+pub const MIGRATIONS: [(&str, &str); 5] = [
     ("001_tables.sql", include_str!("../../schema/001_tables.sql")),
     ("002_views.sql", include_str!("../../schema/002_views.sql")),
     ("003_slurm.sql", include_str!("../../schema/003_slurm.sql")),
     ("004_weights.sql", include_str!("../../schema/004_weights.sql")),
+    (
+        "005_discarded_iterations.sql",
+        include_str!("../../schema/005_discarded_iterations.sql"),
+    ),
 ];
 
 /// How long SQLite waits for another writer before an operation fails.
@@ -539,8 +543,8 @@ impl Store {
             "INSERT INTO results (job_id, attempt_id, g_pa, fit_r2, fit_points, anisotropy, anisotropy_contacts,
                compression_strain, max_strain, fx_before_shear, max_penetration_rel, max_regularisation_moment,
                valid, usable, flags, steps, newton_iterations, dofs_per_grain, wall_s, setup_s, steps_s,
-               code_version, model_version, finished_at)
-             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21, ?22, ?23, ?24)",
+               code_version, model_version, finished_at, discarded_newton_iterations)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, ?15, ?16, ?17, ?18, ?19, ?20, ?21, ?22, ?23, ?24, ?25)",
             params![
                 claim.job_id,
                 claim.attempt_id,
@@ -566,6 +570,7 @@ impl Store {
                 env!("CARGO_PKG_VERSION"),
                 MODEL_VERSION,
                 now,
+                o.discarded_newton_iterations as i64,
             ],
         )?;
         {

@@ -347,8 +347,12 @@ fn print_summary(p: &SimulationParams, o: &Outcome) {
         "max strain     {:.4e}, max penetration {:.3e} h",
         o.max_strain, o.max_penetration_rel
     );
+    let discarded = match o.discarded_newton_iterations {
+        0 => String::new(),
+        n => format!("; {n} more in attempts that failed and were made again"),
+    };
     println!(
-        "steps          {} ({} Newton iterations, {:.2} per step)",
+        "steps          {} ({} Newton iterations, {:.2} per step{discarded})",
         o.steps,
         o.newton_iterations,
         o.newton_iterations as f64 / o.steps.max(1) as f64

@@ -868,6 +868,42 @@ mod tests {
         (scene, solver)
     }
 
+    /// The Newton iterations of attempts that fail are made (and counted
+    /// by the solver, through the restores of the cut-backs) though no
+    /// report counts them: a quasi-static increment whose solves may take
+    /// two iterations each fails after every retry and cut, and leaves its
+    /// iterations in `newton_iterations_made` alone.
+    #[test]
+    fn the_iterations_of_failed_attempts_are_counted_apart() {
+        let mut p = SimulationParams::new(Design::new(2, 0.16).unwrap(), 2, 3);
+        p.mesh.size_m = 1e-3;
+        p.mode = Mode::QuasiStatic {
+            compression_increments: 10,
+            shear_increments: 10,
+            regularisation_per_s2: 1e5,
+            proximal_tolerance_rel: 1e-5,
+            max_proximal_iterations: 400,
+        };
+        let (mut scene, mut solver, flags) = super::compressed(&p).unwrap();
+        assert!(flags.is_empty(), "{flags:?}");
+        let made = solver.newton_iterations_made();
+        assert!(made > 0);
+        p.newton.max_iterations = 2;
+        let dx = 0.01 * scene.layout.height_m() / 10.0;
+        let drive = PlatenDrive::Prescribed { dx };
+        assert!(advance_cut(&mut solver, &mut scene, &p, drive, 0.0, "shear", 0).is_err());
+        let failed = solver.newton_iterations_made() - made;
+        // The increment, then its first half, MAX_CUTS deep, each tried its
+        // first solve at RIGID_START and again at RIGID_CEILING (a
+        // hundredfold higher), two iterations each.
+        let solves = 1 + (RIGID_CEILING / RIGID_START).log(RIGID_RETRY).round() as usize;
+        assert_eq!(
+            failed,
+            (MAX_CUTS + 1) * solves * 2,
+            "iterations made by the failed attempts"
+        );
+    }
+
     #[test]
     fn a_failed_dynamic_step_is_made_again_as_two_steps_at_half_the_time_step() {
         let mut p = SimulationParams::new(Design::new(2, 0.16).unwrap(), 2, 3);
@@ -906,6 +942,7 @@ mod tests {
         let r2 = advance(&mut sb, &mut b, &hp, PlatenDrive::Force { force_y: to }, "second").unwrap();
         b.switch_design(design.clone());
         assert_eq!(ra.newton_iterations, r1.newton_iterations + r2.newton_iterations);
+        assert_eq!(sa.newton_iterations_made(), sb.newton_iterations_made());
         assert_eq!((ra.fx, ra.fy), (r2.fx, r2.fy));
         assert_eq!((a.platen.y, a.platen.vy), (b.platen.y, b.platen.vy));
         for (ga, gb) in a.grains.iter().zip(&b.grains) {

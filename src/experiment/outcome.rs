@@ -159,8 +159,12 @@ pub struct Outcome {
     pub max_regularisation_moment: f64,
     /// Steps (increments) of the whole run.
     pub steps: usize,
-    /// Newton iterations of the whole run.
+    /// Newton iterations of the whole run (of its steps as recorded).
     pub newton_iterations: usize,
+    /// Newton iterations of attempts that failed and were made again (a
+    /// quasi-static solve retried at a higher rigid regularisation, an
+    /// increment or a step cut in halves), not in `newton_iterations`.
+    pub discarded_newton_iterations: usize,
     /// Degrees of freedom per grain.
     pub dofs_per_grain: usize,
     /// Number of grains.
@@ -237,6 +241,11 @@ pub(super) fn finish(
     steps_s: f64,
 ) -> Result<Outcome> {
     let lx = scene.layout.width_m();
+    let counted: usize = curve.iter().map(|r| r.newton_iterations).sum();
+    debug_assert!(
+        solver.newton_iterations_made() >= counted,
+        "the records count iterations the solver did not make"
+    );
     let per_length: Vec<f64> = fxs.iter().map(|f| f / lx).collect();
     let fit = fit_line(gammas, &per_length, params.protocol.fit_gamma_min);
     let (g_pa, fit_r2, fit_points) = match fit {
@@ -293,7 +302,8 @@ pub(super) fn finish(
         max_penetration_rel: max_pen,
         max_regularisation_moment: max_moment,
         steps,
-        newton_iterations: curve.iter().map(|r| r.newton_iterations).sum(),
+        newton_iterations: counted,
+        discarded_newton_iterations: solver.newton_iterations_made().saturating_sub(counted),
         dofs_per_grain: model.n_dofs(),
         n_grains: scene.grains.len(),
         wall_s: steps_s,

@@ -215,6 +215,10 @@ pub struct StepSolver {
     /// `false`: every increment factorises C afresh, as up to version 16
     /// (the same converged steps within the Newton tolerance).
     pub keep_c: bool,
+    /// Every Newton iteration made so far, those of solves and steps that
+    /// failed and were made again included (see
+    /// [`StepSolver::newton_iterations_made`]).
+    iterations_made: usize,
 }
 
 /// The vectors of a step's Newton loop (over `z` and over the contacts),
@@ -961,7 +965,17 @@ impl StepSolver {
             work: Work::default(),
             anderson: Anderson::new(QS_ANDERSON_DEPTH),
             keep_c: true,
+            iterations_made: 0,
         }
+    }
+
+    /// Every Newton iteration this solver has made: the reports' counts
+    /// and those of the attempts that failed and were made again (a
+    /// quasi-static solve retried at a higher regularisation, an
+    /// increment or a step cut in halves), which no report counts. Kept
+    /// through [`StepSolver::restore`].
+    pub fn newton_iterations_made(&self) -> usize {
+        self.iterations_made
     }
 
     /// The Newton increments so far that factorised their linear system
@@ -1389,6 +1403,7 @@ impl StepSolver {
                     alpha *= 0.5;
                 }
                 report.newton_iterations += 1;
+                self.iterations_made += 1;
                 // A step on the kept C that was cut back or lowered the
                 // residual by less than half: the next increment is made on
                 // a fresh C (a kept C serves only while it converges).
