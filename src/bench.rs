@@ -215,8 +215,11 @@ pub struct SimulateRow {
     pub dofs_per_grain: usize,
     /// Steps of the run.
     pub steps: usize,
-    /// Mean Newton iterations per step.
+    /// Mean Newton iterations per step (of the recorded steps).
     pub newton_per_step: f64,
+    /// Mean Newton iterations per step of the attempts that failed and
+    /// were made again ([`crate::experiment::Outcome::discarded_newton_iterations`]).
+    pub discarded_per_step: f64,
     /// Wall time of the whole run, median (s).
     pub wall_s: f64,
     /// Time per step, median run (ms).
@@ -296,6 +299,7 @@ pub fn simulate(
                     dofs_per_grain: o.map_or(0, |o| o.dofs_per_grain),
                     steps: o.map_or(0, |o| o.steps),
                     newton_per_step: per_step(o.map_or(0.0, |o| o.newton_iterations as f64)),
+                    discarded_per_step: per_step(o.map_or(0.0, |o| o.discarded_newton_iterations as f64)),
                     wall_s: o.map_or(0.0, |o| o.wall_s),
                     step_ms: per_step(o.map_or(0.0, |o| 1e3 * o.steps_s)),
                     g_pa: o.map_or(f64::NAN, |o| o.g_pa),

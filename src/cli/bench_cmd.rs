@@ -99,8 +99,18 @@ pub fn bench(a: BenchArgs) -> Result<()> {
             a.repeat.min(3)
         );
         println!(
-            "{:>6} {:<12} {:<9} {:>8} {:>7} {:>12} {:>9} {:>10} {:>10} {:>13}",
-            "grains", "mode", "solver", "DOFs/gr", "steps", "Newton/step", "wall s", "ms/step", "G MPa", "direct/cond."
+            "{:>6} {:<12} {:<9} {:>8} {:>7} {:>12} {:>10} {:>9} {:>10} {:>10} {:>13}",
+            "grains",
+            "mode",
+            "solver",
+            "DOFs/gr",
+            "steps",
+            "Newton/step",
+            "+discarded",
+            "wall s",
+            "ms/step",
+            "G MPa",
+            "direct/cond."
         );
         for r in &sim {
             if let Some(why) = &r.skipped {
@@ -108,13 +118,14 @@ pub fn bench(a: BenchArgs) -> Result<()> {
                 continue;
             }
             println!(
-                "{:>6} {:<12} {:<9} {:>8} {:>7} {:>12.2} {:>9.2} {:>10.2} {:>10.5} {:>13}",
+                "{:>6} {:<12} {:<9} {:>8} {:>7} {:>12.2} {:>10.2} {:>9.2} {:>10.2} {:>10.5} {:>13}",
                 r.grains,
                 r.mode,
                 r.solver,
                 r.dofs_per_grain,
                 r.steps,
                 r.newton_per_step,
+                r.discarded_per_step,
                 r.wall_s,
                 r.step_ms,
                 r.g_pa * 1e-6,
