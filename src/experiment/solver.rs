@@ -294,7 +294,9 @@ struct GroupOrder {
 }
 
 /// The sparsity pattern a kept analysis was made for ([`LuCache`],
-/// [`DirectLu`]): the same pattern gets the same analysis.
+/// [`DirectLu`], `CMemory::chol_analysis`): the same pattern gets the
+/// same analysis.
+#[derive(Default)]
 struct Pattern {
     col_ptr: Vec<usize>,
     row_idx: Vec<usize>,
@@ -2772,12 +2774,10 @@ fn factorise_c(
             let hit = cached.is_some();
             let sym = match cached {
                 Some(sym) => Ok(sym),
-                None => crate::fem::sparse::analyse_in_order(&cmat).inspect(|sym| match &mut cm.chol_analysis {
-                    Some((pattern, kept)) => {
-                        pattern.set(cmat.symbolic());
-                        *kept = sym.clone();
-                    }
-                    None => cm.chol_analysis = Some((Pattern::of(cmat.symbolic()), sym.clone())),
+                None => crate::fem::sparse::analyse_in_order(&cmat).inspect(|sym| {
+                    let (pattern, kept) = (cm.chol_analysis).get_or_insert_with(|| (Pattern::default(), sym.clone()));
+                    pattern.set(cmat.symbolic());
+                    *kept = sym.clone();
                 }),
             };
             let chol = sym
@@ -3722,8 +3722,8 @@ mod tests {
     /// changes nothing: over a quasi-static shear of five grains every
     /// factorisation solves as one on a fresh analysis would, bit for
     /// bit, and most of them reuse it (the iterations of a friction round
-    /// keep their active set: 3224 of 4808 here). A kept analysis taken
-    /// for another pattern of the same size fails it.
+    /// keep their active set: 3224 of 4808 here). A cache matched on the
+    /// pattern's size alone fails it (tried by hand).
     #[test]
     fn the_kept_analysis_of_c_factorises_as_a_fresh_one() {
         let mut p = SimulationParams::new(crate::geometry::Design::new(2, 0.16).unwrap(), 2, 3);
