@@ -111,6 +111,12 @@ fn planning_twice_adds_nothing_and_an_extension_adds_only_the_new_jobs() {
         )
         .unwrap();
     }
+    // The SQL the plan's note gives finds it, and only it.
+    let stale = format!(
+        "SELECT COUNT(*) FROM jobs WHERE {}",
+        metagrain::campaign::stale_versions_sql()
+    );
+    assert_eq!(scalar(&db, &stale), 1);
     // Each re-plan: what it says, then the campaign's members; the store keeps all 13 jobs.
     let replan = |spec: &Path, says: [&str; 2], members: i64| {
         let out = ok(&["plan", spec.to_str().unwrap(), "--db", db.to_str().unwrap()]);

@@ -6,7 +6,7 @@ use sha2::{Digest, Sha256};
 
 use super::spec::{prefix, CampaignSpec, OrientationSweep};
 use crate::error::Result;
-use crate::experiment::{Mode, SimulationParams, MODEL_VERSION};
+use crate::experiment::{model_version, Mode, SimulationParams};
 use crate::fem::ElementOrder;
 use crate::geometry::{Design, OrientationProtocol};
 
@@ -43,13 +43,14 @@ impl Job {
         params.validate()?;
         params.orientation = params.orientation.reduced(&params.design);
         let value = serde_json::to_value(&params).expect("parameters serialise");
-        let doc = serde_json::json!({ "model_version": MODEL_VERSION, "params": value });
+        let version = model_version(&params.mode);
+        let doc = serde_json::json!({ "model_version": version, "params": value });
         // serde_json's maps are sorted, floats printed shortest round-trip: canonical.
         let canonical = serde_json::to_string(&doc).expect("serialises");
         let mut group = value;
         group["design"] = serde_json::Value::Null;
         group["orientation"] = serde_json::Value::String(protocol_name(&params.orientation).into());
-        let group_doc = serde_json::json!({ "model_version": MODEL_VERSION, "params": group });
+        let group_doc = serde_json::json!({ "model_version": version, "params": group });
         Ok(Job {
             id: hex16(canonical.as_bytes()),
             group_key: hex16(serde_json::to_string(&group_doc).expect("serialises").as_bytes()),
@@ -312,6 +313,35 @@ mod tests {
     /// The cost tables' interpolation: the table's values at its sizes, the
     /// geometric mean between two sizes at their geometric mean, and the
     /// nearest pair's law beyond the ends.
+    /// A job's id hashes its mode's model version: a dynamic job keeps the
+    /// version (and the id) of the last change to the dynamic mode when
+    /// only the quasi-static mode changed since, and the other way round.
+    /// The id below is the one version 22 gave this job (the paper
+    /// campaigns' store of session 26).
+    #[test]
+    fn a_job_id_hashes_its_modes_model_version() {
+        use crate::experiment::{DYNAMIC_MODEL_VERSION, QUASI_STATIC_MODEL_VERSION};
+        let mut p = SimulationParams::new(crate::geometry::Design::new(2, 0.16).unwrap(), 1, 1);
+        let dynamic = Job::new(p.clone()).unwrap();
+        let doc: serde_json::Value = serde_json::from_str(&dynamic.canonical).unwrap();
+        assert_eq!(doc["model_version"], DYNAMIC_MODEL_VERSION);
+        p.mode = Mode::QuasiStatic {
+            compression_increments: 20,
+            shear_increments: 60,
+            regularisation_per_s2: 1e5,
+            proximal_tolerance_rel: 1e-5,
+            max_proximal_iterations: 400,
+        };
+        let qs = Job::new(p).unwrap();
+        let doc: serde_json::Value = serde_json::from_str(&qs.canonical).unwrap();
+        assert_eq!(doc["model_version"], QUASI_STATIC_MODEL_VERSION);
+        assert_ne!(DYNAMIC_MODEL_VERSION, QUASI_STATIC_MODEL_VERSION);
+        assert_eq!(
+            dynamic.id, "5c577abb77608d1d",
+            "a dynamic job's id moved: bump only with the dynamic numbers"
+        );
+    }
+
     #[test]
     fn power_law_interpolates_the_tables_between_their_sizes() {
         let table = [(1.0, 2.0), (4.0, 8.0), (16.0, 16.0)];

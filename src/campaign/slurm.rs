@@ -307,12 +307,14 @@ pub fn merge_sbatch_args(input: &ScriptInput, array_job_id: &str) -> Vec<String>
 fn header(input: &ScriptInput, what: &str, sbatch_lines: &[String]) -> String {
     let mut h = format!(
         "#!/bin/bash\n\
-         # metagrain {what}, written by metagrain {} (model version {}).\n\
+         # metagrain {what}, written by metagrain {} (model versions: {}).\n\
          # Submission {} of the store {}{}: shards {} of {}, {} pending jobs.\n\
          # Command line: {}\n\
          # Submitted with:\n",
         env!("CARGO_PKG_VERSION"),
-        crate::experiment::MODEL_VERSION,
+        crate::experiment::MODEL_VERSIONS
+            .map(|(mode, v)| format!("{v} {mode}"))
+            .join(", "),
         input.id,
         input.db.display(),
         input.campaign.map(|c| format!(" (campaign {c})")).unwrap_or_default(),

@@ -17,7 +17,7 @@ use rusqlite::{params, Connection, OptionalExtension, TransactionBehavior};
 use super::plan::Job;
 use super::spec::CampaignSpec;
 use crate::error::{Error, Result};
-use crate::experiment::{Flag, Outcome, MODEL_VERSION};
+use crate::experiment::{model_version, Flag, Outcome, MODEL_VERSIONS};
 
 /// The migrations, in order: migration `i` (1-based) brings `user_version` to `i`.
 pub const MIGRATIONS: [(&str, &str); 5] = [
@@ -105,11 +105,22 @@ impl PlanReport {
         (self.left > 0).then(|| {
             format!(
                 "{} jobs of an earlier plan (another model version, or a narrower spec now) left the campaign; \
-                 they and their results stay in the store (SELECT * FROM jobs WHERE model_version != {MODEL_VERSION})",
-                self.left
+                 they and their results stay in the store (SELECT * FROM jobs WHERE {})",
+                self.left,
+                stale_versions_sql()
             )
         })
     }
+}
+
+/// The SQL condition on `jobs` of the jobs planned at another model
+/// version than this code's for their mode.
+pub fn stale_versions_sql() -> String {
+    let each: Vec<String> = MODEL_VERSIONS
+        .iter()
+        .map(|(mode, v)| format!("(mode = '{mode}' AND model_version != {v})"))
+        .collect();
+    each.join(" OR ")
 }
 
 /// A job claimed by a worker.
@@ -343,7 +354,7 @@ impl Store {
                     c.element_order,
                     j.group_key,
                     i64::from(j.shard_key()),
-                    MODEL_VERSION,
+                    model_version(&p.mode),
                     j.canonical,
                     created,
                 ])?;
@@ -539,6 +550,8 @@ impl Store {
         }
         let flags: Vec<&Flag> = o.flags.iter().collect();
         let usable = o.g_pa.is_finite() && !o.flags.iter().any(|f| UNUSABLE_FLAGS.contains(f));
+        // The version of the code that computed the result, for the job's mode.
+        let version = model_version(&super::plan::Job::params_of(&claim.job_id, &claim.canonical)?.mode);
         tx.execute(
             "INSERT INTO results (job_id, attempt_id, g_pa, fit_r2, fit_points, anisotropy, anisotropy_contacts,
                compression_strain, max_strain, fx_before_shear, max_penetration_rel, max_regularisation_moment,
@@ -568,7 +581,7 @@ impl Store {
                 o.setup_s,
                 o.steps_s,
                 env!("CARGO_PKG_VERSION"),
-                MODEL_VERSION,
+                version,
                 now,
                 o.discarded_newton_iterations as i64,
             ],

@@ -18,9 +18,13 @@ use solver::SLIP_COUPLING_MU;
 use std::sync::Arc;
 use std::time::Instant;
 
-/// The version of the model's numbers: bumped by every change that alters
-/// a result for the same parameters, and part of every job's id, so that a
-/// store never mixes results of two versions under one id.
+/// The versions of the model's numbers, a log kept in one sequence: each
+/// change that alters a result for the same parameters takes the next
+/// number, and each mode's version ([`model_version`]) is the last number
+/// of a change that altered that mode's results. It is part of every job's
+/// id, so that a store never mixes results of two versions under one id,
+/// and a change to one mode leaves the other's jobs, ids and results as
+/// they are. Up to 22 every entry was both modes' version.
 /// 2: the damped top platen in compression, Newton tolerance 1e-7 h.
 /// 3: frozen stick forces held within 1.5 mu lambda at mu >= 0.05 (results
 /// at lower friction are unchanged from 2).
@@ -167,7 +171,33 @@ use std::time::Instant;
 /// the time, six 39-grain ones in 0.944. One and five grains (a batch
 /// solved by faer in place) and every quasi-static run of them unchanged,
 /// bit for bit.
-pub const MODEL_VERSION: u32 = 22;
+/// 23 (quasi-static mode only): below `mu_p = 0.05`, a round of a solve
+/// that follows a correction of the contact states is solved to 1000
+/// times the Newton tolerance, and to the tolerance once its states hold
+/// (`LOOSE_ROUND` in the step solver): 39 peanuts from 44 736 and 6366
+/// Newton iterations (counted, and in failed attempts) to 31 385 and
+/// 6111, `G` the same to six digits (0.132439 MPa). Dynamic mode
+/// unchanged, bit for bit: its version stays 22.
+pub const DYNAMIC_MODEL_VERSION: u32 = 22;
+
+/// The quasi-static mode's model version (see [`DYNAMIC_MODEL_VERSION`]).
+pub const QUASI_STATIC_MODEL_VERSION: u32 = 23;
+
+/// The model version of a job in `mode`: the last version that changed
+/// that mode's numbers (see [`DYNAMIC_MODEL_VERSION`]).
+pub fn model_version(mode: &Mode) -> u32 {
+    match mode {
+        Mode::Dynamic { .. } => DYNAMIC_MODEL_VERSION,
+        Mode::QuasiStatic { .. } => QUASI_STATIC_MODEL_VERSION,
+    }
+}
+
+/// Every mode's current model version, for messages and SQL: `mode` as the
+/// store writes it (`jobs.mode`) and its version.
+pub const MODEL_VERSIONS: [(&str, u32); 2] = [
+    ("dynamic", DYNAMIC_MODEL_VERSION),
+    ("quasi_static", QUASI_STATIC_MODEL_VERSION),
+];
 
 use crate::error::Result;
 

@@ -200,6 +200,7 @@ pub fn compression_scheme(params: &SimulationParams) -> Scheme {
 }
 
 /// One grain of the cell.
+#[derive(Clone)]
 pub struct Grain {
     /// Centre in the undeformed cell (m).
     pub centre: Point,
@@ -317,6 +318,7 @@ pub struct Platen {
 }
 
 /// The whole cell.
+#[derive(Clone)]
 pub struct Scene {
     /// Layout.
     pub layout: CellLayout,

@@ -193,6 +193,10 @@ pub struct StepSolver {
     /// friction law; `experiment::advance` sets it at friction of
     /// `SLIP_COUPLING_MU` and above). Ignored in dynamic mode.
     pub commit_trial: bool,
+    /// Quasi-static mode: the contact states are corrected loosely (see
+    /// [`LOOSE_ROUND`]); `false` (unit tests) corrects them as the dynamic
+    /// mode does, every round solved to the full tolerance.
+    loose_states: bool,
     /// The grains' contact-free increments `du_free` of the step, one
     /// column per grain (solved in place from their right-hand sides).
     batch: Batch,
@@ -926,6 +930,7 @@ impl Frame<'_> {
 
 /// The history a step changes in a [`StepSolver`], kept to undo steps
 /// (a quasi-static increment cut back, [`StepSolver::restore`]).
+#[derive(Clone)]
 pub struct Checkpoint {
     friction: BTreeMap<ContactId, f64>,
     multipliers: BTreeMap<ContactId, f64>,
@@ -967,6 +972,7 @@ impl StepSolver {
             work: Work::default(),
             anderson: Anderson::new(QS_ANDERSON_DEPTH),
             keep_c: true,
+            loose_states: true,
             iterations_made: 0,
         }
     }
@@ -1220,7 +1226,14 @@ impl StepSolver {
             v.clear();
             v.resize(nz, 0.0);
         }
+        // Quasi-static, below SLIP_COUPLING_MU: a round that follows a
+        // correction of the contact states is solved to LOOSE_ROUND times
+        // the tolerance, then on to the tolerance once its states hold.
+        let loose_states = self.loose_states && !dynamic && params.contact.friction < SLIP_COUPLING_MU;
+        let mut loose_round = false;
+        let tight = tol;
         loop {
+            let tol = if loose_round { LOOSE_ROUND * tight } else { tight };
             let mut seen: Vec<(ActiveSet, f64)> = Vec::new();
             let mut last_set: Option<ActiveSet> = None;
             // A trial iterate differs from `z` on the near rows alone.
@@ -1482,11 +1495,17 @@ impl StepSolver {
             }
             // Repeat the solve with the corrected states until none changes.
             if normal_changed || friction_changed {
+                loose_round = loose_states;
                 rounds += 1;
                 if rounds > MAX_ROUNDS {
                     let what = format!("contact states did not settle in {MAX_ROUNDS} rounds");
                     return Err(self.diagnostic(label, &what, &history, report.active_set_changes, &evaluation));
                 }
+                continue;
+            }
+            // The states hold: a loose round is solved on to the tolerance.
+            if loose_round {
+                loose_round = false;
                 continue;
             }
             // Augmented Lagrangian: update multipliers until the penetration is small.
@@ -2055,6 +2074,34 @@ const KEPT_PROGRESS: f64 = 0.5;
 
 /// Largest Newton iterate change in quasi-static mode, over the element size.
 const QS_STEP_LIMIT_REL: f64 = 0.1;
+
+/// Quasi-static mode, below `SLIP_COUPLING_MU`: a round of a solve that
+/// follows a correction of the contacts' stick/slip or normal states is
+/// solved to this multiple of the Newton tolerance, and only once its
+/// states hold on to the tolerance itself (the states then checked again).
+/// Each correction moves the solution by far more than the tolerance, and
+/// Newton converges only linearly there (about 0.5 an iteration, the
+/// tangent lacking the contacts' geometric terms): a round solved tight
+/// that the next correction undoes lost 5 to 10 iterations. The solve
+/// still ends tight, its states consistent there: the same solution, to
+/// the tolerance (tested). Version 23, against 22 (Newton iterations
+/// counted + in failed attempts; `G` MPa): 39 peanuts (seed 1) 44 736 +
+/// 6366 -> 31 385 + 6111, `G` 0.132439 both; five peanuts 11 352 + 520 ->
+/// 10 232 + 826, 0.084608 -> 0.084638; five donuts 10 930 + 967 -> 9563 +
+/// 1265, 0.103089 -> 0.103057; one donut 2029 + 181 -> 2037 + 174,
+/// 0.307384 -> 0.307417; one grain of `N_lobe = 42`, `A = 0.30` 3159 +
+/// 1255 -> 2825 + 24. At 100 times: 39 peanuts 34 851 + 5979; at 1e4: 29
+/// 355 + 6005 (`G` 0.132456); at 1e5: 34 225 + 6491. At and above
+/// `SLIP_COUPLING_MU` the solves are as before: there an increment's
+/// repetitions are one backward-Euler step of the friction law, and with
+/// the variant below the loose rounds moved five grains' `G` by 0.6 %
+/// (`mu_p = 0.5`) and 3.5 % (0.9, `N_lobe = 8`) for no fewer
+/// iterations. Tried with it and dropped: the proximal repetitions
+/// solved loosely left with the stick/slip states they froze, uncorrected
+/// (39 peanuts 29 423 + 6075 with both), which commits tangential forces
+/// off Coulomb's law into the friction history: one donut's `G` fell to
+/// 0.305885 (-0.5 %).
+const LOOSE_ROUND: f64 = 1000.0;
 
 /// Quasi-static mode, below `SLIP_COUPLING_MU`: how many past iterates of
 /// one active set the Newton iteration mixes ([`Anderson`]). Depths 1 to 5
@@ -3718,14 +3765,9 @@ mod tests {
         ANALYSIS_CHECK.set(Some((n + 1, hits + usize::from(hit))));
     }
 
-    /// The kept symbolic analysis of C (for the pattern it was made for)
-    /// changes nothing: over a quasi-static shear of five grains every
-    /// factorisation solves as one on a fresh analysis would, bit for
-    /// bit, and most of them reuse it (the iterations of a friction round
-    /// keep their active set: 3224 of 4808 here). A cache matched on the
-    /// pattern's size alone fails it (tried by hand).
-    #[test]
-    fn the_kept_analysis_of_c_factorises_as_a_fresh_one() {
+    /// Five peanuts on a coarse mesh (1 mm), quasi-statically: 10 load and
+    /// 10 strain increments.
+    fn five_peanuts_quasi_static() -> SimulationParams {
         let mut p = SimulationParams::new(crate::geometry::Design::new(2, 0.16).unwrap(), 2, 3);
         p.mesh.size_m = 1e-3;
         p.mode = crate::experiment::Mode::QuasiStatic {
@@ -3735,6 +3777,85 @@ mod tests {
             proximal_tolerance_rel: 1e-5,
             max_proximal_iterations: 400,
         };
+        p
+    }
+
+    /// A round solved to `LOOSE_ROUND` times the tolerance after a
+    /// correction of the contact states, and on to the tolerance once its
+    /// states hold, ends where rounds solved tight throughout end: along a
+    /// quasi-static shear of five grains, the first repetition of each of
+    /// five increments (at `c = 1e6`, after the increment's first solve),
+    /// made both ways from the same state, reaches the same boundary to
+    /// two tolerances (at most 1.03 here) and the same platen force to
+    /// 1e-6 (at most 1.6e-7), in fewer Newton iterations (258 against
+    /// 321). Tried by hand: the loose rounds left without the final tight
+    /// pass fail it (366 tolerances apart).
+    #[test]
+    fn loose_rounds_end_where_tight_rounds_end() {
+        let p = five_peanuts_quasi_static();
+        let (mut scene, mut solver, _) = crate::experiment::compressed(&p).unwrap();
+        let dx = 0.0005 * scene.layout.height_m();
+        let tol = p.newton.tolerance_rel * p.mesh.size_m;
+        // A solve at the rigid regularisation `c`, the platen moved by `dx`.
+        let solve = |scene: &mut Scene, solver: &mut StepSolver, loose: bool, c: f64, dx: f64| {
+            solver.loose_states = loose;
+            solver.rigid_regularisation = Some(c);
+            let made = solver.newton_iterations_made();
+            let rep = (solver.step(scene, &p, PlatenDrive::Prescribed { dx }, "shear solve")).unwrap();
+            (rep.fx, solver.newton_iterations_made() - made)
+        };
+        let (mut its_loose, mut its_tight) = (0, 0);
+        for k in 0..5 {
+            // An increment's first solve, then its first repetition twice:
+            // with tight and with loose rounds.
+            let start = solver.checkpoint();
+            let mut first = scene.clone();
+            solve(&mut first, &mut solver, false, 1e8, dx);
+            let (mut tight, mut loose, before) = (first.clone(), first, solver.checkpoint());
+            let (fx_tight, n_tight) = solve(&mut tight, &mut solver, false, 1e6, 0.0);
+            solver.restore(before.clone());
+            let (fx_loose, n_loose) = solve(&mut loose, &mut solver, true, 1e6, 0.0);
+            solver.restore(start);
+            its_loose += n_loose;
+            its_tight += n_tight;
+            let n = scene.design.n_outer();
+            let mut worst = 0.0f64;
+            for (ga, gb) in loose.grains.iter().zip(&tight.grains) {
+                for i in 0..n {
+                    let (a, b) = (
+                        ga.position(&loose.design, i, [0.0; 2]),
+                        gb.position(&tight.design, i, [0.0; 2]),
+                    );
+                    worst = worst.max((a[0] - b[0]).abs()).max((a[1] - b[1]).abs());
+                }
+            }
+            let rel = (fx_loose - fx_tight).abs() / fx_tight.abs();
+            assert!(
+                worst <= 2.0 * tol,
+                "solve {k}: boundaries {:.2e} tolerances apart",
+                worst / tol
+            );
+            assert!(rel <= 1e-6, "solve {k}: F_x {fx_loose} against {fx_tight} ({rel:.1e})");
+            // On along the shear by a whole increment.
+            crate::experiment::advance(&mut solver, &mut scene, &p, PlatenDrive::Prescribed { dx }, "increment")
+                .unwrap();
+        }
+        assert!(
+            its_loose < its_tight,
+            "loose rounds {its_loose} Newton iterations, tight {its_tight}"
+        );
+    }
+
+    /// The kept symbolic analysis of C (for the pattern it was made for)
+    /// changes nothing: over a quasi-static shear of five grains every
+    /// factorisation solves as one on a fresh analysis would, bit for
+    /// bit, and most of them reuse it (the iterations of a friction round
+    /// keep their active set: 3333 of 4772 here at version 23, 3224 of
+    /// 4808 at 22). A cache matched on the pattern's size alone fails it
+    /// (tried by hand).
+    #[test]
+    fn the_kept_analysis_of_c_factorises_as_a_fresh_one() {
+        let mut p = five_peanuts_quasi_static();
         p.protocol.gamma_max = 0.01;
         ANALYSIS_CHECK.set(Some((0, 0)));
         let outcome = crate::experiment::simulate(&p, &mut |_| {});
