@@ -76,6 +76,14 @@ fn assert_each_done_once(db: &Path) {
     assert_eq!(scalar(db, "SELECT COUNT(*) FROM attempts WHERE outcome IS NULL"), 0);
     assert_eq!(scalar(db, "SELECT COUNT(*) FROM jobs WHERE lease_owner IS NOT NULL"), 0);
     assert!(scalar(db, "SELECT COUNT(*) FROM curves") > 10 * jobs);
+    // Each result carries the model version its job was planned at (its mode's).
+    assert_eq!(
+        scalar(
+            db,
+            "SELECT COUNT(*) FROM results r JOIN jobs j ON j.id = r.job_id WHERE r.model_version != j.model_version"
+        ),
+        0
+    );
 }
 
 #[test]
@@ -988,6 +996,42 @@ fn report_draws_every_figure_with_the_numbers_of_the_views() {
     ]);
     assert!(out.contains(&format!("G = {:.6} MPa", g_pa * 1e-6)), "{out} vs {g_pa}");
     assert!(std::fs::read_to_string(&svg).unwrap().contains("stroke=\"#c0392b\""));
+}
+
+/// Quasi-static jobs are planned and computed at the quasi-static model
+/// version, dynamic ones at the dynamic version; the two modes of one
+/// design are two jobs, and the store's SQL for stale jobs finds neither.
+#[test]
+fn each_mode_plans_and_computes_at_its_own_model_version() {
+    use metagrain::experiment::{DYNAMIC_MODEL_VERSION, QUASI_STATIC_MODEL_VERSION};
+    let d = dir("modes");
+    let db = d.join("m.sqlite");
+    let mut qs: serde_json::Value = serde_json::from_str(&spec("qs", &[2], &[0.0])).unwrap();
+    qs["base"]["mode"] =
+        serde_json::json!({ "kind": "quasi_static", "compression_increments": 5, "shear_increments": 6 });
+    let a = write(&d, "qs.json", &qs.to_string());
+    let b = write(&d, "dyn.json", &spec("dyn", &[2], &[0.0]));
+    for s in [&a, &b] {
+        ok(&["plan", s.to_str().unwrap(), "--db", db.to_str().unwrap()]);
+    }
+    ok(&["run", "--db", db.to_str().unwrap(), "--quiet", "--workers", "2"]);
+    assert_each_done_once(&db);
+    let count = |mode: &str, v: u32| {
+        scalar(
+            &db,
+            &format!(
+                "SELECT COUNT(*) FROM jobs j JOIN results r ON r.job_id = j.id
+                 WHERE j.mode = '{mode}' AND j.model_version = {v} AND r.model_version = {v}"
+            ),
+        )
+    };
+    assert_eq!(count("quasi_static", QUASI_STATIC_MODEL_VERSION), 2);
+    assert_eq!(count("dynamic", DYNAMIC_MODEL_VERSION), 2);
+    let stale = format!(
+        "SELECT COUNT(*) FROM jobs WHERE {}",
+        metagrain::campaign::stale_versions_sql()
+    );
+    assert_eq!(scalar(&db, &stale), 0);
 }
 
 #[test]

@@ -533,6 +533,8 @@ impl Store {
     /// job is no longer this attempt's.
     pub fn complete(&mut self, claim: &Claim, o: &Outcome) -> Result<bool> {
         let now = now_s();
+        // The version of the code that computed the result, for the job's mode.
+        let version = model_version(&super::plan::Job::params_of(&claim.job_id, &claim.canonical)?.mode);
         let tx = self.conn.transaction_with_behavior(TransactionBehavior::Immediate)?;
         let owned = tx.execute(
             "UPDATE jobs SET state = 'done', lease_owner = NULL, lease_expires = NULL, last_error = NULL
@@ -550,8 +552,6 @@ impl Store {
         }
         let flags: Vec<&Flag> = o.flags.iter().collect();
         let usable = o.g_pa.is_finite() && !o.flags.iter().any(|f| UNUSABLE_FLAGS.contains(f));
-        // The version of the code that computed the result, for the job's mode.
-        let version = model_version(&super::plan::Job::params_of(&claim.job_id, &claim.canonical)?.mode);
         tx.execute(
             "INSERT INTO results (job_id, attempt_id, g_pa, fit_r2, fit_points, anisotropy, anisotropy_contacts,
                compression_strain, max_strain, fx_before_shear, max_penetration_rel, max_regularisation_moment,
