@@ -274,10 +274,10 @@ pub fn simulate_cmd(a: SimulateArgs) -> Result<()> {
         write_atomic(p, serde_json::to_string_pretty(&v).expect("serialises").as_bytes())?;
     }
     if let Some(p) = &a.csv {
-        let mut s = String::from("stage,t,gamma,fx_n_per_m,fy_n_per_m,active_contacts,newton_iterations,max_penetration_rel,kinetic_energy_j_per_m,proximal_iterations,regularisation_moment_n,cuts\n");
+        let mut s = String::from("stage,t,gamma,fx_n_per_m,fy_n_per_m,active_contacts,newton_iterations,max_penetration_rel,kinetic_energy_j_per_m,proximal_iterations,regularisation_moment_n,cuts,rounds\n");
         for r in &outcome.curve {
             s.push_str(&format!(
-                "{},{:e},{:e},{:e},{:e},{},{},{:e},{:e},{},{:e},{}\n",
+                "{},{:e},{:e},{:e},{:e},{},{},{:e},{:e},{},{:e},{},{}\n",
                 r.stage,
                 r.t,
                 r.gamma,
@@ -289,7 +289,8 @@ pub fn simulate_cmd(a: SimulateArgs) -> Result<()> {
                 r.kinetic_energy,
                 r.proximal_iterations,
                 r.regularisation_moment,
-                r.cuts
+                r.cuts,
+                r.rounds
             ));
         }
         write_atomic(p, s.as_bytes())?;

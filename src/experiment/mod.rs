@@ -606,6 +606,7 @@ fn advance_cut(
                 )?;
                 b.newton_iterations += a.newton_iterations;
                 b.proximal_iterations += a.proximal_iterations;
+                b.rounds += a.rounds;
                 b.cuts += a.cuts + 1;
                 Ok(b)
             });
@@ -733,7 +734,7 @@ fn advance(
     solver.qs_increment = Some(Vec::new());
     let (mut rep, mut c) = solve(solver, scene, RIGID_START, LOOSE_NEWTON, drive, label)?;
     let mut tight = false;
-    let mut newton = rep.newton_iterations;
+    let (mut newton, mut rounds) = (rep.newton_iterations, rep.rounds);
     let mut history = vec![rep.regularisation_force];
     for it in 1.. {
         let settled = rep.regularisation_force <= tol && rep.regularisation_moment <= tol_moment;
@@ -761,10 +762,12 @@ fn advance(
             &format!("{label}, proximal solve {it}"),
         )?;
         newton += rep.newton_iterations;
+        rounds += rep.rounds;
         history.push(rep.regularisation_force);
         rep.proximal_iterations = it;
     }
     rep.newton_iterations = newton;
+    rep.rounds = rounds;
     // The increment's tangential forces are the last solve's return-mapped ones.
     if backward_euler {
         solver.commit_friction_forces();

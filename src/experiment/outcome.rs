@@ -112,6 +112,9 @@ pub struct StepRecord {
     pub regularisation_moment: f64,
     /// Quasi-static: times the increment was halved after a failure.
     pub cuts: usize,
+    /// Rounds made again with corrected contact states (all the
+    /// increment's solves in quasi-static mode).
+    pub rounds: usize,
 }
 
 impl StepRecord {
@@ -129,6 +132,7 @@ impl StepRecord {
             proximal_iterations: r.proximal_iterations,
             regularisation_moment: r.regularisation_moment,
             cuts: r.cuts,
+            rounds: r.rounds,
         }
     }
 }

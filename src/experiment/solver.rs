@@ -89,6 +89,10 @@ pub struct StepReport {
     pub proximal_iterations: usize,
     /// Times a quasi-static increment was halved after a failure (0 in dynamic mode).
     pub cuts: usize,
+    /// Rounds of a solve made again with corrected contact states
+    /// (stick/slip, or a frozen normal state) after its Newton iteration
+    /// converged; a quasi-static increment's over all its solves.
+    pub rounds: usize,
 }
 
 /// A contact with its forces at the end of a step.
@@ -1554,6 +1558,7 @@ impl StepSolver {
             break;
         }
         drop(frame);
+        report.rounds = rounds;
         // Correct: recover each grain's interior and advance.
         let (force, moment) = self.correct(scene, n_outer, &z, &evaluation.f.v, drive, &factor);
         report.regularisation_force = force;
@@ -3788,7 +3793,8 @@ mod tests {
     /// made both ways from the same state, reaches the same boundary to
     /// two tolerances (at most 1.03 here) and the same platen force to
     /// 1e-6 (at most 1.6e-7), in fewer Newton iterations (258 against
-    /// 321). Tried by hand: the loose rounds left without the final tight
+    /// 321), the five having corrected their contact states in 22 rounds
+    /// (asserted at least 5: the loose rounds were made). Tried by hand: the loose rounds left without the final tight
     /// pass fail it (366 tolerances apart).
     #[test]
     fn loose_rounds_end_where_tight_rounds_end() {
@@ -3802,9 +3808,9 @@ mod tests {
             solver.rigid_regularisation = Some(c);
             let made = solver.newton_iterations_made();
             let rep = (solver.step(scene, &p, PlatenDrive::Prescribed { dx }, "shear solve")).unwrap();
-            (rep.fx, solver.newton_iterations_made() - made)
+            (rep.fx, solver.newton_iterations_made() - made, rep.rounds)
         };
-        let (mut its_loose, mut its_tight) = (0, 0);
+        let (mut its_loose, mut its_tight, mut rounds) = (0, 0, 0);
         for k in 0..5 {
             // An increment's first solve, then its first repetition twice:
             // with tight and with loose rounds.
@@ -3812,9 +3818,10 @@ mod tests {
             let mut first = scene.clone();
             solve(&mut first, &mut solver, false, 1e8, dx);
             let (mut tight, mut loose, before) = (first.clone(), first, solver.checkpoint());
-            let (fx_tight, n_tight) = solve(&mut tight, &mut solver, false, 1e6, 0.0);
+            let (fx_tight, n_tight, r_tight) = solve(&mut tight, &mut solver, false, 1e6, 0.0);
             solver.restore(before.clone());
-            let (fx_loose, n_loose) = solve(&mut loose, &mut solver, true, 1e6, 0.0);
+            let (fx_loose, n_loose, _) = solve(&mut loose, &mut solver, true, 1e6, 0.0);
+            rounds += r_tight;
             solver.restore(start);
             its_loose += n_loose;
             its_tight += n_tight;
@@ -3840,6 +3847,10 @@ mod tests {
             crate::experiment::advance(&mut solver, &mut scene, &p, PlatenDrive::Prescribed { dx }, "increment")
                 .unwrap();
         }
+        assert!(
+            rounds >= 5,
+            "the repetitions corrected their contact states {rounds} times"
+        );
         assert!(
             its_loose < its_tight,
             "loose rounds {its_loose} Newton iterations, tight {its_tight}"
