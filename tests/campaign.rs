@@ -542,6 +542,7 @@ fn outcome(g: f64) -> Outcome {
         steps: 10,
         newton_iterations: 30,
         discarded_newton_iterations: 7,
+        model_version: metagrain::experiment::DYNAMIC_MODEL_VERSION,
         dofs_per_grain: 100,
         n_grains: 1,
         wall_s: 0.1,

@@ -199,10 +199,11 @@ impl Job {
             OrientationProtocol::Uniform { theta_deg } => (Some(theta_deg), None),
             OrientationProtocol::Random { seed } => (None, Some(seed)),
         };
-        let (mode, dt_s) = match p.mode {
-            Mode::Dynamic { dt_s } => ("dynamic", Some(dt_s)),
-            Mode::QuasiStatic { .. } => ("quasi_static", None),
+        let dt_s = match p.mode {
+            Mode::Dynamic { dt_s } => Some(dt_s),
+            Mode::QuasiStatic { .. } => None,
         };
+        let mode = p.mode.kind();
         Ok(JobColumns {
             lobes: d.lobes(),
             amplitude_r: d.amplitude_r(),

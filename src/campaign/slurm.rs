@@ -312,8 +312,8 @@ fn header(input: &ScriptInput, what: &str, sbatch_lines: &[String]) -> String {
          # Command line: {}\n\
          # Submitted with:\n",
         env!("CARGO_PKG_VERSION"),
-        crate::experiment::MODEL_VERSIONS
-            .map(|(mode, v)| format!("{v} {mode}"))
+        crate::experiment::MODES
+            .map(|m| format!("{} {}", crate::experiment::model_version(&m), m.kind()))
             .join(", "),
         input.id,
         input.db.display(),

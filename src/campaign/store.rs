@@ -17,7 +17,7 @@ use rusqlite::{params, Connection, OptionalExtension, TransactionBehavior};
 use super::plan::Job;
 use super::spec::CampaignSpec;
 use crate::error::{Error, Result};
-use crate::experiment::{model_version, Flag, Outcome, MODEL_VERSIONS};
+use crate::experiment::{model_version, Flag, Outcome, MODES};
 
 /// The migrations, in order: migration `i` (1-based) brings `user_version` to `i`.
 pub const MIGRATIONS: [(&str, &str); 5] = [
@@ -116,9 +116,9 @@ impl PlanReport {
 /// The SQL condition on `jobs` of the jobs planned at another model
 /// version than this code's for their mode.
 pub fn stale_versions_sql() -> String {
-    let each: Vec<String> = MODEL_VERSIONS
+    let each: Vec<String> = MODES
         .iter()
-        .map(|(mode, v)| format!("(mode = '{mode}' AND model_version != {v})"))
+        .map(|m| format!("(mode = '{}' AND model_version != {})", m.kind(), model_version(m)))
         .collect();
     each.join(" OR ")
 }
@@ -533,8 +533,6 @@ impl Store {
     /// job is no longer this attempt's.
     pub fn complete(&mut self, claim: &Claim, o: &Outcome) -> Result<bool> {
         let now = now_s();
-        // The version of the code that computed the result, for the job's mode.
-        let version = model_version(&super::plan::Job::params_of(&claim.job_id, &claim.canonical)?.mode);
         let tx = self.conn.transaction_with_behavior(TransactionBehavior::Immediate)?;
         let owned = tx.execute(
             "UPDATE jobs SET state = 'done', lease_owner = NULL, lease_expires = NULL, last_error = NULL
@@ -581,7 +579,7 @@ impl Store {
                 o.setup_s,
                 o.steps_s,
                 env!("CARGO_PKG_VERSION"),
-                version,
+                o.model_version,
                 now,
                 o.discarded_newton_iterations as i64,
             ],

@@ -192,12 +192,9 @@ pub fn model_version(mode: &Mode) -> u32 {
     }
 }
 
-/// Every mode's current model version, for messages and SQL: `mode` as the
-/// store writes it (`jobs.mode`) and its version.
-pub const MODEL_VERSIONS: [(&str, u32); 2] = [
-    ("dynamic", DYNAMIC_MODEL_VERSION),
-    ("quasi_static", QUASI_STATIC_MODEL_VERSION),
-];
+/// One mode of each kind, for what lists every mode's model version
+/// (messages, SQL): `(mode.kind(), model_version(&mode))`.
+pub const MODES: [Mode; 2] = [Mode::DYNAMIC, Mode::QUASI_STATIC];
 
 use crate::error::Result;
 
@@ -901,13 +898,9 @@ mod tests {
         (scene, solver)
     }
 
-    /// The Newton iterations of attempts that fail are made (and counted
-    /// by the solver, through the restores of the cut-backs) though no
-    /// report counts them: a quasi-static increment whose solves may take
-    /// two iterations each fails after every retry and cut, and leaves its
-    /// iterations in `newton_iterations_made` alone.
-    #[test]
-    fn the_iterations_of_failed_attempts_are_counted_apart() {
+    /// Five peanuts on a coarse mesh (1 mm), quasi-statically: 10 load and
+    /// 10 strain increments (the solver's tests use them too).
+    pub(super) fn five_peanuts_quasi_static() -> SimulationParams {
         let mut p = SimulationParams::new(Design::new(2, 0.16).unwrap(), 2, 3);
         p.mesh.size_m = 1e-3;
         p.mode = Mode::QuasiStatic {
@@ -917,6 +910,17 @@ mod tests {
             proximal_tolerance_rel: 1e-5,
             max_proximal_iterations: 400,
         };
+        p
+    }
+
+    /// The Newton iterations of attempts that fail are made (and counted
+    /// by the solver, through the restores of the cut-backs) though no
+    /// report counts them: a quasi-static increment whose solves may take
+    /// two iterations each fails after every retry and cut, and leaves its
+    /// iterations in `newton_iterations_made` alone.
+    #[test]
+    fn the_iterations_of_failed_attempts_are_counted_apart() {
+        let mut p = five_peanuts_quasi_static();
         let (mut scene, mut solver, flags) = super::compressed(&p).unwrap();
         assert!(flags.is_empty(), "{flags:?}");
         let made = solver.newton_iterations_made();

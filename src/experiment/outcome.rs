@@ -169,6 +169,9 @@ pub struct Outcome {
     /// quasi-static solve retried at a higher rigid regularisation, an
     /// increment or a step cut in halves), not in `newton_iterations`.
     pub discarded_newton_iterations: usize,
+    /// The model version that computed it, its mode's
+    /// ([`crate::experiment::model_version`]).
+    pub model_version: u32,
     /// Degrees of freedom per grain.
     pub dofs_per_grain: usize,
     /// Number of grains.
@@ -308,6 +311,7 @@ pub(super) fn finish(
         steps,
         newton_iterations: counted,
         discarded_newton_iterations: solver.newton_iterations_made().saturating_sub(counted),
+        model_version: super::model_version(&params.mode),
         dofs_per_grain: model.n_dofs(),
         n_grains: scene.grains.len(),
         wall_s: steps_s,

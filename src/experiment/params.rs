@@ -70,6 +70,15 @@ impl Mode {
         }
     }
 
+    /// The mode's name, as its JSON `kind` and the store's `jobs.mode`
+    /// spell it: `"dynamic"` or `"quasi_static"`.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Mode::Dynamic { .. } => "dynamic",
+            Mode::QuasiStatic { .. } => "quasi_static",
+        }
+    }
+
     /// The protocol's dynamic mode, `dt = 4e-5 s`.
     pub const DYNAMIC: Mode = Mode::Dynamic { dt_s: 4e-5 };
     /// The default quasi-static mode.

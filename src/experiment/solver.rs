@@ -3770,21 +3770,6 @@ mod tests {
         ANALYSIS_CHECK.set(Some((n + 1, hits + usize::from(hit))));
     }
 
-    /// Five peanuts on a coarse mesh (1 mm), quasi-statically: 10 load and
-    /// 10 strain increments.
-    fn five_peanuts_quasi_static() -> SimulationParams {
-        let mut p = SimulationParams::new(crate::geometry::Design::new(2, 0.16).unwrap(), 2, 3);
-        p.mesh.size_m = 1e-3;
-        p.mode = crate::experiment::Mode::QuasiStatic {
-            compression_increments: 10,
-            shear_increments: 10,
-            regularisation_per_s2: 1e5,
-            proximal_tolerance_rel: 1e-5,
-            max_proximal_iterations: 400,
-        };
-        p
-    }
-
     /// A round solved to `LOOSE_ROUND` times the tolerance after a
     /// correction of the contact states, and on to the tolerance once its
     /// states hold, ends where rounds solved tight throughout end: along a
@@ -3794,11 +3779,12 @@ mod tests {
     /// two tolerances (at most 1.03 here) and the same platen force to
     /// 1e-6 (at most 1.6e-7), in fewer Newton iterations (258 against
     /// 321), the five having corrected their contact states in 22 rounds
-    /// (asserted at least 5: the loose rounds were made). Tried by hand: the loose rounds left without the final tight
-    /// pass fail it (366 tolerances apart).
+    /// (asserted at least 5: the loose rounds were made). Tried by hand:
+    /// the loose rounds left without the final tight pass fail it (366
+    /// tolerances apart).
     #[test]
     fn loose_rounds_end_where_tight_rounds_end() {
-        let p = five_peanuts_quasi_static();
+        let p = crate::experiment::tests::five_peanuts_quasi_static();
         let (mut scene, mut solver, _) = crate::experiment::compressed(&p).unwrap();
         let dx = 0.0005 * scene.layout.height_m();
         let tol = p.newton.tolerance_rel * p.mesh.size_m;
@@ -3866,7 +3852,7 @@ mod tests {
     /// (tried by hand).
     #[test]
     fn the_kept_analysis_of_c_factorises_as_a_fresh_one() {
-        let mut p = five_peanuts_quasi_static();
+        let mut p = crate::experiment::tests::five_peanuts_quasi_static();
         p.protocol.gamma_max = 0.01;
         ANALYSIS_CHECK.set(Some((0, 0)));
         let outcome = crate::experiment::simulate(&p, &mut |_| {});
