@@ -96,6 +96,23 @@ pub struct Contact {
     pub tributary_m: f64,
 }
 
+impl Contact {
+    /// The gap at the nodes' positions `x`, with this contact's geometry
+    /// (normal, nodes, weights) held where its nodes were at `at`:
+    /// `g + sum_k w_k n . (x_k - at_k)`. Exact at `at` and for any common
+    /// translation of the nodes; off the exact gap by terms of second
+    /// order in their motion (the turn of the normal, the slide of the
+    /// slave along the segment).
+    pub fn linearised_gap(&self, at: &[Point; 3], x: &[Point; 3]) -> f64 {
+        let mut gap = self.gap;
+        for k in 0..self.n_nodes {
+            let d = [x[k][0] - at[k][0], x[k][1] - at[k][1]];
+            gap += self.weights[k] * (self.normal[0] * d[0] + self.normal[1] * d[1]);
+        }
+        gap
+    }
+}
+
 /// How contact is enforced.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -173,5 +190,124 @@ impl ContactParams {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The gap at `x` as the exact kinematics give it, against the
+    /// segment of the master `x[1] -> x[2]` (`disk`: a disk of radius `r`
+    /// centred at `x[1]` instead).
+    fn exact(x: &[Point; 3], disk: Option<f64>) -> f64 {
+        let id = ContactId {
+            grain: 0,
+            pos: 0,
+            master: Master::Grain(1),
+        };
+        let slave = BodyNode::Grain { grain: 0, pos: 0 };
+        match disk {
+            Some(r) => {
+                node_disk(id, slave, x[0], x[1], r, BodyNode::TopPlaten, 1.0, 1.0)
+                    .unwrap()
+                    .gap
+            }
+            None => node_segment(x[0], x[1], x[2], 1.0).unwrap().0,
+        }
+    }
+
+    /// A contact's linearised gap is its gap where it was linearised, is
+    /// exact for a common translation of its nodes, and is off the exact
+    /// gap by a second-order term of the nodes' motion: halving the motion
+    /// quarters the difference (node on a segment of a 5 mm circle cut
+    /// into 240, and node on a 2.5 mm disk, each node moving its own way).
+    #[test]
+    fn a_linearised_gap_is_exact_at_its_point_and_second_order_off_it() {
+        let r = 5e-3;
+        let seg = |k: f64| {
+            let a = -std::f64::consts::TAU * k / 240.0;
+            [r * a.cos(), r * a.sin()]
+        };
+        // A slave node 1 um inside the segment's outward side, a third along it.
+        let (x1, x2) = (seg(0.0), seg(1.0));
+        let (_, n, _) = node_segment([0.0; 2], x1, x2, 1e9).unwrap();
+        let mid = [x1[0] + (x2[0] - x1[0]) / 3.0, x1[1] + (x2[1] - x1[1]) / 3.0];
+        let on_segment = [[mid[0] - 1e-6 * n[0], mid[1] - 1e-6 * n[1]], x1, x2];
+        let d = 2.5e-3 - 1e-6;
+        let on_disk = [[d * 0.04f64.cos(), d * 0.04f64.sin()], [0.0, 0.0], [0.0, 0.0]];
+        let motion = [[3e-6, -1e-6], [-2e-6, 2.5e-6], [1e-6, 4e-6]];
+        for (at, disk) in [(on_segment, None), (on_disk, Some(2.5e-3))] {
+            let g0 = exact(&at, disk);
+            let (slave, master) = (BodyNode::Grain { grain: 0, pos: 0 }, BodyNode::TopPlaten);
+            let contact = match disk {
+                Some(r) => node_disk(
+                    ContactId {
+                        grain: 0,
+                        pos: 0,
+                        master: Master::TopDisk(0),
+                    },
+                    slave,
+                    at[0],
+                    at[1],
+                    r,
+                    master,
+                    1.0,
+                    1.0,
+                )
+                .unwrap(),
+                None => {
+                    let (g, n, xi) = node_segment(at[0], at[1], at[2], 1.0).unwrap();
+                    Contact {
+                        id: ContactId {
+                            grain: 0,
+                            pos: 0,
+                            master: Master::Grain(1),
+                        },
+                        gap: g,
+                        normal: n,
+                        tangent: [-n[1], n[0]],
+                        nodes: [
+                            slave,
+                            BodyNode::Grain { grain: 1, pos: 0 },
+                            BodyNode::Grain { grain: 1, pos: 1 },
+                        ],
+                        weights: [1.0, -(1.0 - xi), -xi],
+                        n_nodes: 3,
+                        tributary_m: 1.0,
+                    }
+                }
+            };
+            assert!(g0 < 0.0, "the node penetrates: gap {g0:e}");
+            assert_eq!(contact.linearised_gap(&at, &at), g0);
+            let moved = |t: f64, motion: &[[f64; 2]; 3]| -> [Point; 3] {
+                std::array::from_fn(|k| [at[k][0] + t * motion[k][0], at[k][1] + t * motion[k][1]])
+            };
+            // A common translation of 10 um: exact to round-off.
+            let shift = [[1e-5, -7e-6]; 3];
+            let x = moved(1.0, &shift);
+            let off = (contact.linearised_gap(&at, &x) - exact(&x, disk)).abs();
+            assert!(off <= 1e-18, "translated: off by {off:e} m");
+            // Each node its own way: second order.
+            let off = |t: f64| {
+                let x = moved(t, &motion);
+                (contact.linearised_gap(&at, &x) - exact(&x, disk)).abs()
+            };
+            let (e1, e2) = (off(1.0), off(0.5));
+            // The second-order scale: the nodes' relative motion squared
+            // over the length it turns the normal on (segment, radius).
+            let rel = (motion[0][0] - motion[1][0]).hypot(motion[0][1] - motion[1][1]);
+            let length = match disk {
+                Some(r) => r,
+                None => (x2[0] - x1[0]).hypot(x2[1] - x1[1]),
+            };
+            let scale = rel * rel / length;
+            assert!(e1 > 0.0 && e1 < scale, "off by {e1:e} m, against {scale:e} m");
+            let ratio = e1 / e2;
+            assert!(
+                (3.8..4.2).contains(&ratio),
+                "halving the motion divides the difference by {ratio}"
+            );
+        }
     }
 }

@@ -178,10 +178,17 @@ use std::time::Instant;
 /// Newton iterations (counted, and in failed attempts) to 31 385 and
 /// 6111, `G` the same to six digits (0.132439 MPa). Dynamic mode
 /// unchanged, bit for bit: its version stays 22.
+/// 24 (quasi-static mode only): below `mu_p = 0.05`, a solve holds its
+/// contacts' geometry linearised until its contact states hold, then a
+/// tight solve goes on with the exact geometry, a loose one ends there
+/// (the step solver's `Linearised`): five peanuts from 10 232 and 826
+/// Newton iterations to 6444 and 303, 39 peanuts from 31 385 and 6111 to
+/// 25 111 and 3705; `G` within 5e-4 (39 peanuts 0.132439 -> 0.132423
+/// MPa). Dynamic mode unchanged, bit for bit: its version stays 22.
 pub const DYNAMIC_MODEL_VERSION: u32 = 22;
 
 /// The quasi-static mode's model version (see [`DYNAMIC_MODEL_VERSION`]).
-pub const QUASI_STATIC_MODEL_VERSION: u32 = 23;
+pub const QUASI_STATIC_MODEL_VERSION: u32 = 24;
 
 /// The model version of a job in `mode`: the last version that changed
 /// that mode's numbers (see [`DYNAMIC_MODEL_VERSION`]).
@@ -673,6 +680,12 @@ const MAX_DYNAMIC_CUTS: usize = 2;
 /// the difference. The increment ends on a repetition solved to the full
 /// tolerance. The report's Newton iterations count every solve of the
 /// increment.
+///
+/// Below `SLIP_COUPLING_MU` each solve holds its contacts' geometry
+/// linearised until its contact states hold (the step solver's
+/// `Linearised`): a loose repetition ends there, a tight one goes on with
+/// the exact geometry to the tolerance, so that the increment ends in the
+/// exact equilibrium.
 fn advance(
     solver: &mut StepSolver,
     scene: &mut Scene,

@@ -201,6 +201,10 @@ pub struct StepSolver {
     /// [`LOOSE_ROUND`]); `false` (unit tests) corrects them as the dynamic
     /// mode does, every round solved to the full tolerance.
     loose_states: bool,
+    /// Quasi-static mode: the solves hold their contacts' geometry
+    /// linearised (see [`Linearised`]); `false` (unit tests) solves every
+    /// iterate on the exact geometry, as the dynamic mode does.
+    linear_geometry: bool,
     /// The grains' contact-free increments `du_free` of the step, one
     /// column per grain (solved in place from their right-hand sides).
     batch: Batch,
@@ -930,6 +934,24 @@ impl Frame<'_> {
         let o = 2 * (g * self.n_outer + k);
         self.scene.grains[g].position(&self.scene.design, k, [z[o], z[o + 1]])
     }
+
+    /// Where a contact's node is at boundary increments `z`: a grain's
+    /// node (a near one's position as the detection found it in `pos`),
+    /// the top platen's displacement in the step, the origin for a fixed
+    /// body.
+    fn contact_node_pos(&self, z: &[f64], pos: &[Point], node: BodyNode) -> Point {
+        match node {
+            BodyNode::Grain { grain, pos: k } => {
+                let i = grain as usize * self.n_outer + k as usize;
+                match self.near[i] {
+                    true => pos[i],
+                    false => self.node_pos(z, grain as usize, k as usize),
+                }
+            }
+            BodyNode::TopPlaten => [self.dx_platen, if self.platen_free { z[self.zp()] } else { 0.0 }],
+            BodyNode::Fixed => [0.0; 2],
+        }
+    }
 }
 
 /// The history a step changes in a [`StepSolver`], kept to undo steps
@@ -977,6 +999,7 @@ impl StepSolver {
             anderson: Anderson::new(QS_ANDERSON_DEPTH),
             keep_c: true,
             loose_states: true,
+            linear_geometry: true,
             iterations_made: 0,
         }
     }
@@ -1202,6 +1225,15 @@ impl StepSolver {
         } = std::mem::take(&mut self.work);
         let low_friction = params.contact.friction < SLIP_COUPLING_MU;
         let mut held = Held::default();
+        // Quasi-static, below SLIP_COUPLING_MU: the contacts' geometry
+        // linearised (see Linearised), until a tight solve's states hold.
+        let linearise = self.linear_geometry && !dynamic && low_friction;
+        if linearise {
+            held.geometry = Some(BTreeMap::new());
+        }
+        let loose_solve = self.newton_tolerance_scale > 1.0;
+        // The Newton iterations when the geometry was last linearised.
+        let mut linearised_at = 0;
         let mut flips: BTreeMap<ContactId, usize> = BTreeMap::new();
         let mut normal_flips: BTreeMap<ContactId, usize> = BTreeMap::new();
         let mut rounds = 0;
@@ -1242,7 +1274,7 @@ impl StepSolver {
             let mut last_set: Option<ActiveSet> = None;
             // A trial iterate differs from `z` on the near rows alone.
             trial.clone_from(&z);
-            self.evaluate(&frame, &z, &held, &mut evaluation);
+            self.evaluate(&frame, &z, &mut held, &mut evaluation);
             let mut toggles: BTreeMap<ContactId, usize> = BTreeMap::new();
             // Quasi-static, below SLIP_COUPLING_MU: the iterates of one
             // active set are mixed (see QS_ANDERSON_DEPTH); a round starts
@@ -1342,7 +1374,7 @@ impl StepSolver {
                             trial[i] = z[i] + alpha * delta[i];
                         }
                     }
-                    self.evaluate(&frame, &trial, &held, &mut ev);
+                    self.evaluate(&frame, &trial, &mut held, &mut ev);
                     residual(&frame, s_platen, &trial, &b, &ev.f.v, &mut rt);
                     let rtn = frame.near_norm(&rt);
                     // A full step on the kept C that contracts the
@@ -1512,6 +1544,15 @@ impl StepSolver {
                 loose_round = false;
                 continue;
             }
+            // A tight solve goes on from the linearised geometry with the
+            // exact one (unless no iteration moved off the point it was
+            // linearised at, where the two agree).
+            if held.geometry.is_some() && !loose_solve {
+                held.geometry = None;
+                if report.newton_iterations > linearised_at {
+                    continue;
+                }
+            }
             // Augmented Lagrangian: update multipliers until the penetration is small.
             if let Enforcement::AugmentedLagrangian { tolerance } = params.contact.enforcement {
                 let worst = evaluation.forces.iter().map(|c| -c.contact.gap).fold(0.0, f64::max) / h;
@@ -1552,6 +1593,11 @@ impl StepSolver {
                     frame.near[i] = true;
                 }
                 set_rows(&mut frame);
+                // A loose solve linearises afresh where it goes on from.
+                if let Some(g) = held.geometry.as_mut() {
+                    g.clear();
+                    linearised_at = report.newton_iterations;
+                }
                 continue;
             }
             self.candidates = next.iter().map(Candidate::of).collect();
@@ -1674,15 +1720,24 @@ impl StepSolver {
     }
 
     /// Contacts, forces and the tangent columns at boundary increments `z`.
-    fn evaluate(&self, fr: &Frame, z: &[f64], held: &Held, out: &mut Evaluation) {
+    fn evaluate(&self, fr: &Frame, z: &[f64], held: &mut Held, out: &mut Evaluation) {
         let Held {
             friction: states,
             normal,
             segments,
+            geometry,
         } = held;
         let max_gap = DETECT_GAP_REL * fr.params.mesh.size_m;
         let mut contacts = std::mem::take(&mut out.contacts);
-        detect_candidates(fr, z, segments, max_gap, &mut out.positions, &mut contacts);
+        detect_candidates(
+            fr,
+            z,
+            segments,
+            geometry.as_mut(),
+            max_gap,
+            &mut out.positions,
+            &mut contacts,
+        );
         out.detected.clear();
         out.detected.extend(contacts.iter().map(|c| c.id));
         // The contacts come in id order (the candidates' order): each map
@@ -1735,21 +1790,10 @@ impl StepSolver {
             let (tau, stick) = if mu > 0.0 && lambda > 0.0 && !hovering {
                 let mut ds = 0.0;
                 for k in 0..c.n_nodes {
-                    let (x, x0) = match c.nodes[k] {
-                        BodyNode::Grain { grain, pos } => {
-                            // A near node's position as the detection found it.
-                            let i = grain as usize * fr.n_outer + pos as usize;
-                            let x = match fr.near[i] {
-                                true => positions[i],
-                                false => fr.node_pos(z, grain as usize, pos as usize),
-                            };
-                            (x, fr.start_pos[i])
-                        }
-                        BodyNode::TopPlaten => (
-                            [fr.dx_platen, if fr.platen_free { z[fr.zp()] } else { 0.0 }],
-                            [0.0, 0.0],
-                        ),
-                        BodyNode::Fixed => ([0.0; 2], [0.0; 2]),
+                    let x = fr.contact_node_pos(z, positions, c.nodes[k]);
+                    let x0 = match c.nodes[k] {
+                        BodyNode::Grain { grain, pos } => fr.start_pos[grain as usize * fr.n_outer + pos as usize],
+                        _ => [0.0; 2],
                     };
                     ds += c.weights[k] * (c.tangent[0] * (x[0] - x0[0]) + c.tangent[1] * (x[1] - x0[1]));
                 }
@@ -1997,6 +2041,40 @@ struct Held {
     normal: BTreeMap<ContactId, bool>,
     /// The master segment of every grain-grain contact met so far.
     segments: BTreeMap<ContactId, usize>,
+    /// While the solve holds its contacts' geometry linearised, each
+    /// contact's where it was first met (see [`Linearised`]); `None`: the
+    /// exact geometry.
+    geometry: Option<BTreeMap<ContactId, Linearised>>,
+}
+
+/// A contact's geometry held linear in the boundary increments: its
+/// normal, tangent, nodes and weights where a solve first met it, its gap
+/// [`Contact::linearised_gap`] from its nodes' positions `at` there.
+///
+/// Quasi-static mode, below `SLIP_COUPLING_MU`: a solve holds every
+/// contact's geometry so until its contact states hold, then a solve to
+/// the full Newton tolerance goes on with the exact geometry to the
+/// tolerance (an increment ends on such a solve, so in the exact
+/// equilibrium), while a loose one (`newton_tolerance_scale` above 1, an
+/// increment's early repetitions) ends on it; the next repetition
+/// linearises afresh where it starts, and so does the rest of a solve
+/// after its candidates grew. On the exact geometry a Newton step that
+/// turns a nearly free grain moves its contact points by second-order
+/// amounts (the normal's turn, a node's slide along its segment) that
+/// the penalty stiffness turns into forces of the order of the contact
+/// forces, and the line search cuts the step; on the linearised geometry
+/// the residual is piecewise linear. Five peanuts: 6444 + 303 Newton
+/// iterations against 10 232 + 826 (counted + in failed attempts); 39
+/// peanuts 25 111 + 3705 against 31 385 + 6111; `G` within 5e-4. Every
+/// solve ending on the linearised geometry instead took 4792 + 10 on five
+/// peanuts but ended 1.2e3 proximal tolerances (median) off the exact
+/// contact forces. At and above `SLIP_COUPLING_MU` (an increment one
+/// backward-Euler step of the friction law) it moved five grains' `G` by
+/// 1.4 % at `mu_p = 0.5`, and the geometry is exact there.
+#[derive(Clone, Copy)]
+struct Linearised {
+    contact: Contact,
+    at: [Point; 3],
 }
 
 /// The contact forces at one iterate, with the tangent's terms. Its
@@ -3545,10 +3623,12 @@ fn segment_guess(fr: &Frame, geom: &[Geometry], master: usize, xs: Point) -> usi
 /// (`segments`), else the five segments around the candidate's are searched.
 /// The candidates' contacts at boundary increments `z`, into `out`
 /// (`pos`: scratch).
+#[allow(clippy::too_many_arguments)]
 fn detect_candidates(
     fr: &Frame,
     z: &[f64],
     segments: &BTreeMap<ContactId, usize>,
+    mut geometry: Option<&mut BTreeMap<ContactId, Linearised>>,
     max_gap: f64,
     pos: &mut Vec<Point>,
     out: &mut Vec<Contact>,
@@ -3575,6 +3655,18 @@ fn detect_candidates(
     };
     for cand in &fr.candidates {
         let id = cand.id;
+        // A linearised contact: its held geometry, its gap from its nodes' motion.
+        if let Some(lin) = geometry.as_deref().and_then(|m| m.get(&id)) {
+            let x = std::array::from_fn(|k| match k < lin.contact.n_nodes {
+                true => fr.contact_node_pos(z, pos, lin.contact.nodes[k]),
+                false => [0.0; 2],
+            });
+            let gap = lin.contact.linearised_gap(&lin.at, &x);
+            if gap < max_gap {
+                out.push(Contact { gap, ..lin.contact });
+            }
+            continue;
+        }
         let (g, k) = (id.grain as usize, id.pos as usize);
         let (_, sn) = slave_node(g, k, id.master);
         let xs = at(g, k);
@@ -3590,6 +3682,13 @@ fn detect_candidates(
             Master::LeftWall => node_wall(id, sn, xs, 0.0, max_gap, tributary),
             Master::RightWall => node_wall(id, sn, xs, lx, max_gap, tributary),
         };
+        if let (Some(c), Some(m)) = (&found, geometry.as_deref_mut()) {
+            let at = std::array::from_fn(|k| match k < c.n_nodes {
+                true => fr.contact_node_pos(z, pos, c.nodes[k]),
+                false => [0.0; 2],
+            });
+            m.insert(id, Linearised { contact: *c, at });
+        }
         out.extend(found);
     }
 }
@@ -3840,6 +3939,82 @@ mod tests {
         assert!(
             its_loose < its_tight,
             "loose rounds {its_loose} Newton iterations, tight {its_tight}"
+        );
+    }
+
+    /// Quasi-static increments whose solves hold the contacts' geometry
+    /// linearised end in the exact equilibrium, in fewer Newton
+    /// iterations: along a quasi-static shear of five grains, after each
+    /// of five increments, one more solve on the exact geometry from the
+    /// state reached (at the increment's last `c`, the platen held) moves
+    /// no boundary node by more than 100 Newton tolerances (25 at most
+    /// here: the proximal iteration's own remainder) and leaves a
+    /// regularisation force within 0.01 of the proximal tolerance (4.3e-4
+    /// at most), and the five increments took 349 Newton iterations
+    /// against 456 on the exact geometry throughout. Tried by hand: the
+    /// tight solves ended on the linearised geometry too fail it (moved by
+    /// 3355 to 17 220 tolerances, forces 0.03 to 0.12).
+    #[test]
+    fn linearised_solves_end_in_the_exact_equilibrium() {
+        let p = crate::experiment::tests::five_peanuts_quasi_static();
+        let crate::experiment::Mode::QuasiStatic {
+            proximal_tolerance_rel, ..
+        } = p.mode
+        else {
+            unreachable!("five_peanuts_quasi_static is quasi-static")
+        };
+        let tol = proximal_tolerance_rel * p.protocol.pressure_pa * p.mesh.size_m;
+        let newton_tol = p.newton.tolerance_rel * p.mesh.size_m;
+        let mut its = [0; 2];
+        for (way, linear) in [true, false].into_iter().enumerate() {
+            let (mut scene, mut solver, _) = crate::experiment::compressed(&p).unwrap();
+            solver.linear_geometry = linear;
+            let dx = 0.0005 * scene.layout.height_m();
+            for k in 0..5 {
+                let made = solver.newton_iterations_made();
+                let drive = PlatenDrive::Prescribed { dx };
+                crate::experiment::advance(&mut solver, &mut scene, &p, drive, "increment").unwrap();
+                its[way] += solver.newton_iterations_made() - made;
+                if !linear {
+                    continue;
+                }
+                // One more solve, on the exact geometry, from where the
+                // increment ended (undone after).
+                let (mut check, before) = (scene.clone(), solver.checkpoint());
+                let predictor = solver.qs_predictor.take();
+                solver.linear_geometry = false;
+                let drive = PlatenDrive::Prescribed { dx: 0.0 };
+                let rep = solver.step(&mut check, &p, drive, "check").unwrap();
+                solver.linear_geometry = true;
+                solver.restore(before);
+                solver.qs_predictor = predictor;
+                let n = scene.design.n_outer();
+                let mut moved = 0.0f64;
+                for (ga, gb) in check.grains.iter().zip(&scene.grains) {
+                    for i in 0..n {
+                        let (a, b) = (
+                            ga.position(&check.design, i, [0.0; 2]),
+                            gb.position(&scene.design, i, [0.0; 2]),
+                        );
+                        moved = moved.max((a[0] - b[0]).abs()).max((a[1] - b[1]).abs());
+                    }
+                }
+                let (force, moved) = (rep.regularisation_force / tol, moved / newton_tol);
+                assert!(
+                    moved <= 100.0,
+                    "increment {k}: one more exact solve moved a node {moved:.1} tolerances"
+                );
+                assert!(
+                    force <= 0.01,
+                    "increment {k}: one more exact solve leaves a force of {force:.2e} tolerances"
+                );
+            }
+        }
+        assert!(
+            its[0] < its[1],
+            "linearised {} Newton iterations, exact {}",
+            its[0],
+            its[1]
         );
     }
 
