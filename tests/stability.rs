@@ -190,24 +190,34 @@ fn a_packing_that_collapses_in_shear_ends_flagged() {
 }
 
 #[test]
-#[ignore = "heavy: five grains of N = 12, A = 0.30, quasi-static, about 2 minutes"]
-fn a_quasi_static_packing_whose_voids_cross_ends_flagged_collapsed() {
+#[ignore = "heavy: five grains of N = 12, A = 0.30, quasi-static, about 20 s"]
+fn a_quasi_static_packing_whose_voids_cross_ends_flagged() {
     // Up to version 14 this run failed: a proximal iteration that did not
     // settle at shear step 15 (halved three times), its voids crossing
     // themselves, so that without void self-contact the grains' walls had
     // lost their stiffness (the dynamic run of the same cell goes on and is
-    // flagged void self-contact). A step that fails there now ends the run
-    // flagged, with no G.
+    // flagged void self-contact). From version 15 to 23 the step that
+    // failed there ended the run flagged Collapsed, with no G. Since
+    // version 24 (the contacts' geometry linearised in a quasi-static
+    // solve) every increment converges, as in the dynamic run: the run
+    // ends flagged not valid (void self-contact, beyond small strain at a
+    // strain of 52 %, a poor fit), its G not reported as sound. Either way
+    // the run ends with an outcome flagged void self-contact, and a
+    // Collapsed run carries no G.
+    use metagrain::experiment::Flag;
     let l = CellLayout::named(5, DEFAULT_RADIUS_M).unwrap();
     let mut p = SimulationParams::new(Design::new(12, 0.30).unwrap(), l.columns, l.rows);
     p.mode = metagrain::experiment::Mode::QUASI_STATIC;
     let o = simulate(&p, &mut |_| {}).expect("the run ends with an outcome");
     sound_or_flagged(&o, "five grains, N = 12, A = 0.30, quasi-static");
-    for f in [
-        metagrain::experiment::Flag::Collapsed,
-        metagrain::experiment::Flag::VoidSelfContact,
-    ] {
-        assert!(o.flags.contains(&f), "{f:?} not in {:?}", o.flags);
+    assert!(!o.valid, "{:?}", o.flags);
+    assert!(
+        o.flags.contains(&Flag::VoidSelfContact) && o.max_strain > 0.3,
+        "flags {:?}, max strain {}",
+        o.flags,
+        o.max_strain
+    );
+    if o.flags.contains(&Flag::Collapsed) {
+        assert!(o.g_pa.is_nan(), "collapsed with G = {}", o.g_pa);
     }
-    assert!(o.g_pa.is_nan(), "G = {}", o.g_pa);
 }

@@ -952,6 +952,14 @@ impl Frame<'_> {
             BodyNode::Fixed => [0.0; 2],
         }
     }
+
+    /// The positions of contact `c`'s nodes (see [`Frame::contact_node_pos`]; zero past its `n_nodes`).
+    fn contact_nodes_pos(&self, z: &[f64], pos: &[Point], c: &Contact) -> [Point; 3] {
+        std::array::from_fn(|k| match k < c.n_nodes {
+            true => self.contact_node_pos(z, pos, c.nodes[k]),
+            false => [0.0; 2],
+        })
+    }
 }
 
 /// The history a step changes in a [`StepSolver`], kept to undo steps
@@ -3657,11 +3665,7 @@ fn detect_candidates(
         let id = cand.id;
         // A linearised contact: its held geometry, its gap from its nodes' motion.
         if let Some(lin) = geometry.as_deref().and_then(|m| m.get(&id)) {
-            let x = std::array::from_fn(|k| match k < lin.contact.n_nodes {
-                true => fr.contact_node_pos(z, pos, lin.contact.nodes[k]),
-                false => [0.0; 2],
-            });
-            let gap = lin.contact.linearised_gap(&lin.at, &x);
+            let gap = (lin.contact).linearised_gap(&lin.at, &fr.contact_nodes_pos(z, pos, &lin.contact));
             if gap < max_gap {
                 out.push(Contact { gap, ..lin.contact });
             }
@@ -3683,10 +3687,7 @@ fn detect_candidates(
             Master::RightWall => node_wall(id, sn, xs, lx, max_gap, tributary),
         };
         if let (Some(c), Some(m)) = (&found, geometry.as_deref_mut()) {
-            let at = std::array::from_fn(|k| match k < c.n_nodes {
-                true => fr.contact_node_pos(z, pos, c.nodes[k]),
-                false => [0.0; 2],
-            });
+            let at = fr.contact_nodes_pos(z, pos, c);
             m.insert(id, Linearised { contact: *c, at });
         }
         out.extend(found);
@@ -3910,17 +3911,7 @@ mod tests {
             solver.restore(start);
             its_loose += n_loose;
             its_tight += n_tight;
-            let n = scene.design.n_outer();
-            let mut worst = 0.0f64;
-            for (ga, gb) in loose.grains.iter().zip(&tight.grains) {
-                for i in 0..n {
-                    let (a, b) = (
-                        ga.position(&loose.design, i, [0.0; 2]),
-                        gb.position(&tight.design, i, [0.0; 2]),
-                    );
-                    worst = worst.max((a[0] - b[0]).abs()).max((a[1] - b[1]).abs());
-                }
-            }
+            let worst = boundary_distance(&loose, &tight);
             let rel = (fx_loose - fx_tight).abs() / fx_tight.abs();
             assert!(
                 worst <= 2.0 * tol,
@@ -3940,6 +3931,20 @@ mod tests {
             its_loose < its_tight,
             "loose rounds {its_loose} Newton iterations, tight {its_tight}"
         );
+    }
+
+    /// The largest distance (m, along x or y) between the outer-boundary
+    /// nodes of two scenes of the same grains.
+    fn boundary_distance(a: &Scene, b: &Scene) -> f64 {
+        let n = a.design.n_outer();
+        let mut worst = 0.0f64;
+        for (ga, gb) in a.grains.iter().zip(&b.grains) {
+            for i in 0..n {
+                let (x, y) = (ga.position(&a.design, i, [0.0; 2]), gb.position(&b.design, i, [0.0; 2]));
+                worst = worst.max((x[0] - y[0]).abs()).max((x[1] - y[1]).abs());
+            }
+        }
+        worst
     }
 
     /// Quasi-static increments whose solves hold the contacts' geometry
@@ -3988,18 +3993,10 @@ mod tests {
                 solver.linear_geometry = true;
                 solver.restore(before);
                 solver.qs_predictor = predictor;
-                let n = scene.design.n_outer();
-                let mut moved = 0.0f64;
-                for (ga, gb) in check.grains.iter().zip(&scene.grains) {
-                    for i in 0..n {
-                        let (a, b) = (
-                            ga.position(&check.design, i, [0.0; 2]),
-                            gb.position(&scene.design, i, [0.0; 2]),
-                        );
-                        moved = moved.max((a[0] - b[0]).abs()).max((a[1] - b[1]).abs());
-                    }
-                }
-                let (force, moved) = (rep.regularisation_force / tol, moved / newton_tol);
+                let (force, moved) = (
+                    rep.regularisation_force / tol,
+                    boundary_distance(&check, &scene) / newton_tol,
+                );
                 assert!(
                     moved <= 100.0,
                     "increment {k}: one more exact solve moved a node {moved:.1} tolerances"
