@@ -30,6 +30,22 @@ fn sound_or_flagged(o: &Outcome, what: &str) {
     }
 }
 
+/// A run of a packing whose voids cross themselves: not valid, flagged void
+/// self-contact at a strain above 30 %, and without `G` if it collapsed.
+fn broken_and_flagged(o: &Outcome) {
+    use metagrain::experiment::Flag;
+    assert!(!o.valid, "{:?}", o.flags);
+    assert!(
+        o.flags.contains(&Flag::VoidSelfContact) && o.max_strain > 0.3,
+        "flags {:?}, max strain {}",
+        o.flags,
+        o.max_strain
+    );
+    if o.flags.contains(&Flag::Collapsed) {
+        assert!(o.g_pa.is_nan(), "collapsed with G = {}", o.g_pa);
+    }
+}
+
 #[test]
 fn a_nearly_circular_void_gives_g_tilde_near_one_and_tends_to_it_linearly() {
     let g0 = run(Design::DONUT, 1, 1e4).unwrap().g_pa;
@@ -169,24 +185,14 @@ fn a_packing_that_collapses_in_shear_ends_flagged() {
     // collapses in its compression, at step 82 (a strain above 50 %):
     // flagged Collapsed, with no G. Either way the
     // run ends with an outcome, its G never reported as sound, and a
-    // Collapsed run carries no G (the failing-step path itself: the
-    // quasi-static check below).
-    use metagrain::experiment::Flag;
+    // Collapsed run carries no G (the failing-step path itself was the
+    // quasi-static check's below up to version 23).
     let l = CellLayout::named(39, DEFAULT_RADIUS_M).unwrap();
     let mut p = SimulationParams::new(Design::new(11, 0.30).unwrap(), l.columns, l.rows);
     p.orientation = metagrain::geometry::OrientationProtocol::Random { seed: 5 };
     let o = simulate(&p, &mut |_| {}).expect("the run ends with an outcome");
     sound_or_flagged(&o, "39 grains, N = 11, A = 0.30, seed 5");
-    assert!(!o.valid, "{:?}", o.flags);
-    assert!(
-        o.flags.contains(&Flag::VoidSelfContact) && o.max_strain > 0.3,
-        "flags {:?}, max strain {}",
-        o.flags,
-        o.max_strain
-    );
-    if o.flags.contains(&Flag::Collapsed) {
-        assert!(o.g_pa.is_nan(), "collapsed with G = {}", o.g_pa);
-    }
+    broken_and_flagged(&o);
 }
 
 #[test]
@@ -204,20 +210,10 @@ fn a_quasi_static_packing_whose_voids_cross_ends_flagged() {
     // strain of 52 %, a poor fit), its G not reported as sound. Either way
     // the run ends with an outcome flagged void self-contact, and a
     // Collapsed run carries no G.
-    use metagrain::experiment::Flag;
     let l = CellLayout::named(5, DEFAULT_RADIUS_M).unwrap();
     let mut p = SimulationParams::new(Design::new(12, 0.30).unwrap(), l.columns, l.rows);
     p.mode = metagrain::experiment::Mode::QUASI_STATIC;
     let o = simulate(&p, &mut |_| {}).expect("the run ends with an outcome");
     sound_or_flagged(&o, "five grains, N = 12, A = 0.30, quasi-static");
-    assert!(!o.valid, "{:?}", o.flags);
-    assert!(
-        o.flags.contains(&Flag::VoidSelfContact) && o.max_strain > 0.3,
-        "flags {:?}, max strain {}",
-        o.flags,
-        o.max_strain
-    );
-    if o.flags.contains(&Flag::Collapsed) {
-        assert!(o.g_pa.is_nan(), "collapsed with G = {}", o.g_pa);
-    }
+    broken_and_flagged(&o);
 }
