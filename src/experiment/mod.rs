@@ -546,7 +546,11 @@ fn advance_cut(
     let checkpoint = solver.checkpoint();
     let max_depth = if dynamic { MAX_DYNAMIC_CUTS } else { MAX_CUTS };
     #[cfg(test)]
-    let injected = tests::INJECT_FAILURE.with(|f| f.replace(false));
+    let injected = tests::INJECT_FAILURE.with(|f| {
+        let n = f.get();
+        f.set(n.saturating_sub(1));
+        n > 0
+    });
     #[cfg(not(test))]
     let injected = false;
     let attempt = if injected {
@@ -827,6 +831,10 @@ pub fn compressed(params: &SimulationParams) -> Result<(Scene, StepSolver, Vec<F
 /// 12`, `A = 0.30` failed so at shear step 15 where their dynamic run goes
 /// on, flagged). Then the run ends flagged `Collapsed` instead of failing.
 fn broken(scene: &Scene) -> bool {
+    #[cfg(test)]
+    if tests::FORCE_BROKEN.with(std::cell::Cell::get) {
+        return true;
+    }
     collapsed(scene)
         || scene
             .grains
@@ -886,8 +894,49 @@ mod tests {
     use std::cell::Cell;
 
     thread_local! {
-        /// Makes the next [`advance_cut`] attempt fail before it starts.
-        pub(super) static INJECT_FAILURE: Cell<bool> = const { Cell::new(false) };
+        /// Makes the next so many [`advance_cut`] attempts fail before they start.
+        pub(super) static INJECT_FAILURE: Cell<usize> = const { Cell::new(0) };
+        /// Makes [`broken`] find every packing broken.
+        pub(super) static FORCE_BROKEN: Cell<bool> = const { Cell::new(false) };
+    }
+
+    /// A shear step that fails on a broken packing ends the run flagged
+    /// `Collapsed`, with its records up to there and no `G`; on a sound
+    /// packing the same failure is the run's error. Both modes, one coarse
+    /// peanut, every attempt of the third shear step (its cut-backs too)
+    /// made to fail, the packing made to look broken or not.
+    #[test]
+    fn a_shear_step_failed_on_a_broken_packing_ends_the_run_collapsed() {
+        for mode in [Mode::DYNAMIC, Mode::quasi_static(10)] {
+            for broken in [true, false] {
+                let mut p = SimulationParams::new(Design::new(2, 0.16).unwrap(), 1, 1);
+                p.mesh.size_m = 1e-3;
+                p.mode = mode;
+                let mut shear_steps = 0;
+                let run = simulate(&p, &mut |pr| {
+                    if pr.stage == "shear" {
+                        shear_steps += 1;
+                        if shear_steps == 2 {
+                            INJECT_FAILURE.set(usize::MAX);
+                            FORCE_BROKEN.set(broken);
+                        }
+                    }
+                });
+                INJECT_FAILURE.set(0);
+                FORCE_BROKEN.set(false);
+                let what = format!("{}, broken {broken}", mode.kind());
+                if !broken {
+                    let e = run.err().unwrap_or_else(|| panic!("{what}: the failure is the run's"));
+                    assert!(e.to_string().contains("injected"), "{what}: {e}");
+                    continue;
+                }
+                let o = run.unwrap_or_else(|e| panic!("{what}: {e}"));
+                assert!(o.flags.contains(&Flag::Collapsed), "{what}: {:?}", o.flags);
+                assert!(o.g_pa.is_nan() && !o.valid, "{what}: G = {}", o.g_pa);
+                let sheared = o.curve.iter().filter(|r| r.stage == "shear").count();
+                assert_eq!(sheared, 2, "{what}: the shear's records up to the failed step");
+            }
+        }
     }
 
     /// Five coarse peanuts after `k` compression steps at the shear's data.
@@ -973,7 +1022,7 @@ mod tests {
         let (from, to) = (-0.5 * load, -0.6 * load);
         // A: the step fails once and is cut back.
         let (mut a, mut sa) = compressed(&p, &design, 10);
-        INJECT_FAILURE.with(|f| f.set(true));
+        INJECT_FAILURE.with(|f| f.set(1));
         let ra = advance_cut(&mut sa, &mut a, &p, PlatenDrive::Force { force_y: to }, from, "cut", 0).unwrap();
         assert_eq!(ra.cuts, 1);
         assert!(
