@@ -24,7 +24,7 @@ pub struct BenchArgs {
     /// (condensed, direct); with both, the table gives direct / condensed.
     #[arg(long, value_delimiter = ',', value_name = "SOLVERS", default_value = "condensed")]
     solvers: Vec<super::simulate_cmd::SolverArg>,
-    /// With --simulate: the quasi-static mode too (slow on packings: 39 grains take many minutes).
+    /// With --simulate: the quasi-static mode too (slow on packings: 39 grains take one to two minutes a run, 137 grains about 50 minutes).
     #[arg(long)]
     quasi_static: bool,
 }
