@@ -311,9 +311,6 @@ pub fn grain_dofs(p: &SimulationParams) -> Result<usize> {
 mod tests {
     use super::*;
 
-    /// The cost tables' interpolation: the table's values at its sizes, the
-    /// geometric mean between two sizes at their geometric mean, and the
-    /// nearest pair's law beyond the ends.
     /// A job's id hashes its mode's model version: a dynamic job keeps the
     /// version (and the id) of the last change to the dynamic mode when
     /// only the quasi-static mode changed since, and the other way round.
@@ -326,13 +323,7 @@ mod tests {
         let dynamic = Job::new(p.clone()).unwrap();
         let doc: serde_json::Value = serde_json::from_str(&dynamic.canonical).unwrap();
         assert_eq!(doc["model_version"], DYNAMIC_MODEL_VERSION);
-        p.mode = Mode::QuasiStatic {
-            compression_increments: 20,
-            shear_increments: 60,
-            regularisation_per_s2: 1e5,
-            proximal_tolerance_rel: 1e-5,
-            max_proximal_iterations: 400,
-        };
+        p.mode = Mode::QUASI_STATIC;
         let qs = Job::new(p).unwrap();
         let doc: serde_json::Value = serde_json::from_str(&qs.canonical).unwrap();
         assert_eq!(doc["model_version"], QUASI_STATIC_MODEL_VERSION);
@@ -343,6 +334,9 @@ mod tests {
         );
     }
 
+    /// The cost tables' interpolation: the table's values at its sizes, the
+    /// geometric mean between two sizes at their geometric mean, and the
+    /// nearest pair's law beyond the ends.
     #[test]
     fn power_law_interpolates_the_tables_between_their_sizes() {
         let table = [(1.0, 2.0), (4.0, 8.0), (16.0, 16.0)];

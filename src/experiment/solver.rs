@@ -935,19 +935,22 @@ impl Frame<'_> {
         self.scene.grains[g].position(&self.scene.design, k, [z[o], z[o + 1]])
     }
 
+    /// Outer node `k` of grain `g` at boundary increments `z`: a near
+    /// node's position as the detection found it in `pos`, another's made.
+    fn near_node_pos(&self, z: &[f64], pos: &[Point], g: usize, k: usize) -> Point {
+        let i = g * self.n_outer + k;
+        match self.near[i] {
+            true => pos[i],
+            false => self.node_pos(z, g, k),
+        }
+    }
+
     /// Where a contact's node is at boundary increments `z`: a grain's
-    /// node (a near one's position as the detection found it in `pos`),
-    /// the top platen's displacement in the step, the origin for a fixed
-    /// body.
+    /// node ([`Frame::near_node_pos`]), the top platen's displacement in
+    /// the step, the origin for a fixed body.
     fn contact_node_pos(&self, z: &[f64], pos: &[Point], node: BodyNode) -> Point {
         match node {
-            BodyNode::Grain { grain, pos: k } => {
-                let i = grain as usize * self.n_outer + k as usize;
-                match self.near[i] {
-                    true => pos[i],
-                    false => self.node_pos(z, grain as usize, k as usize),
-                }
-            }
+            BodyNode::Grain { grain, pos: k } => self.near_node_pos(z, pos, grain as usize, k as usize),
             BodyNode::TopPlaten => [self.dx_platen, if self.platen_free { z[self.zp()] } else { 0.0 }],
             BodyNode::Fixed => [0.0; 2],
         }
@@ -1232,13 +1235,12 @@ impl StepSolver {
             mut delta,
         } = std::mem::take(&mut self.work);
         let low_friction = params.contact.friction < SLIP_COUPLING_MU;
-        let mut held = Held::default();
         // Quasi-static, below SLIP_COUPLING_MU: the contacts' geometry
         // linearised (see Linearised), until a tight solve's states hold.
-        let linearise = self.linear_geometry && !dynamic && low_friction;
-        if linearise {
-            held.geometry = Some(BTreeMap::new());
-        }
+        let mut held = Held {
+            geometry: (self.linear_geometry && !dynamic && low_friction).then(BTreeMap::new),
+            ..Held::default()
+        };
         let loose_solve = self.newton_tolerance_scale > 1.0;
         // The Newton iterations when the geometry was last linearised.
         let mut linearised_at = 0;
@@ -1273,7 +1275,7 @@ impl StepSolver {
         // Quasi-static, below SLIP_COUPLING_MU: a round that follows a
         // correction of the contact states is solved to LOOSE_ROUND times
         // the tolerance, then on to the tolerance once its states hold.
-        let loose_states = self.loose_states && !dynamic && params.contact.friction < SLIP_COUPLING_MU;
+        let loose_states = self.loose_states && !dynamic && low_friction;
         let mut loose_round = false;
         let tight = tol;
         loop {
@@ -3653,14 +3655,7 @@ fn detect_candidates(
     for (i, _) in fr.near.iter().enumerate().filter(|(_, near)| **near) {
         pos[i] = fr.node_pos(z, i / n, i % n);
     }
-    let at = |g: usize, k: usize| {
-        let i = g * n + k;
-        if fr.near[i] {
-            pos[i]
-        } else {
-            fr.node_pos(z, g, k)
-        }
-    };
+    let at = |g: usize, k: usize| fr.near_node_pos(z, pos, g, k);
     for cand in &fr.candidates {
         let id = cand.id;
         // A linearised contact: its held geometry, its gap from its nodes' motion.
@@ -3876,11 +3871,12 @@ mod tests {
     /// quasi-static shear of five grains, the first repetition of each of
     /// five increments (at `c = 1e6`, after the increment's first solve),
     /// made both ways from the same state, reaches the same boundary to
-    /// two tolerances (at most 1.03 here) and the same platen force to
-    /// 1e-6 (at most 1.6e-7), in fewer Newton iterations (258 against
-    /// 321), the five having corrected their contact states in 22 rounds
-    /// (asserted at least 5: the loose rounds were made). Tried by hand:
-    /// the loose rounds left without the final tight pass fail it (366
+    /// two tolerances (at most 1.01 here at version 24, 1.03 at 23) and the
+    /// same platen force to 1e-6 (at most 1.4e-7; 1.6e-7), in fewer Newton
+    /// iterations (171 against 201; 258 against 321), the five having
+    /// corrected their contact states in 19 rounds (22; asserted at least
+    /// 5: the loose rounds were made). Tried by hand at version 23: the
+    /// loose rounds left without the final tight pass fail it (366
     /// tolerances apart).
     #[test]
     fn loose_rounds_end_where_tight_rounds_end() {
@@ -4019,8 +4015,8 @@ mod tests {
     /// changes nothing: over a quasi-static shear of five grains every
     /// factorisation solves as one on a fresh analysis would, bit for
     /// bit, and most of them reuse it (the iterations of a friction round
-    /// keep their active set: 3333 of 4772 here at version 23, 3224 of
-    /// 4808 at 22). A cache matched on the pattern's size alone fails it
+    /// keep their active set: 1555 of 2801 here at version 24, 3333 of
+    /// 4772 at 23, 3224 of 4808 at 22). A cache matched on the pattern's size alone fails it
     /// (tried by hand).
     #[test]
     fn the_kept_analysis_of_c_factorises_as_a_fresh_one() {
