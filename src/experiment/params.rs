@@ -198,7 +198,8 @@ pub const COMPRESSION_GAMMA_N: f64 = 0.6;
 /// tolerance's). At higher friction it saves nothing (39 grains of
 /// `N_lobe = 4` at `mu_p = 0.5` and 0.9: -4 and +5 % of the compression's
 /// iterations, `G` -9e-5 and -3e-5) and the compression keeps the shear's
-/// tolerance. Model version 21 (README, "Where it stands").
+/// tolerance. Model version 21 (docs/performance-history.md, "Version 21
+/// changes the model in one place").
 pub const COMPRESSION_NEWTON_FACTOR: f64 = 10.0;
 
 fn default_equilibrium_force_rel() -> f64 {
