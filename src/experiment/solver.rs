@@ -1238,7 +1238,7 @@ impl StepSolver {
         // Quasi-static, below SLIP_COUPLING_MU: the contacts' geometry
         // linearised (see Linearised), until a tight solve's states hold.
         let mut held = Held {
-            geometry: (self.linear_geometry && !dynamic && low_friction).then(BTreeMap::new),
+            geometry: (self.linear_geometry && !dynamic && low_friction).then(Vec::new),
             ..Held::default()
         };
         let loose_solve = self.newton_tolerance_scale > 1.0;
@@ -2052,9 +2052,11 @@ struct Held {
     /// The master segment of every grain-grain contact met so far.
     segments: BTreeMap<ContactId, usize>,
     /// While the solve holds its contacts' geometry linearised, each
-    /// contact's where it was first met (see [`Linearised`]); `None`: the
+    /// contact's where it was first met (see [`Linearised`]), by its
+    /// candidate's position in the frame's candidates (empty until the
+    /// first evaluation, and again after the candidates grew); `None`: the
     /// exact geometry.
-    geometry: Option<BTreeMap<ContactId, Linearised>>,
+    geometry: Option<Vec<Option<Linearised>>>,
 }
 
 /// A contact's geometry held linear in the boundary increments: its
@@ -3628,17 +3630,18 @@ fn segment_guess(fr: &Frame, geom: &[Geometry], master: usize, xs: Point) -> usi
 }
 
 /// Narrow phase over the step's candidates at boundary increments `z`:
-/// the node contacts with a gap below `max_gap`, in the candidates' order.
-/// A grain-grain contact met earlier in the step keeps its master segment
-/// (`segments`), else the five segments around the candidate's are searched.
-/// The candidates' contacts at boundary increments `z`, into `out`
-/// (`pos`: scratch).
+/// the node contacts with a gap below `max_gap`, in the candidates' order,
+/// into `out` (`pos`: scratch). A grain-grain contact met earlier in the
+/// step keeps its master segment (`segments`), else the five segments
+/// around the candidate's are searched. With `geometry` (by candidate), a
+/// contact whose geometry is held there takes its linearised gap, and one
+/// met for the first time is held there.
 #[allow(clippy::too_many_arguments)]
 fn detect_candidates(
     fr: &Frame,
     z: &[f64],
     segments: &BTreeMap<ContactId, usize>,
-    mut geometry: Option<&mut BTreeMap<ContactId, Linearised>>,
+    mut geometry: Option<&mut Vec<Option<Linearised>>>,
     max_gap: f64,
     pos: &mut Vec<Point>,
     out: &mut Vec<Contact>,
@@ -3656,10 +3659,18 @@ fn detect_candidates(
         pos[i] = fr.node_pos(z, i / n, i % n);
     }
     let at = |g: usize, k: usize| fr.near_node_pos(z, pos, g, k);
-    for cand in &fr.candidates {
+    if let Some(m) = geometry.as_deref_mut() {
+        if m.is_empty() {
+            m.resize(fr.candidates.len(), None);
+        }
+        debug_assert_eq!(m.len(), fr.candidates.len(), "the held geometry is the candidates'");
+    }
+    // The candidates come in id order: the kept segments are walked once.
+    let mut kept_segments = Cursor::new(segments);
+    for (i, cand) in fr.candidates.iter().enumerate() {
         let id = cand.id;
         // A linearised contact: its held geometry, its gap from its nodes' motion.
-        if let Some(lin) = geometry.as_deref().and_then(|m| m.get(&id)) {
+        if let Some(lin) = geometry.as_deref().and_then(|m| m[i].as_ref()) {
             let gap = (lin.contact).linearised_gap(&lin.at, &fr.contact_nodes_pos(z, pos, &lin.contact));
             if gap < max_gap {
                 out.push(Contact { gap, ..lin.contact });
@@ -3673,7 +3684,7 @@ fn detect_candidates(
         let found = match id.master {
             Master::Grain(m) => {
                 let point = |j: usize| at(m as usize, j);
-                let kept = segments.get(&id).copied();
+                let kept = kept_segments.get(&id).copied();
                 node_boundary(id, sn, xs, m, point, n, cand.segment, kept, max_gap, tributary)
             }
             Master::BottomDisk(_) | Master::TopDisk(_) => disk(fr, z, id.master)
@@ -3683,7 +3694,7 @@ fn detect_candidates(
         };
         if let (Some(c), Some(m)) = (&found, geometry.as_deref_mut()) {
             let at = fr.contact_nodes_pos(z, pos, c);
-            m.insert(id, Linearised { contact: *c, at });
+            m[i] = Some(Linearised { contact: *c, at });
         }
         out.extend(found);
     }
