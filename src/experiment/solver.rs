@@ -147,6 +147,19 @@ impl Col {
             && (low || self.symmetric() == other.symmetric())
     }
 
+    /// The same term with the same values, bit for bit.
+    fn identical(&self, other: &Col) -> bool {
+        let same = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+        let n = self.len;
+        self.id == other.id
+            && self.tangential == other.tangential
+            && n == other.len
+            && self.weight.to_bits() == other.weight.to_bits()
+            && self.idx[..n] == other.idx[..n]
+            && same(&self.val[..n], &other.val[..n])
+            && same(&self.vval[..n], &other.vval[..n])
+    }
+
     /// `v = u`: the term is symmetric.
     fn symmetric(&self) -> bool {
         self.val[..self.len] == self.vval[..self.len]
@@ -1347,10 +1360,15 @@ impl StepSolver {
                 }
                 // Newton increment by Woodbury (`reuse`: through the kept C
                 // where it still serves).
-                let increment = |cm: &mut CMemory, delta: &mut Vec<f64>, reuse: bool| {
+                let increment = |cm: &mut CMemory, delta: &mut Vec<f64>, reuse: Reuse| {
                     newton_increment(&frame, s_platen, &evaluation.cols, &r, cm, delta, reuse)
                 };
-                let mut reused = increment(&mut self.c_memory, &mut delta, dynamic && self.keep_c)?;
+                let reuse = match (self.keep_c, dynamic) {
+                    (false, _) => Reuse::Fresh,
+                    (true, true) => Reuse::Bordered,
+                    (true, false) => Reuse::Identical,
+                };
+                let mut reused = increment(&mut self.c_memory, &mut delta, reuse)?;
                 let mut mixed = false;
                 if !dynamic && low_friction {
                     if mixed_set != Some(set) {
@@ -1400,7 +1418,7 @@ impl StepSolver {
                             eprintln!("it {it} kept C: rnorm {rnorm:.3e} rtn {rtn:.3e}, made afresh");
                         }
                         self.c_memory.drop_kept();
-                        reused = increment(&mut self.c_memory, &mut delta, false)?;
+                        reused = increment(&mut self.c_memory, &mut delta, Reuse::Fresh)?;
                         dnorm = limit(&mut delta);
                         continue;
                     }
@@ -2144,6 +2162,21 @@ impl Written {
 /// where frozen stick forces are capped ([`STICK_CAP`]).
 pub(super) const SLIP_COUPLING_MU: f64 = 0.05;
 
+/// How a Newton increment may use the kept factorisation of C.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Reuse {
+    /// C factorised afresh.
+    Fresh,
+    /// The kept factorisation where it is of the same terms bit for bit
+    /// (quasi-static mode: an iteration after a cut step on the
+    /// linearised geometry has the last one's active set, states and
+    /// terms), else afresh: the same increments as `Fresh`, bit for bit.
+    Identical,
+    /// The kept factorisation bordered with the terms gained and lost
+    /// since (dynamic mode, see [`KeptC`]), else afresh.
+    Bordered,
+}
+
 /// A Newton increment larger than this many residuals is taken along a
 /// nearly singular direction of the non-symmetric tangent (healthy
 /// iterations at `mu_p` 0.9 stay below 1; the cycling ones seen were
@@ -2586,7 +2619,7 @@ fn newton_increment(
     r: &[f64],
     cm: &mut CMemory,
     delta: &mut Vec<f64>,
-    reuse: bool,
+    reuse: Reuse,
 ) -> Result<bool> {
     let symmetric = || -> Vec<Col> { cols.iter().map(Col::symmetric_part).collect() };
     let low = fr.params.contact.friction < SLIP_COUPLING_MU;
@@ -2602,9 +2635,11 @@ fn newton_increment(
 
 /// The increment of [`newton_increment`] on the terms `cols` as they are,
 /// into `delta`, by Woodbury for the Newton matrix `I + S U W V^T`:
-/// `delta = -r + S U C^-1 V^T r`, `C = W^-1 + V^T S U`; with `reuse`,
-/// through the kept C where it still serves (see [`KeptC`]). Returns
-/// whether it did (no factorisation made).
+/// `delta = -r + S U C^-1 V^T r`, `C = W^-1 + V^T S U`; through the
+/// kept C as `reuse` allows (see [`Reuse`], [`KeptC`]). Returns whether
+/// it solved through a kept C bordered (no factorisation made, and the
+/// increment exact only if the border was empty); `false` for a fresh
+/// factorisation or the kept one of the same terms.
 fn tangent_increment(
     fr: &Frame,
     s_platen: f64,
@@ -2612,7 +2647,7 @@ fn tangent_increment(
     r: &[f64],
     cm: &mut CMemory,
     delta: &mut Vec<f64>,
-    reuse: bool,
+    reuse: Reuse,
 ) -> Result<bool> {
     if fr.direct {
         delta.clear();
@@ -2644,10 +2679,20 @@ fn tangent_increment(
         symmetric: low || all_symmetric,
         low,
         s_platen: s_platen.to_bits(),
+        alpha_rigid: fr.alpha_rigid().to_bits(),
         nz: r.len(),
     };
     let mut kept = cm.kept.take();
-    let reused = reuse
+    // The kept factorisation is of these very terms (Cholesky only): it is
+    // this C, and its increment is the fresh one's, bit for bit.
+    let identical = reuse == Reuse::Identical
+        && kept.as_ref().is_some_and(|k| {
+            k.mode == mode
+                && k.chol.is_some()
+                && k.cols.len() == m
+                && k.cols.iter().zip(cols).all(|(a, b)| a.identical(b))
+        });
+    let reused = reuse == Reuse::Bordered
         && kept.as_ref().is_some_and(|k| k.mode == mode)
         && cm.border.build(
             fr,
@@ -2657,7 +2702,9 @@ fn tangent_increment(
             &mut cm.lu,
             &mut cm.ws,
         );
-    if !reused {
+    if identical {
+        cm.border.identity(m);
+    } else if !reused {
         if let Some(c) = kept.as_mut().and_then(|k| k.chol.take()) {
             c.recycle(&mut cm.factor);
         }
@@ -2963,6 +3010,9 @@ struct CMode {
     /// Below `SLIP_COUPLING_MU`: C from `v` on both sides.
     low: bool,
     s_platen: u64,
+    /// The rigid modes' extra compliance ([`Frame::alpha_rigid`]; 0 in
+    /// dynamic mode): a quasi-static solve's own, which C's terms hold.
+    alpha_rigid: u64,
     nz: usize,
 }
 
@@ -4149,6 +4199,50 @@ mod tests {
                 close(&got, &want, &format!("k {k}: column {c} less its loads"));
             }
         }
+    }
+
+    /// Quasi-static mode: an increment whose terms are bit for bit those of
+    /// the last factorisation of C solves through it (`Reuse::Identical`:
+    /// an iteration after a cut step on the linearised geometry). Five
+    /// coarse peanuts compressed and sheared by five increments with it
+    /// and with every C factorised afresh (`keep_c` false): the same
+    /// grains' displacements, platen and Newton iterations, bit for bit,
+    /// in fewer factorisations (measured: 1569 against 2057, for 2057
+    /// iterations each).
+    #[test]
+    fn a_quasi_static_increment_solves_through_the_factorisation_of_the_same_terms() {
+        let p = crate::experiment::tests::five_peanuts_quasi_static();
+        let run = |keep_c: bool| {
+            let design = std::sync::Arc::new(crate::experiment::DesignData::build(&p).unwrap());
+            let mut scene = Scene::new(&p, design).unwrap();
+            let mut solver = StepSolver::new();
+            solver.keep_c = keep_c;
+            let (mut records, mut flags) = (Vec::new(), Vec::new());
+            crate::experiment::compress(&p, &mut scene, &mut solver, &mut records, &mut flags, &mut |_| {}).unwrap();
+            let dx = 0.0005 * scene.layout.height_m();
+            for _ in 0..5 {
+                let drive = PlatenDrive::Prescribed { dx };
+                crate::experiment::advance(&mut solver, &mut scene, &p, drive, "increment").unwrap();
+            }
+            let bits: Vec<u64> = (scene.grains.iter())
+                .flat_map(|g| g.state.u.iter().map(|v| v.to_bits()))
+                .chain([scene.platen.x.to_bits(), scene.platen.y.to_bits()])
+                .collect();
+            (bits, solver.newton_iterations_made(), solver.factorisations())
+        };
+        let (kept, fresh) = (run(true), run(false));
+        println!(
+            "kept: {} iterations, {} factorisations; fresh: {} iterations, {} factorisations",
+            kept.1, kept.2, fresh.1, fresh.2
+        );
+        assert!(kept.0 == fresh.0, "the states differ");
+        assert_eq!(kept.1, fresh.1, "Newton iterations");
+        assert!(
+            kept.2 < fresh.2,
+            "{} factorisations through the kept C against {} fresh",
+            kept.2,
+            fresh.2
+        );
     }
 
     /// Newton iterations, factorisations, platen height and force, and
