@@ -12,7 +12,8 @@
 //! Woodbury identity: only the small dense `C = W^-1 + U^T S U` is factorised.
 //! In dynamic mode a step's later Newton iterations reuse the factorisation
 //! of an earlier one, bordered with the terms gained and lost since
-//! ([`KeptC`], [`Border`]).
+//! ([`KeptC`], [`Border`]); in quasi-static mode an iteration reuses it
+//! only for the very terms it was made of ([`Reuse`]).
 //! The interior is recovered once per step with one more solve per grain.
 //! Newton solves for the rows of `z` at the nodes near a contact alone (the
 //! step's candidate contacts, found within `0.1 h` at the end of the step
@@ -236,9 +237,12 @@ pub struct StepSolver {
     anderson: Anderson,
     /// Dynamic mode: a step's later Newton iterations solve through the
     /// factorisation of C made in an earlier one, bordered with the terms
-    /// the active set gained and lost (see the module docs); default `true`.
-    /// `false`: every increment factorises C afresh, as up to version 16
-    /// (the same converged steps within the Newton tolerance).
+    /// the active set gained and lost (see the module docs); quasi-static
+    /// mode: an iteration whose terms are bit for bit the last
+    /// factorisation's solves through it ([`Reuse::Identical`]). Default
+    /// `true`. `false`: every increment factorises C afresh, as up to
+    /// version 16 (dynamic: the same converged steps within the Newton
+    /// tolerance; quasi-static: the same numbers bit for bit).
     pub keep_c: bool,
     /// Every Newton iteration made so far, those of solves and steps that
     /// failed and were made again included (see
