@@ -239,7 +239,7 @@ pub struct StepSolver {
     /// factorisation of C made in an earlier one, bordered with the terms
     /// the active set gained and lost (see the module docs); quasi-static
     /// mode: an iteration whose terms are bit for bit the last
-    /// factorisation's solves through it ([`Reuse::Identical`]). Default
+    /// factorisation's solves through it (`Reuse::Identical`). Default
     /// `true`. `false`: every increment factorises C afresh, as up to
     /// version 16 (dynamic: the same converged steps within the Newton
     /// tolerance; quasi-static: the same numbers bit for bit).
