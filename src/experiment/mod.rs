@@ -152,9 +152,10 @@ use std::time::Instant;
 /// round-off (its sums in another order), the same converged steps within
 /// the Newton tolerance; 39 peanuts 2124 -> 2125 Newton iterations, 137
 /// peanuts 4128 -> 4126, `G` within 3e-11 on 39 and 137 peanuts and on 39
-/// grains of `N_lobe = 42` and of `N_lobe = 4` at `mu_p = 0.5` (docs/performance-history.md,
-/// "Version 20 (2026-12-22): where it stood"). Packings of fewer than eight grains are solved as
-/// before: their runs unchanged, bit for bit.
+/// grains of `N_lobe = 42` and of `N_lobe = 4` at `mu_p = 0.5`
+/// (docs/performance-history.md, "Version 20 (2026-12-22): where it
+/// stood"). Packings of fewer than eight grains are solved as before:
+/// their runs unchanged, bit for bit.
 /// 21: the dynamic compression's steps below `mu_p = 0.05` solved to ten
 /// times the Newton tolerance (`COMPRESSION_NEWTON_FACTOR`): the
 /// compressed packing moves within the looser tolerance, `G` by about
