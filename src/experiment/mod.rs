@@ -830,7 +830,8 @@ pub fn compressed(params: &SimulationParams) -> Result<(Scene, StepSolver, Vec<F
 /// (without void self-contact such a grain has lost its wall's stiffness,
 /// and a quasi-static increment cannot settle: five grains of `N_lobe =
 /// 12`, `A = 0.30` failed so at shear step 15 up to version 23, where
-/// their dynamic run goes on, flagged). Then the run ends flagged `Collapsed` instead of failing.
+/// their dynamic run goes on, flagged). Then the run ends flagged
+/// `Collapsed` instead of failing.
 fn broken(scene: &Scene) -> bool {
     #[cfg(test)]
     if tests::FORCE_BROKEN.with(std::cell::Cell::get) {

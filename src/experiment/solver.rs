@@ -148,15 +148,12 @@ impl Col {
             && (low || self.symmetric() == other.symmetric())
     }
 
-    /// The same term with the same values, bit for bit.
+    /// The same term ([`Col::same_term`]) with the same values, bit for bit.
     fn identical(&self, other: &Col) -> bool {
         let same = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
         let n = self.len;
-        self.id == other.id
-            && self.tangential == other.tangential
-            && n == other.len
+        self.same_term(other, true)
             && self.weight.to_bits() == other.weight.to_bits()
-            && self.idx[..n] == other.idx[..n]
             && same(&self.val[..n], &other.val[..n])
             && same(&self.vval[..n], &other.vval[..n])
     }
