@@ -56,6 +56,15 @@ pub struct FemRow {
     /// `K x` as the step loop makes it, over the lower triangle of node
     /// blocks (s).
     pub k_product_s: f64,
+    /// A dynamic step's advance of one grain's state and images
+    /// ([`crate::fem::GrainStepper::advance_with_images`]: `K du` and one
+    /// element-wise pass), the pass compiled for the build's baseline
+    /// (SSE2 on `x86-64`) (s).
+    pub advance_portable_s: f64,
+    /// The same with the pass at the widest vector width this CPU has, as
+    /// the step loop runs it (s). One grain's state is in cache here; a
+    /// packing's 39 are not.
+    pub advance_s: f64,
 }
 
 /// Right-hand sides of the batched solves: a 39-grain packing's, padded
@@ -173,6 +182,7 @@ pub fn fem(repeats: usize) -> Result<Vec<FemRow>> {
                 }
                 chol.backward_rows(&mut xs, BATCH, None);
             });
+            let (advance_portable_s, advance_s) = time_advance(&model, &factor, repeats * 20);
             let mut y = vec![0.0; model.n_dofs()];
             let k_product_csc_s = median_time(repeats * 20, || sparse::matvec(model.stiffness(), &b, &mut y));
             let k_product_s = median_time(repeats * 20, || model.stiffness_product(&b, &mut y));
@@ -194,10 +204,46 @@ pub fn fem(repeats: usize) -> Result<Vec<FemRow>> {
                 reach_share: reach.value_share(),
                 k_product_csc_s,
                 k_product_s,
+                advance_portable_s,
+                advance_s,
             });
         }
     }
     Ok(rows)
+}
+
+/// Medians of `repeats` advances of a grain's state and images
+/// ([`crate::fem::GrainStepper::advance_with_images_at`]) at the baseline
+/// width and at the widest, interleaved (s).
+fn time_advance(model: &GrainModel, factor: &crate::fem::StepFactor, repeats: usize) -> (f64, f64) {
+    use crate::fem::simd::Width;
+    let n = model.n_dofs();
+    let field = |scale: f64, k: usize| -> Vec<f64> { (0..n).map(|i| scale * ((i * k) % 11) as f64).collect() };
+    let mut state = crate::fem::NewmarkState {
+        u: field(1e-6, 3),
+        v: field(1e-3, 5),
+        a: field(1.0, 7),
+    };
+    let rule = factor.scheme.newmark_rule().expect("a Newmark factor");
+    let mut images = crate::fem::StateImages::of(model, &state, &rule);
+    let mut stepper = crate::fem::GrainStepper::new(model, factor);
+    // An increment that keeps the state bounded over the repetitions: the
+    // rates alternate under average acceleration.
+    let du = field(1e-12, 2);
+    let mut r = field(1e-3, 9);
+    let (mut portable, mut widest) = (Vec::new(), Vec::new());
+    for _ in 0..repeats.max(1) {
+        for (width, times) in [(Width::Portable, &mut portable), (Width::widest(), &mut widest)] {
+            let s = Instant::now();
+            stepper.advance_with_images_at(width, &mut state, &mut images, &du, &mut r, None);
+            times.push(s.elapsed().as_secs_f64());
+        }
+    }
+    let median = |t: &mut Vec<f64>| {
+        t.sort_by(f64::total_cmp);
+        t[t.len() / 2]
+    };
+    (median(&mut portable), median(&mut widest))
 }
 
 /// One row of the simulation benchmark.

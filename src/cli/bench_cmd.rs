@@ -39,7 +39,7 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         a.repeat
     );
     println!(
-        "{:<12} {:>5} {:>7} {:>9} {:>8} {:>9} {:>9} {:>9} {:>11} {:>7} {:>9} {:>9} {:>9} {:>6} {:>10} {:>6} {:>11} {:>6} {:>6} {:>10} {:>10} {:>6}",
+        "{:<12} {:>5} {:>7} {:>9} {:>8} {:>9} {:>9} {:>9} {:>11} {:>7} {:>9} {:>9} {:>9} {:>6} {:>10} {:>6} {:>11} {:>6} {:>6} {:>10} {:>10} {:>6} {:>9} {:>9} {:>6}",
         "design",
         "order",
         "DOFs",
@@ -61,11 +61,14 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         "reach",
         "Kx csc us",
         "Kx blk us",
+        "ratio",
+        "adv sse us",
+        "adv us",
         "ratio"
     );
     for r in &rows {
         println!(
-            "{:<12} {:>5} {:>7} {:>9} {:>8.2} {:>9.2} {:>9.2} {:>9.2} {:>11.2} {:>7.2} {:>9.3} {:>9.2} {:>9.2} {:>6.2} {:>10.2} {:>6.2} {:>11.2} {:>6.2} {:>6.2} {:>10.1} {:>10.1} {:>6.2}",
+            "{:<12} {:>5} {:>7} {:>9} {:>8.2} {:>9.2} {:>9.2} {:>9.2} {:>11.2} {:>7.2} {:>9.3} {:>9.2} {:>9.2} {:>6.2} {:>10.2} {:>6.2} {:>11.2} {:>6.2} {:>6.2} {:>10.1} {:>10.1} {:>6.2} {:>9.1} {:>9.1} {:>6.2}",
             r.design,
             r.order,
             r.dofs,
@@ -87,7 +90,10 @@ pub fn bench(a: BenchArgs) -> Result<()> {
             r.reach_share,
             r.k_product_csc_s * 1e6,
             r.k_product_s * 1e6,
-            r.k_product_csc_s / r.k_product_s
+            r.k_product_csc_s / r.k_product_s,
+            r.advance_portable_s * 1e6,
+            r.advance_s * 1e6,
+            r.advance_portable_s / r.advance_s
         );
     }
     let solvers: Vec<crate::experiment::LinearSolver> = a.solvers.iter().map(|s| s.solver()).collect();

@@ -164,7 +164,7 @@ impl NewmarkRule {
     /// The velocity and acceleration after an increment `d` from the
     /// velocity `v0` and acceleration `a0`. Per DOF of a grain's state or
     /// of its images, and for a rigid body (the platen).
-    #[inline]
+    #[inline(always)]
     pub fn rates(&self, d: f64, v0: f64, a0: f64) -> (f64, f64) {
         (
             self.g1 * d + self.g2 * v0 + self.g3 * a0,
@@ -249,7 +249,7 @@ impl Coefficients {
 
     /// One entry of the effective right-hand side from the images (`ka`
     /// 0 where the rule does not use the acceleration).
-    #[inline]
+    #[inline(always)]
     fn rhs(&self, f: f64, ku: f64, kv: f64, ka: f64, mv: f64, ma: f64) -> f64 {
         f - (ku + self.beta * (self.g2 * kv + self.g3 * ka)) + (self.cv * mv + self.ca * ma)
     }
@@ -351,10 +351,7 @@ impl<'a> GrainStepper<'a> {
         r: &mut [f64],
         f_next: Option<&[f64]>,
     ) -> f64 {
-        match f_next {
-            Some(f) => self.advance_with_images_under(state, img, du, r, |i| f[i]),
-            None => self.advance_with_images_under(state, img, du, r, |_| 0.0),
-        }
+        self.advance_with_images_under(state, img, du, r, f_next)
     }
 
     #[inline(always)]
@@ -364,33 +361,48 @@ impl<'a> GrainStepper<'a> {
         img: &mut StateImages,
         du: &[f64],
         r: &mut [f64],
-        f_next: impl Fn(usize) -> f64,
+        f_next: Option<&[f64]>,
+    ) -> f64 {
+        self.advance_with_images_at(super::simd::Width::widest(), state, img, du, r, f_next)
+    }
+
+    /// [`GrainStepper::advance_with_images`] with its element-wise pass
+    /// compiled for `width`, which the CPU must have (the same bits at
+    /// every width: no fused multiply-add, and the kinetic energy summed
+    /// apart, in DOF order, as the one pass did before; a sum in the pass
+    /// kept it scalar). For benchmarks and tests: the step loop takes the
+    /// widest.
+    pub fn advance_with_images_at(
+        &mut self,
+        width: super::simd::Width,
+        state: &mut NewmarkState,
+        img: &mut StateImages,
+        du: &[f64],
+        r: &mut [f64],
+        f_next: Option<&[f64]>,
     ) -> f64 {
         let c = Coefficients::of(self.factor);
         let kdu = &mut self.tmp;
         self.model.stiffness_product(du, kdu);
-        let NewmarkState { u, v, a } = state;
-        let rule = &c.rule;
+        let kdu: &[f64] = kdu;
         let with_ka = !img.ka.is_empty();
-        let mut kinetic = 0.0;
-        for i in 0..du.len() {
-            let (d, kd) = (du[i], kdu[i]);
-            let md = (r[i] - c.c_k * kd) * c.inv_c_m;
-            u[i] += d;
-            (v[i], a[i]) = rule.rates(d, v[i], a[i]);
-            img.ku[i] += kd;
-            let ka = if with_ka {
-                let (kv, ka) = rule.rates(kd, img.kv[i], img.ka[i]);
-                (img.kv[i], img.ka[i]) = (kv, ka);
-                ka
-            } else {
-                img.kv[i] = rule.rates(kd, img.kv[i], 0.0).0;
-                0.0
-            };
-            (img.mv[i], img.ma[i]) = rule.rates(md, img.mv[i], img.ma[i]);
-            r[i] = c.rhs(f_next(i), img.ku[i], img.kv[i], ka, img.mv[i], img.ma[i]);
-            kinetic += v[i] * img.mv[i];
-        }
+        super::simd::run(
+            width,
+            #[inline(always)]
+            || match (with_ka, f_next) {
+                (false, None) => advance_pass::<false>(&c, state, img, du, kdu, r, |_| 0.0),
+                (true, None) => advance_pass::<true>(&c, state, img, du, kdu, r, |_| 0.0),
+                (false, Some(f)) => {
+                    let f = &f[..du.len()];
+                    advance_pass::<false>(&c, state, img, du, kdu, r, |i| f[i])
+                }
+                (true, Some(f)) => {
+                    let f = &f[..du.len()];
+                    advance_pass::<true>(&c, state, img, du, kdu, r, |i| f[i])
+                }
+            },
+        );
+        let kinetic = state.v.iter().zip(&img.mv).fold(0.0, |k, (v, mv)| k + v * mv);
         0.5 * kinetic
     }
 
@@ -428,9 +440,106 @@ impl<'a> GrainStepper<'a> {
     }
 }
 
+/// The element-wise pass of [`GrainStepper::advance_with_images`]: the
+/// state and its images advanced by the increment `du` (`kdu = K du`), and
+/// `r` (the step's right-hand side, `K_eff du`) made the next step's under
+/// the force `f(i)`. `KA`: the rule uses the acceleration (the images
+/// carry `K a`).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn advance_pass<const KA: bool>(
+    c: &Coefficients,
+    state: &mut NewmarkState,
+    img: &mut StateImages,
+    du: &[f64],
+    kdu: &[f64],
+    r: &mut [f64],
+    f: impl Fn(usize) -> f64,
+) {
+    let n = du.len();
+    let NewmarkState { u, v, a } = state;
+    let (u, v, a, kdu, r) = (&mut u[..n], &mut v[..n], &mut a[..n], &kdu[..n], &mut r[..n]);
+    let (ku, kv, mv, ma) = (&mut img.ku[..n], &mut img.kv[..n], &mut img.mv[..n], &mut img.ma[..n]);
+    let ka: &mut [f64] = if KA { &mut img.ka[..n] } else { &mut [] };
+    let rule = &c.rule;
+    for i in 0..n {
+        let (d, kd) = (du[i], kdu[i]);
+        let md = (r[i] - c.c_k * kd) * c.inv_c_m;
+        u[i] += d;
+        (v[i], a[i]) = rule.rates(d, v[i], a[i]);
+        ku[i] += kd;
+        let kai = if KA {
+            let (kvi, kai) = rule.rates(kd, kv[i], ka[i]);
+            (kv[i], ka[i]) = (kvi, kai);
+            kai
+        } else {
+            kv[i] = rule.rates(kd, kv[i], 0.0).0;
+            0.0
+        };
+        (mv[i], ma[i]) = rule.rates(md, mv[i], ma[i]);
+        r[i] = c.rhs(f(i), ku[i], kv[i], kai, mv[i], ma[i]);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The advance's element-wise pass gives the same bits at every vector
+    /// width this CPU has, with and without the acceleration's image and a
+    /// next force, and the same kinetic energy.
+    #[test]
+    fn the_advance_gives_the_same_bits_at_every_width() {
+        use super::super::simd::Width;
+        use super::super::{Damping, ElementOrder, Material};
+        let shape = crate::geometry::GrainShape::with_default_radius(crate::geometry::Design::DONUT);
+        let mesh = crate::mesh::GrainMesh::reference(&shape, &crate::mesh::MeshParams::with_size(1e-3)).unwrap();
+        let model = GrainModel::new(&mesh, ElementOrder::Linear, &Material::default()).unwrap();
+        let n = model.n_dofs();
+        let mut seed = 7u64;
+        let mut next = move || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64) / ((1u64 << 53) as f64) - 0.5
+        };
+        let mut field = |scale: f64| (0..n).map(|_| scale * next()).collect::<Vec<f64>>();
+        let state = NewmarkState {
+            u: field(1e-6),
+            v: field(1e-3),
+            a: field(1.0),
+        };
+        let (du, r0, f) = (field(1e-8), field(1e-2), field(1e-1));
+        for gamma_n in [0.5, 0.6] {
+            let scheme = Scheme::Newmark {
+                dt_s: 4e-5,
+                damping: Damping::default(),
+                gamma_n,
+            };
+            let factor = model.step_factor(scheme).unwrap();
+            let rule = scheme.newmark_rule().unwrap();
+            assert_eq!(rule.uses_acceleration(), gamma_n != 0.5);
+            let mut stepper = GrainStepper::new(&model, &factor);
+            for f_next in [None, Some(f.as_slice())] {
+                let run = |stepper: &mut GrainStepper, width: Width| {
+                    let (mut st, mut img, mut r) = (state.clone(), StateImages::of(&model, &state, &rule), r0.clone());
+                    let kinetic = stepper.advance_with_images_at(width, &mut st, &mut img, &du, &mut r, f_next);
+                    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<u64>>();
+                    let mut all = vec![kinetic.to_bits()];
+                    for v in [&st.u, &st.v, &st.a, &img.ku, &img.kv, &img.ka, &img.mv, &img.ma, &r] {
+                        all.extend(bits(v));
+                    }
+                    all
+                };
+                let portable = run(&mut stepper, Width::Portable);
+                for width in [Width::Avx2, Width::Avx512].into_iter().filter(|w| w.available()) {
+                    assert!(
+                        run(&mut stepper, width) == portable,
+                        "{width:?} against portable (gamma_N {gamma_n}, force {})",
+                        f_next.is_some()
+                    );
+                }
+            }
+        }
+    }
 
     /// At `gamma_N = 1/2` the rule is average acceleration to the last bit
     /// (the shear's steps, and every run of model version 18 and before):
