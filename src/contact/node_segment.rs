@@ -52,18 +52,19 @@ pub fn node_boundary(
     let eval_with = |k: usize, slack: f64| {
         node_segment(xs, point(k % m), point((k + 1) % m), slack).map(|(g, n, xi)| (k % m, g, n, xi))
     };
-    let eval = |k: usize| eval_with(k, 0.0);
     let mut best: Option<(usize, f64, Point, f64)> = kept.and_then(|k| eval_with(k, SEGMENT_SLACK));
-    let consider = |best: &mut Option<(usize, f64, Point, f64)>, k: usize| {
-        if let Some(c) = eval(k) {
-            if best.is_none_or(|b| c.1.abs() < b.1.abs()) {
-                *best = Some(c);
-            }
-        }
-    };
     if best.is_none() {
+        // The five segments around the guess: their six vertices computed
+        // once each (a vertex is the end of one segment and the start of
+        // the next).
+        let first = (guess + m).wrapping_sub(2);
+        let vertex: [Point; 6] = std::array::from_fn(|i| point((first + i) % m));
         for off in 0..5 {
-            consider(&mut best, (guess + m + off).wrapping_sub(2) % m);
+            if let Some((g, n, xi)) = node_segment(xs, vertex[off], vertex[off + 1], 0.0) {
+                if best.is_none_or(|b| g.abs() < b.1.abs()) {
+                    best = Some(((first + off) % m, g, n, xi));
+                }
+            }
         }
     }
     let (k, g, n, xi) = best?;

@@ -82,7 +82,7 @@ impl BoundaryCompliance {
         let nonzero = x[..nb.min(x.len())]
             .chunks(8)
             .enumerate()
-            .filter(|(_, c)| c.iter().any(|&v| v != 0.0))
+            .filter(|(_, c)| c.iter().fold(false, |nz, &v| nz | (v != 0.0)))
             .flat_map(|(c, chunk)| chunk.iter().enumerate().map(move |(i, &v)| (8 * c + i, v)))
             .filter(|&(_, v)| v != 0.0);
         for (j, _) in nonzero {
