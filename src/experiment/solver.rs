@@ -284,6 +284,9 @@ struct CMemory {
     chol_analysis: Option<(Pattern, crate::fem::sparse::Symbolic)>,
     /// The last factorised C, for the iterations after (dynamic mode).
     kept: Option<KeptC>,
+    /// A dropped kept C's memory (its vectors, their capacity), which the
+    /// next factorisation fills afresh: no use as a factorisation.
+    spare: Option<KeptC>,
     /// A later iteration's C through the kept one's factorisation.
     border: Border,
     /// Increments that factorised afresh (see [`StepSolver::factorisations`]).
@@ -2709,7 +2712,8 @@ fn tangent_increment(
         if let Some(c) = kept.as_mut().and_then(|k| k.chol.take()) {
             c.recycle(&mut cm.factor);
         }
-        kept = Some(factorise_c(fr, s_platen, cols, cm, mode, kept.take())?);
+        let memory = kept.take().or_else(|| cm.spare.take());
+        kept = Some(factorise_c(fr, s_platen, cols, cm, mode, memory)?);
         cm.factorisations += 1;
         cm.border.identity(m);
     }
@@ -3076,8 +3080,11 @@ struct Border {
 impl CMemory {
     /// Drops the kept C (the next increment factorises afresh).
     fn drop_kept(&mut self) {
-        if let Some(KeptC { chol: Some(c), .. }) = self.kept.take() {
-            c.recycle(&mut self.factor);
+        if let Some(mut k) = self.kept.take() {
+            if let Some(c) = k.chol.take() {
+                c.recycle(&mut self.factor);
+            }
+            self.spare = Some(k);
         }
     }
 }
@@ -3609,7 +3616,11 @@ fn detect_all(fr: &Frame, z: &[f64], max_gap: f64) -> Vec<Contact> {
     let scene = fr.scene;
     let d = &scene.design;
     let n = fr.n_outer;
-    let mut out = Vec::new();
+    // Room for about what the candidates found (the last detection's
+    // contacts): pushed one by one into an empty vector, they grew it
+    // about eleven times a step on 39 peanuts (callgrind: 7083 growths
+    // over 646 steps, 0.6 % of the instructions in their copies).
+    let mut out = Vec::with_capacity(fr.candidates.len() + fr.candidates.len() / 4 + 16);
     let pos = positions(fr, z);
     let geom = geometry(fr, z, &pos, max_gap);
     for &(a, bgr) in &fr.pairs {
