@@ -337,25 +337,14 @@ impl<'a> GrainStepper<'a> {
 
     /// Newmark scheme: completes a step with the increment `du` that solves
     /// `K_eff du = r`, advancing the images `img` of `state` with it (one
-    /// product with `K`; see [`StateImages`]), in one pass that leaves in
-    /// `r` the next step's effective right-hand side under the force
-    /// `f_next` (`None`: no force, the same numbers as a zero force's
-    /// without reading one); returns the new state's kinetic energy (J/m).
+    /// product with `K`; see [`StateImages`]), in one element-wise pass
+    /// (at the widest vector width the CPU has) that leaves in `r` the
+    /// next step's effective right-hand side under the force `f_next`
+    /// (`None`: no force, the same numbers as a zero force's without
+    /// reading one); returns the new state's kinetic energy (J/m).
     ///
     /// Panics for the quasi-static scheme.
     pub fn advance_with_images(
-        &mut self,
-        state: &mut NewmarkState,
-        img: &mut StateImages,
-        du: &[f64],
-        r: &mut [f64],
-        f_next: Option<&[f64]>,
-    ) -> f64 {
-        self.advance_with_images_under(state, img, du, r, f_next)
-    }
-
-    #[inline(always)]
-    fn advance_with_images_under(
         &mut self,
         state: &mut NewmarkState,
         img: &mut StateImages,
