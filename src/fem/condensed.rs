@@ -77,15 +77,17 @@ impl BoundaryCompliance {
         let row = |j: usize| &self.s[j * nb..(j + 1) * nb];
         let mut group = [0usize; 4];
         let mut k = 0;
-        // The non-zeros in order, eight entries of `x` tested at a time (a
-        // grain's boundary holds some 500, its contacts' forces a few tens).
+        // The non-zeros' indices in order, eight entries of `x` tested at a
+        // time (a grain's boundary holds some 500, its contacts' forces a
+        // few tens).
         let nonzero = x[..nb.min(x.len())]
             .chunks(8)
             .enumerate()
             .filter(|(_, c)| c.iter().fold(false, |nz, &v| nz | (v != 0.0)))
-            .flat_map(|(c, chunk)| chunk.iter().enumerate().map(move |(i, &v)| (8 * c + i, v)))
-            .filter(|&(_, v)| v != 0.0);
-        for (j, _) in nonzero {
+            .flat_map(|(c, chunk)| {
+                (chunk.iter().enumerate()).filter_map(move |(i, &v)| (v != 0.0).then_some(8 * c + i))
+            });
+        for j in nonzero {
             group[k] = j;
             k += 1;
             if k < 4 {
