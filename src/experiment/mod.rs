@@ -14,7 +14,7 @@ pub use params::{LinearSolver, Mode, NewtonParams, NumericalSettings, Preset, Pr
 pub use scene::{scheme, DesignData, Grain, Scene};
 pub use solver::{ContactForce, PlatenDrive, StepReport, StepSolver};
 
-use solver::SLIP_COUPLING_MU;
+use solver::{IncrementLoad, RigidMotion, SLIP_COUPLING_MU};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -186,10 +186,29 @@ use std::time::Instant;
 /// Newton iterations to 6444 and 303, 39 peanuts from 31 385 and 6111 to
 /// 25 111 and 3705; `G` within 5e-4 (39 peanuts 0.132439 -> 0.132423
 /// MPa). Dynamic mode unchanged, bit for bit: its version stays 22.
+/// 25 (quasi-static mode only): below `mu_p = 0.05`, an increment's first
+/// solve measures the grains' rigid regularisation from the last
+/// increment's translations (and the force-driven platen's from its last
+/// move), scaled to this increment, instead of from no motion
+/// (`advance`; the step solver's `RigidMotion`): 39 peanuts (seed 1) from
+/// 25 111 and 3705 Newton iterations to 9440 and 642, at `theta = 0` from
+/// 24 720 and 4600 to 10 196 and 1184, five peanuts from 6444 and 303 to
+/// 3772 and 217, one peanut from 1975 and 12 to 1127 and 0. Each
+/// increment still ends in equilibrium within the proximal tolerance, on
+/// another path where the static problem's nearly free modes leave
+/// equilibria apart: `G` of 39 peanuts 0.132423 -> 0.132437 MPa (seed 1),
+/// of one peanut 0.280370 -> 0.280115, of five donuts 0.103033 ->
+/// 0.102982; of the packings that yield, five peanuts 0.084633 ->
+/// 0.084953 and 39 peanuts at `theta = 0` 0.10366 -> 0.10293 (a tenfold
+/// tighter proximal tolerance moves each path's `G` by 2.5e-4 at most on
+/// one and five peanuts and five donuts).
+/// Friction of 0.05 and above (an increment one backward-Euler step of
+/// the friction law) unchanged, bit for bit, and the dynamic mode: its
+/// version stays 22.
 pub const DYNAMIC_MODEL_VERSION: u32 = 22;
 
 /// The quasi-static mode's model version (see [`DYNAMIC_MODEL_VERSION`]).
-pub const QUASI_STATIC_MODEL_VERSION: u32 = 24;
+pub const QUASI_STATIC_MODEL_VERSION: u32 = 25;
 
 /// The model version of a job in `mode`: the last version that changed
 /// that mode's numbers (see [`DYNAMIC_MODEL_VERSION`]).
@@ -559,7 +578,7 @@ fn advance_cut(
             "a step failure injected by a test".into(),
         ))
     } else {
-        advance(solver, scene, params, drive, label)
+        advance(solver, scene, params, drive, from_force, label)
     };
     match attempt {
         Ok(rep) => Ok(rep),
@@ -696,6 +715,7 @@ fn advance(
     scene: &mut Scene,
     params: &SimulationParams,
     drive: PlatenDrive,
+    from_force: f64,
     label: &str,
 ) -> Result<StepReport> {
     let Mode::QuasiStatic {
@@ -747,7 +767,20 @@ fn advance(
         solver.qs_predictor = last_increment;
     }
     solver.qs_increment = Some(Vec::new());
-    let (mut rep, mut c) = solve(solver, scene, RIGID_START, LOOSE_NEWTON, drive, label)?;
+    // Below SLIP_COUPLING_MU, the first solve's rigid reference: the last
+    // increment's translations of the grains and move of the platen,
+    // scaled to this increment.
+    let load = match drive {
+        PlatenDrive::Prescribed { dx } => IncrementLoad::Displacement(dx),
+        PlatenDrive::Force { force_y } => IncrementLoad::Force(force_y - from_force),
+    };
+    let predict = solver.predict_rigid && !backward_euler;
+    let last_rigid = solver.qs_rigid_increment.take().filter(|_| predict);
+    solver.qs_rigid_reference = last_rigid.and_then(|m| load.ratio(m.load).map(|r| m.scaled(r)));
+    solver.qs_rigid_increment = Some(RigidMotion::zero(scene.grains.len(), load));
+    let first = solve(solver, scene, RIGID_START, LOOSE_NEWTON, drive, label);
+    solver.qs_rigid_reference = None;
+    let (mut rep, mut c) = first?;
     let mut tight = false;
     let (mut newton, mut rounds) = (rep.newton_iterations, rep.rounds);
     let mut history = vec![rep.regularisation_force];
@@ -948,12 +981,13 @@ mod tests {
         let load = p.protocol.pressure_pa * scene.layout.width_m();
         for i in 1..=k {
             let force_y = -load * i as f64 / k as f64;
+            let from = -load * (i - 1) as f64 / k as f64;
             advance_cut(
                 &mut solver,
                 &mut scene,
                 p,
                 PlatenDrive::Force { force_y },
-                0.0,
+                from,
                 "step",
                 0,
             )
@@ -1039,8 +1073,8 @@ mod tests {
             ..p.clone()
         };
         let mid = 0.5 * (from + to);
-        let r1 = advance(&mut sb, &mut b, &hp, PlatenDrive::Force { force_y: mid }, "first").unwrap();
-        let r2 = advance(&mut sb, &mut b, &hp, PlatenDrive::Force { force_y: to }, "second").unwrap();
+        let r1 = advance(&mut sb, &mut b, &hp, PlatenDrive::Force { force_y: mid }, from, "first").unwrap();
+        let r2 = advance(&mut sb, &mut b, &hp, PlatenDrive::Force { force_y: to }, mid, "second").unwrap();
         b.switch_design(design.clone());
         assert_eq!(ra.newton_iterations, r1.newton_iterations + r2.newton_iterations);
         assert_eq!(sa.newton_iterations_made(), sb.newton_iterations_made());

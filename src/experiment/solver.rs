@@ -196,6 +196,19 @@ pub struct StepSolver {
     /// Quasi-static mode: the sum of the converged `z` of the solves since
     /// it was set to `Some` (an increment's whole boundary increment).
     pub qs_increment: Option<Vec<f64>>,
+    /// Quasi-static mode: the rigid reference of the next solves (each
+    /// grain's regularised rigid motion measured from this translation,
+    /// the platen's from this move; set by `experiment::advance` for an
+    /// increment's first solve). `None`: from no motion.
+    pub qs_rigid_reference: Option<RigidMotion>,
+    /// Quasi-static mode: the sum of the solves' rigid motions since it was
+    /// set to `Some` (an increment's).
+    pub qs_rigid_increment: Option<RigidMotion>,
+    /// Quasi-static mode: an increment's first solve measures the rigid
+    /// regularisation from the last increment's translations (see
+    /// `experiment::advance`); `false` (unit tests): from no motion, as up
+    /// to version 24.
+    pub(crate) predict_rigid: bool,
     /// Quasi-static mode: the next solve's Newton tolerance as a multiple
     /// of the parameters' (1 but while the proximal iteration solves its
     /// repetitions far from equilibrium loosely, see `experiment::advance`).
@@ -245,6 +258,79 @@ pub struct StepSolver {
     /// failed and were made again included (see
     /// [`StepSolver::newton_iterations_made`]).
     iterations_made: usize,
+}
+
+/// Quasi-static mode: a rigid motion of the packing, each grain's
+/// translation (m, in its own frame: the rigid coordinates of its
+/// translation modes, `Phi`'s first two columns) and the platen's vertical
+/// move (m, force-driven). An increment's sums them over its solves
+/// ([`StepSolver::qs_rigid_increment`]); the next increment's first solve
+/// measures its rigid regularisation from them, scaled
+/// ([`StepSolver::qs_rigid_reference`], see `experiment::advance`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RigidMotion {
+    pub translations: Vec<[f64; 2]>,
+    pub platen_dy: f64,
+    /// The increment that made it.
+    pub load: IncrementLoad,
+}
+
+/// The size of a quasi-static increment, by which the next one scales
+/// its rigid reference: the platen's prescribed displacement (m) or the
+/// change of its load (N/m).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum IncrementLoad {
+    Displacement(f64),
+    Force(f64),
+}
+
+impl IncrementLoad {
+    /// `self / last` where both are of one kind and `self` is at most
+    /// twice `last` in its direction (an increment after a cut one's
+    /// halves is twice the last); `None` otherwise.
+    pub fn ratio(self, last: IncrementLoad) -> Option<f64> {
+        let r = match (self, last) {
+            (Self::Displacement(a), Self::Displacement(b)) | (Self::Force(a), Self::Force(b)) => a / b,
+            (Self::Displacement(_), Self::Force(_)) | (Self::Force(_), Self::Displacement(_)) => return None,
+        };
+        (r > 0.0 && r <= 2.0).then_some(r)
+    }
+}
+
+impl RigidMotion {
+    /// No motion of `n_grains` grains yet, over an increment of `load`.
+    pub fn zero(n_grains: usize, load: IncrementLoad) -> Self {
+        RigidMotion {
+            translations: vec![[0.0; 2]; n_grains],
+            platen_dy: 0.0,
+            load,
+        }
+    }
+
+    /// The motion times `s`.
+    pub fn scaled(mut self, s: f64) -> Self {
+        self.translations.iter_mut().flatten().for_each(|t| *t *= s);
+        self.platen_dy *= s;
+        self
+    }
+
+    /// Adds `t` to grain `g`'s translation.
+    fn add(&mut self, g: usize, t: [f64; 2]) {
+        if let Some(tg) = self.translations.get_mut(g) {
+            tg[0] += t[0];
+            tg[1] += t[1];
+        }
+    }
+
+    /// `z += Phi_b t` over every grain's condensed DOFs.
+    fn shift_boundary(&self, rigid: &crate::fem::condensed::RigidModes, z: &mut [f64]) {
+        let nb = rigid.phi_b.len();
+        for (t, zg) in self.translations.iter().zip(z.chunks_exact_mut(nb)) {
+            for (zi, ph) in zg.iter_mut().zip(&rigid.phi_b) {
+                *zi += ph[0] * t[0] + ph[1] * t[1];
+            }
+        }
+    }
 }
 
 /// The vectors of a step's Newton loop (over `z` and over the contacts),
@@ -1017,6 +1103,9 @@ impl StepSolver {
             rigid_regularisation: None,
             qs_predictor: None,
             qs_increment: None,
+            qs_rigid_reference: None,
+            qs_rigid_increment: None,
+            predict_rigid: true,
             newton_tolerance_scale: 1.0,
             commit_trial: false,
             batch: Batch::default(),
@@ -1076,7 +1165,8 @@ impl StepSolver {
     }
 
     /// Back to a checkpoint's history (the scene's state is the caller's to
-    /// restore); no quasi-static predictor or increment pending.
+    /// restore); no quasi-static predictor, rigid reference or increment
+    /// pending.
     pub fn restore(&mut self, c: Checkpoint) {
         self.friction = c.friction;
         self.multipliers = c.multipliers;
@@ -1085,6 +1175,8 @@ impl StepSolver {
         self.candidates = c.candidates;
         self.qs_predictor = None;
         self.qs_increment = None;
+        self.qs_rigid_reference = None;
+        self.qs_rigid_increment = None;
     }
 
     /// Advances the scene by one step with the platen driven by `drive`.
@@ -1180,6 +1272,20 @@ impl StepSolver {
             };
             s_platen = 1.0 / k_p;
             b[frame.zp()] = rhs / k_p;
+        }
+        // Quasi-static: the rigid modes' regularisation `c M P (du - Phi t)`
+        // measured from the reference translation `t`: its right-hand side
+        // `c M Phi t` moves the contact-free increment by `A^-1 c M Phi t =
+        // Phi t` exactly (`A Phi = c M Phi`); the platen's alike.
+        let reference = self
+            .qs_rigid_reference
+            .clone()
+            .filter(|_| !matches!(factor.scheme, Scheme::Newmark { .. }));
+        if let Some(reference) = &reference {
+            reference.shift_boundary(&scene_ref.design.rigid, &mut b);
+            if frame.platen_free {
+                b[frame.zp()] += reference.platen_dy;
+            }
         }
         broad_phase(&mut frame);
         let dynamic = matches!(factor.scheme, Scheme::Newmark { .. });
@@ -1638,7 +1744,7 @@ impl StepSolver {
         drop(frame);
         report.rounds = rounds;
         // Correct: recover each grain's interior and advance.
-        let (force, moment) = self.correct(scene, n_outer, &z, &evaluation.f.v, drive, &factor);
+        let (force, moment) = self.correct(scene, &z, &evaluation.f.v, drive, &factor, reference.as_ref());
         report.regularisation_force = force;
         report.regularisation_moment = moment;
         // Record.
@@ -1738,6 +1844,9 @@ impl StepSolver {
                 if let Some(dz) = z.get_mut(nb * g..nb * (g + 1)) {
                     crate::fem::turn_pairs(back, dz);
                 }
+            }
+            if let Some(t) = self.qs_rigid_increment.as_mut().and_then(|m| m.translations.get_mut(g)) {
+                crate::fem::turn_pairs(back, t);
             }
         }
     }
@@ -1916,11 +2025,11 @@ impl StepSolver {
     fn correct(
         &mut self,
         scene: &mut Scene,
-        n_outer: usize,
         z: &[f64],
         f: &[f64],
         drive: PlatenDrive,
         factor: &crate::fem::StepFactor,
+        reference: Option<&RigidMotion>,
     ) -> (f64, f64) {
         let cs = self.rigid_c(factor.scheme);
         let (c_rigid, alpha) = (cs.1, rigid_alpha(cs));
@@ -1959,11 +2068,18 @@ impl StepSolver {
                     let q = rigid.boundary_coordinates(&f[nb * g..nb * (g + 1)]);
                     rigid.add_full(q.map(|v| -alpha * v), &mut du);
                 }
-                // The regularisation force and its moment about the grain centre.
+                // The regularisation force and its moment about the grain
+                // centre (`du` so far is the motion from the rigid
+                // reference, which it then joins).
                 crate::fem::sparse::matvec(model.mass(), &du, &mut mdu);
-                let (force, moment) = rigid.regularisation_force(c0, c_rigid, &mut mdu);
+                let (force, moment, q) = rigid.regularisation_force(c0, c_rigid, &mut mdu);
                 max_moment = max_moment.max(moment.abs());
                 max_force = max_force.max(force);
+                let t = reference.map_or([0.0; 2], |r| r.translations[g]);
+                rigid.add_full([t[0], t[1], 0.0], &mut du);
+                if let Some(acc) = self.qs_rigid_increment.as_mut() {
+                    acc.add(g, [q[0] + t[0], q[1] + t[1]]);
+                }
             }
             match (&mut grain.prepared, factor.scheme) {
                 // Newmark: the state's images advance by one product with
@@ -1994,14 +2110,18 @@ impl StepSolver {
         let p = &mut scene.platen;
         match drive {
             PlatenDrive::Force { .. } => {
-                let dy = z[2 * n_outer * n_grains];
+                let dy = z[2 * scene.design.n_outer() * n_grains];
                 (p.vy, p.ay) = match factor.scheme.newmark_rule() {
                     Some(rule) => rule.rates(dy, p.vy, p.ay),
                     None => (0.0, 0.0),
                 };
                 p.y += dy;
                 if let Scheme::QuasiStatic { .. } = factor.scheme {
-                    max_force = max_force.max(c_rigid * p.mass_kg_m * dy.abs());
+                    let from = reference.map_or(0.0, |r| r.platen_dy);
+                    max_force = max_force.max(c_rigid * p.mass_kg_m * (dy - from).abs());
+                    if let Some(acc) = self.qs_rigid_increment.as_mut() {
+                        acc.platen_dy += dy;
+                    }
                 }
             }
             PlatenDrive::Prescribed { dx } => {
@@ -3989,8 +4109,15 @@ mod tests {
             );
             assert!(rel <= 1e-6, "solve {k}: F_x {fx_loose} against {fx_tight} ({rel:.1e})");
             // On along the shear by a whole increment.
-            crate::experiment::advance(&mut solver, &mut scene, &p, PlatenDrive::Prescribed { dx }, "increment")
-                .unwrap();
+            crate::experiment::advance(
+                &mut solver,
+                &mut scene,
+                &p,
+                PlatenDrive::Prescribed { dx },
+                0.0,
+                "increment",
+            )
+            .unwrap();
         }
         assert!(
             rounds >= 5,
@@ -4016,6 +4143,133 @@ mod tests {
         worst
     }
 
+    /// The rigid reference's shift is exact: through the one
+    /// factorisation of `A0 = K + c0 M` and the rank-3 update to `c`,
+    /// `A^-1 (c M Phi t) = Phi t` for a translation `t` (`K Phi = 0`), so
+    /// moving the contact-free increment by `Phi t` is the solve whose
+    /// rigid regularisation is measured from `Phi t`. At the first
+    /// solve's `c`, the factorised one and the floor, to 1e-9 of the
+    /// translation times `c / c0` where above 1 (the rank-3 update cancels
+    /// `c / c0 - 1` of it): 1.7e-11 times that here.
+    #[test]
+    fn the_rigid_reference_moves_the_free_increment_by_its_translation() {
+        let p = crate::experiment::tests::five_peanuts_quasi_static();
+        let design = crate::experiment::DesignData::build(&p).unwrap();
+        let (model, rigid) = (&design.model, &design.rigid);
+        let Scheme::QuasiStatic {
+            regularisation_per_s2: c0,
+        } = design.factor.scheme
+        else {
+            unreachable!("a quasi-static design")
+        };
+        let n = model.n_dofs();
+        let mut ws = crate::fem::sparse::SolveWorkspace::new(&design.factor.cholesky, 1);
+        for c in [1e8, c0, 10.0] {
+            for t in [[3e-6, -2e-6], [0.0, 1e-5]] {
+                let mut phi_t = vec![0.0; n];
+                rigid.add_full([t[0], t[1], 0.0], &mut phi_t);
+                let mut du = vec![0.0; n];
+                crate::fem::sparse::matvec(model.mass(), &phi_t, &mut du);
+                du.iter_mut().for_each(|v| *v *= c);
+                // A^-1 x = A0^-1 x + (1/c - 1/c0) Phi m^-1 Phi^T x.
+                let q = rigid.times_m_inv(rigid.phi_t(&du));
+                design.factor.cholesky.solve_in_place(&mut du, &mut ws);
+                rigid.add_full(q.map(|v| rigid_alpha((c0, c)) * v), &mut du);
+                let scale = t[0].abs().max(t[1].abs());
+                let err = du.iter().zip(&phi_t).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+                let bound = 1e-9 * scale * (c / c0).max(1.0);
+                assert!(
+                    err <= bound,
+                    "c {c:e}, t {t:?}: A^-1 c M Phi t is {err:.3e} m off Phi t"
+                );
+            }
+        }
+    }
+
+    /// Quasi-static increments whose first solve measures the rigid
+    /// regularisation from the last increment's translations end in
+    /// equilibrium as those measured from no motion do, in fewer Newton
+    /// iterations: five peanuts compressed, then ten shear increments each
+    /// way; after each, one more exact solve from the state reached leaves
+    /// a regularisation force within 0.1 of the proximal tolerance (0.018
+    /// at most here; the increment's own criterion is 1) and moves no node
+    /// by more than 1000 Newton tolerances (331 at most), and the platen's
+    /// force ends within 1e-2 of the other way's (1.6e-3: the two paths
+    /// differ, each in equilibrium). The two ways took 672 and 788 Newton
+    /// iterations. With the shift left out of the grains' recovered
+    /// increments (`correct`), the states still end in equilibrium (the
+    /// repetitions mend the first solve) but in 983 iterations against
+    /// 712, and the test fails.
+    #[test]
+    fn increments_measured_from_the_last_translations_end_in_equilibrium() {
+        let p = crate::experiment::tests::five_peanuts_quasi_static();
+        let mut its = [0; 2];
+        let mut fx = [0.0; 2];
+        for (way, predict) in [true, false].into_iter().enumerate() {
+            let (mut scene, mut solver, _) = crate::experiment::compressed(&p).unwrap();
+            let dx = 0.0005 * scene.layout.height_m();
+            solver.predict_rigid = predict;
+            let made = solver.newton_iterations_made();
+            for k in 0..10 {
+                let drive = PlatenDrive::Prescribed { dx };
+                let rep = crate::experiment::advance(&mut solver, &mut scene, &p, drive, 0.0, "increment").unwrap();
+                fx[way] = rep.fx;
+                let (force, moved) = one_more_exact_solve(&mut solver, &scene, &p);
+                assert!(
+                    force <= 0.1,
+                    "predict {predict}, increment {k}: one more exact solve leaves a force of {force:.2e} tolerances"
+                );
+                assert!(
+                    moved <= 1000.0,
+                    "predict {predict}, increment {k}: one more exact solve moved a node {moved:.1} tolerances"
+                );
+            }
+            its[way] = solver.newton_iterations_made() - made;
+        }
+        let rel = (fx[0] - fx[1]).abs() / fx[1].abs();
+        assert!(
+            rel <= 1e-2,
+            "the platen's force {:.6e} against {:.6e} N/m",
+            fx[0],
+            fx[1]
+        );
+        assert!(
+            its[0] < its[1],
+            "{} Newton iterations from the last translations, {} from no motion",
+            its[0],
+            its[1]
+        );
+    }
+
+    /// One more solve on the exact geometry from where a quasi-static
+    /// increment of `scene` ended, at its last `c`, the platen held (undone
+    /// after): its regularisation force in proximal tolerances, and how far
+    /// it moves the outer-boundary nodes, in Newton tolerances.
+    fn one_more_exact_solve(solver: &mut StepSolver, scene: &Scene, p: &SimulationParams) -> (f64, f64) {
+        let crate::experiment::Mode::QuasiStatic {
+            proximal_tolerance_rel, ..
+        } = p.mode
+        else {
+            unreachable!("a quasi-static increment's check")
+        };
+        let tol = proximal_tolerance_rel * p.protocol.pressure_pa * p.mesh.size_m;
+        let newton_tol = p.newton.tolerance_rel * p.mesh.size_m;
+        let (mut check, before) = (scene.clone(), solver.checkpoint());
+        let predictors = (solver.qs_increment.take(), solver.qs_rigid_increment.take());
+        let linear = solver.linear_geometry;
+        solver.linear_geometry = false;
+        let rep = solver
+            .step(&mut check, p, PlatenDrive::Prescribed { dx: 0.0 }, "check")
+            .unwrap();
+        solver.linear_geometry = linear;
+        solver.restore(before);
+        (solver.qs_increment, solver.qs_rigid_increment) = predictors;
+        (
+            rep.regularisation_force / tol,
+            boundary_distance(&check, scene) / newton_tol,
+        )
+    }
+
     /// Quasi-static increments whose solves hold the contacts' geometry
     /// linearised end in the exact equilibrium, in fewer Newton
     /// iterations: along a quasi-static shear of five grains, after each
@@ -4031,41 +4285,23 @@ mod tests {
     #[test]
     fn linearised_solves_end_in_the_exact_equilibrium() {
         let p = crate::experiment::tests::five_peanuts_quasi_static();
-        let crate::experiment::Mode::QuasiStatic {
-            proximal_tolerance_rel, ..
-        } = p.mode
-        else {
-            unreachable!("five_peanuts_quasi_static is quasi-static")
-        };
-        let tol = proximal_tolerance_rel * p.protocol.pressure_pa * p.mesh.size_m;
-        let newton_tol = p.newton.tolerance_rel * p.mesh.size_m;
         let mut its = [0; 2];
         for (way, linear) in [true, false].into_iter().enumerate() {
             let (mut scene, mut solver, _) = crate::experiment::compressed(&p).unwrap();
             solver.linear_geometry = linear;
+            // The shear's increments measured from no rigid motion, as when
+            // this test was written (the predictor has its own test).
+            solver.predict_rigid = false;
             let dx = 0.0005 * scene.layout.height_m();
             for k in 0..5 {
                 let made = solver.newton_iterations_made();
                 let drive = PlatenDrive::Prescribed { dx };
-                crate::experiment::advance(&mut solver, &mut scene, &p, drive, "increment").unwrap();
+                crate::experiment::advance(&mut solver, &mut scene, &p, drive, 0.0, "increment").unwrap();
                 its[way] += solver.newton_iterations_made() - made;
                 if !linear {
                     continue;
                 }
-                // One more solve, on the exact geometry, from where the
-                // increment ended (undone after).
-                let (mut check, before) = (scene.clone(), solver.checkpoint());
-                let predictor = solver.qs_predictor.take();
-                solver.linear_geometry = false;
-                let drive = PlatenDrive::Prescribed { dx: 0.0 };
-                let rep = solver.step(&mut check, &p, drive, "check").unwrap();
-                solver.linear_geometry = true;
-                solver.restore(before);
-                solver.qs_predictor = predictor;
-                let (force, moved) = (
-                    rep.regularisation_force / tol,
-                    boundary_distance(&check, &scene) / newton_tol,
-                );
+                let (force, moved) = one_more_exact_solve(&mut solver, &scene, &p);
                 assert!(
                     moved <= 100.0,
                     "increment {k}: one more exact solve moved a node {moved:.1} tolerances"
@@ -4234,7 +4470,7 @@ mod tests {
             let dx = 0.0005 * scene.layout.height_m();
             for _ in 0..5 {
                 let drive = PlatenDrive::Prescribed { dx };
-                crate::experiment::advance(&mut solver, &mut scene, &p, drive, "increment").unwrap();
+                crate::experiment::advance(&mut solver, &mut scene, &p, drive, 0.0, "increment").unwrap();
             }
             let bits: Vec<u64> = (scene.grains.iter())
                 .flat_map(|g| g.state.u.iter().map(|v| v.to_bits()))

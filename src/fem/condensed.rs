@@ -203,6 +203,18 @@ impl RigidModes {
         self.times_m_inv(p)
     }
 
+    /// `Phi^T x` for a vector `x` over every DOF (of a load, the rigid
+    /// modes' parts of it; `m^-1 Phi^T M du` are the rigid coordinates of `du`).
+    pub fn phi_t(&self, x: &[f64]) -> [f64; 3] {
+        let mut p = [0.0; 3];
+        for (xi, ph) in x.iter().zip(&self.phi) {
+            for k in 0..3 {
+                p[k] += ph[k] * xi;
+            }
+        }
+        p
+    }
+
     /// `m^-1 p`.
     pub fn times_m_inv(&self, p: [f64; 3]) -> [f64; 3] {
         [0, 1, 2].map(|a| (0..3).map(|b| self.m_inv[a][b] * p[b]).sum())
@@ -231,22 +243,18 @@ impl RigidModes {
 
     /// The regularisation force of a quasi-static solve,
     /// `c0 M (I - P) du + c M P du`, from `mdu = M du`, in place; returns
-    /// its largest nodal value and its moment about the origin,
-    /// `c (Phi^T M du)_rotation`.
-    pub fn regularisation_force(&self, c0: f64, c: f64, mdu: &mut [f64]) -> (f64, f64) {
-        let mut p = [0.0; 3];
-        for (m, ph) in mdu.iter().zip(&self.phi) {
-            for k in 0..3 {
-                p[k] += ph[k] * m;
-            }
-        }
+    /// its largest nodal value, its moment about the origin,
+    /// `c (Phi^T M du)_rotation`, and the rigid coordinates `q` of `du`
+    /// (`P du = Phi q`, `q = m^-1 Phi^T M du`).
+    pub fn regularisation_force(&self, c0: f64, c: f64, mdu: &mut [f64]) -> (f64, f64, [f64; 3]) {
+        let p = self.phi_t(mdu);
         let q = self.times_m_inv(p);
         let mut max = 0.0f64;
         for (m, mp) in mdu.iter_mut().zip(&self.m_phi) {
             *m = c0 * *m - (c0 - c) * (mp[0] * q[0] + mp[1] * q[1] + mp[2] * q[2]);
             max = max.max(m.abs());
         }
-        (max, c * p[2])
+        (max, c * p[2], q)
     }
 }
 
