@@ -705,6 +705,19 @@ const MAX_DYNAMIC_CUTS: usize = 2;
 /// tolerance. The report's Newton iterations count every solve of the
 /// increment.
 ///
+/// Below `SLIP_COUPLING_MU` the increment's first solve measures the
+/// grains' rigid regularisation from the last increment's translations
+/// (each grain's rigid coordinates of translation summed over its
+/// solves; the force-driven platen's move alike), scaled by the ratio of
+/// the two increments (`IncrementLoad::ratio`): `c M P (du - Phi t)`,
+/// whose right-hand side `c M Phi t` moves the contact-free increment by
+/// exactly `Phi t`, so the solve starts its proximal iteration where the
+/// packing is heading (version 25; the repetitions measure from no
+/// motion). No reference after a failed attempt (the solver's history is
+/// restored without it), across a change of drive, or with the rotations
+/// (nearly free at this friction: predicting them cost iterations and
+/// moved `G` further).
+///
 /// Below `SLIP_COUPLING_MU` each solve holds its contacts' geometry
 /// linearised until its contact states hold (the step solver's
 /// `Linearised`): a loose repetition ends there, a tight one goes on with
@@ -777,7 +790,7 @@ fn advance(
     let predict = solver.predict_rigid && !backward_euler;
     let last_rigid = solver.qs_rigid_increment.take().filter(|_| predict);
     solver.qs_rigid_reference = last_rigid.and_then(|m| load.ratio(m.load).map(|r| m.scaled(r)));
-    solver.qs_rigid_increment = Some(RigidMotion::zero(scene.grains.len(), load));
+    solver.qs_rigid_increment = predict.then(|| RigidMotion::zero(scene.grains.len(), load));
     let first = solve(solver, scene, RIGID_START, LOOSE_NEWTON, drive, label);
     solver.qs_rigid_reference = None;
     let (mut rep, mut c) = first?;
