@@ -1277,10 +1277,8 @@ impl StepSolver {
         // measured from the reference translation `t`: its right-hand side
         // `c M Phi t` moves the contact-free increment by `A^-1 c M Phi t =
         // Phi t` exactly (`A Phi = c M Phi`); the platen's alike.
-        let reference = self
-            .qs_rigid_reference
-            .clone()
-            .filter(|_| !matches!(factor.scheme, Scheme::Newmark { .. }));
+        let dynamic = matches!(factor.scheme, Scheme::Newmark { .. });
+        let reference = self.qs_rigid_reference.clone().filter(|_| !dynamic);
         if let Some(reference) = &reference {
             reference.shift_boundary(&scene_ref.design.rigid, &mut b);
             if frame.platen_free {
@@ -1288,7 +1286,6 @@ impl StepSolver {
             }
         }
         broad_phase(&mut frame);
-        let dynamic = matches!(factor.scheme, Scheme::Newmark { .. });
 
         // Newton on z. Dynamic mode: from the last step's increments (the
         // boundary moving on at its last velocity, in each grain's frame);
@@ -2076,7 +2073,9 @@ impl StepSolver {
                 max_moment = max_moment.max(moment.abs());
                 max_force = max_force.max(force);
                 let t = reference.map_or([0.0; 2], |r| r.translations[g]);
-                rigid.add_full([t[0], t[1], 0.0], &mut du);
+                if reference.is_some() {
+                    rigid.add_full([t[0], t[1], 0.0], &mut du);
+                }
                 if let Some(acc) = self.qs_rigid_increment.as_mut() {
                     acc.add(g, [q[0] + t[0], q[1] + t[1]]);
                 }
