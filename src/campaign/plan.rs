@@ -250,19 +250,20 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     // run priced at its measured total class by class (1 grain 28.2 s, 5
     // grains 134.7, 39 at low friction 3075.2, 137 grains 4476.5).
     const BENCH: [(f64, f64); 4] = [(1.0, 0.0819), (5.0, 0.420), (39.0, 3.817), (137.0, 43.8)];
-    const QS_FACTOR: [(f64, f64); 4] = [(1.0, 1.84), (5.0, 6.4), (39.0, 24.2), (137.0, 113.0)];
+    const QS_FACTOR: [(f64, f64); 4] = [(1.0, 1.33), (5.0, 2.84), (39.0, 4.78), (137.0, 8.91)];
     let base = power_law(&BENCH, n);
     let steps = match p.mode {
         Mode::Dynamic { dt_s } => 4e-5 / dt_s,
-        // Quasi-static against a dynamic run of the same cell (model
-        // version 22, peanuts, 60 increments, on one machine within the
-        // hour): 1.84 on one grain (0.19 s, medians of three), 6.4 on five
-        // (2.08 s), 24.2 on 39 at random orientations, seed 1 (105.5 s
-        // against 4.36), 113 on 137 at `theta = 0` (3753 s, 186 032 Newton
-        // iterations, against 33.25 s, the median of three dynamic runs
-        // in that hour, whose single runs took 29.3 and 31.2 s; session
-        // 28), as a power law between them (a fit of the first three,
-        // `1.84 n^0.70`, gives 57 at 137).
+        // Quasi-static (model version 25) against a dynamic run (version
+        // 22) of the same cell, peanuts, 60 increments, the two modes on
+        // the two cores at once (session 35, 11:52 to 11:58; medians of
+        // three but on 137 grains and at seed 1 quasi-statically, one
+        // run): 1.33 on one grain (0.16 against 0.12 s), 2.84 on five
+        // (1.05 against 0.37 s), 4.78 on 39 at random orientations, seed
+        // 1 (31.04 against 6.50 s; 5.49 at `theta = 0`, 24.99 against
+        // 4.55 s), 8.91 on 137 at `theta = 0` (366.4 against 41.1 s), as
+        // a power law between them. At version 22 (session 28) they were
+        // 1.84, 6.4, 24.2 and 113.
         Mode::QuasiStatic { .. } => power_law(&QS_FACTOR, n),
     };
     let order = match p.order {

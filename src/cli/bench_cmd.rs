@@ -17,14 +17,16 @@ pub struct BenchArgs {
     #[arg(long, value_name = "FILE")]
     json: Option<PathBuf>,
     /// Also time `simulate` (peanuts, protocol defaults) on these named
-    /// sizes, comma separated (e.g. 1,5,39; 39 grains take minutes).
+    /// sizes, comma separated (e.g. 1,5,39; a 39-grain run takes about 5 s
+    /// with the condensed solver and about 20 minutes with the direct one).
     #[arg(long, value_delimiter = ',', value_name = "SIZES")]
     simulate: Vec<usize>,
     /// With --simulate: the linear solvers to time, comma separated
     /// (condensed, direct); with both, the table gives direct / condensed.
     #[arg(long, value_delimiter = ',', value_name = "SOLVERS", default_value = "condensed")]
     solvers: Vec<super::simulate_cmd::SolverArg>,
-    /// With --simulate: the quasi-static mode too (slow on packings: 39 grains take one to two minutes a run, 137 grains about 50 minutes).
+    /// With --simulate: the quasi-static mode too (slow on packings: 39
+    /// grains take about 35 s a run, 137 grains about 7 minutes).
     #[arg(long)]
     quasi_static: bool,
 }

@@ -322,7 +322,7 @@ pub fn plan(a: PlanArgs) -> Result<()> {
             println!("  {n:>4} grains: {count:>6} jobs, about {} on one core", duration(*c));
         }
         println!(
-            "estimated cost: {} on one core, {} on {} cores (priced on the paper campaigns run whole at model version 22, by size, DOFs and friction)",
+            "estimated cost: {} on one core, {} on {} cores (priced on the paper campaigns run whole at model version 22, by size, DOFs and friction; a quasi-static job at its measured multiple of the dynamic one, version 25)",
             duration(cost),
             duration(cost / available_cores() as f64),
             available_cores()
