@@ -205,10 +205,25 @@ use std::time::Instant;
 /// Friction of 0.05 and above (an increment one backward-Euler step of
 /// the friction law) unchanged, bit for bit, and the dynamic mode: its
 /// version stays 22.
+/// 26 (quasi-static mode, frictionless only): at `mu_p = 0` the solves
+/// keep the exact geometry instead of version 24's linearised phase,
+/// which has no stick/slip states to settle there (the step solver's
+/// `Linearised`): 39 peanuts (seed 1) from 23 050 and 19 874 Newton
+/// iterations to 9985 and 2775 (113.9 against 31.9 s side by side), 39
+/// donuts from 12 458 and 6514 to 9204 and 2627 (34.4 against 26.8 s); 137
+/// peanuts, whose compression failed at version 25 (an increment cut four
+/// times still unsettled after 400 proximal solves), run through in 23 441
+/// and 22 395 (652.8 s); on small packings mixed: one
+/// peanut from 1265 and 918 to 1170 and 150, five peanuts from 3731 and
+/// 231 to 4358 and 425, five donuts from 3411 and 124 to 4468 and 774.
+/// `G` within 2e-5 (39 peanuts 0.132044 -> 0.132042 MPa, 39 donuts
+/// 0.134354 -> 0.134353, five peanuts 0.084281 -> 0.084283). Every
+/// nonzero friction unchanged, bit for bit, and the dynamic mode: its
+/// version stays 22.
 pub const DYNAMIC_MODEL_VERSION: u32 = 22;
 
 /// The quasi-static mode's model version (see [`DYNAMIC_MODEL_VERSION`]).
-pub const QUASI_STATIC_MODEL_VERSION: u32 = 25;
+pub const QUASI_STATIC_MODEL_VERSION: u32 = 26;
 
 /// The model version of a job in `mode`: the last version that changed
 /// that mode's numbers (see [`DYNAMIC_MODEL_VERSION`]).

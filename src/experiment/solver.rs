@@ -1355,10 +1355,14 @@ impl StepSolver {
             mut delta,
         } = std::mem::take(&mut self.work);
         let low_friction = params.contact.friction < SLIP_COUPLING_MU;
-        // Quasi-static, below SLIP_COUPLING_MU: the contacts' geometry
-        // linearised (see Linearised), until a tight solve's states hold.
+        // Quasi-static, below SLIP_COUPLING_MU but not frictionless: the
+        // contacts' geometry linearised (see Linearised), until a tight
+        // solve's states hold. Frictionless, every iterate is on the exact
+        // geometry (version 26: with no stick/slip states to settle, the
+        // linearised phase cost 39 peanuts 3.4 times the iterations).
+        let frictionless = params.contact.friction == 0.0;
         let mut held = Held {
-            geometry: (self.linear_geometry && !dynamic && low_friction).then(Vec::new),
+            geometry: (self.linear_geometry && !dynamic && low_friction && !frictionless).then(Vec::new),
             ..Held::default()
         };
         let loose_solve = self.newton_tolerance_scale > 1.0;
@@ -2223,7 +2227,11 @@ struct Held {
 /// peanuts but ended 1.2e3 proximal tolerances (median) off the exact
 /// contact forces. At and above `SLIP_COUPLING_MU` (an increment one
 /// backward-Euler step of the friction law) it moved five grains' `G` by
-/// 1.4 % at `mu_p = 0.5`, and the geometry is exact there.
+/// 1.4 % at `mu_p = 0.5`, and the geometry is exact there. Frictionless
+/// (version 26) it is exact too: there the linearised phase settles no
+/// stick/slip state, and 39 peanuts (seed 1) took 23 050 + 19 874
+/// iterations with it against 9985 + 2775 without (113.9 against 31.9 s
+/// side by side), 39 donuts 12 458 + 6514 against 9204 + 2627.
 #[derive(Clone, Copy)]
 struct Linearised {
     contact: Contact,
@@ -4317,6 +4325,33 @@ mod tests {
             its[0],
             its[1]
         );
+    }
+
+    /// Frictionless, quasi-static solves keep the exact geometry (version
+    /// 26): with and without the linearised phase allowed, three shear
+    /// increments of five frictionless grains are the same bit for bit;
+    /// at `mu_p = 0.001` they are not (the test's own check that the
+    /// switch acts there).
+    #[test]
+    fn frictionless_quasi_static_solves_keep_the_exact_geometry() {
+        let run = |friction: f64, linear: bool| -> (Vec<u64>, usize) {
+            let mut p = crate::experiment::tests::five_peanuts_quasi_static();
+            p.contact.friction = friction;
+            let (mut scene, mut solver, _) = crate::experiment::compressed(&p).unwrap();
+            solver.linear_geometry = linear;
+            let dx = 0.0005 * scene.layout.height_m();
+            let made = solver.newton_iterations_made();
+            let fx = (0..3)
+                .map(|_| {
+                    let drive = PlatenDrive::Prescribed { dx };
+                    let r = crate::experiment::advance(&mut solver, &mut scene, &p, drive, 0.0, "increment").unwrap();
+                    r.fx.to_bits()
+                })
+                .collect();
+            (fx, solver.newton_iterations_made() - made)
+        };
+        assert_eq!(run(0.0, true), run(0.0, false));
+        assert_ne!(run(1e-3, true), run(1e-3, false));
     }
 
     /// The kept symbolic analysis of C (for the pattern it was made for)
