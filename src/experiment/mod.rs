@@ -213,9 +213,9 @@ use std::time::Instant;
 /// donuts from 12 458 and 6514 to 9204 and 2627 (34.4 against 26.8 s); 137
 /// peanuts, whose compression failed at version 25 (an increment cut four
 /// times still unsettled after 400 proximal solves), run through in 23 441
-/// and 22 395 (652.8 s); on small packings mixed: one
-/// peanut from 1265 and 918 to 1170 and 150, five peanuts from 3731 and
-/// 231 to 4358 and 425, five donuts from 3411 and 124 to 4468 and 774.
+/// and 22 395 (652.8 s); on small packings mixed: one peanut from 1265
+/// and 918 to 1170 and 150, five peanuts from 3731 and 231 to 4358 and
+/// 425, five donuts from 3411 and 124 to 4468 and 774.
 /// `G` within 2e-5 (39 peanuts 0.132044 -> 0.132042 MPa, 39 donuts
 /// 0.134354 -> 0.134353, five peanuts 0.084281 -> 0.084283). Every
 /// nonzero friction unchanged, bit for bit, and the dynamic mode: its
