@@ -225,8 +225,9 @@ pub struct StepSolver {
     /// [`LOOSE_ROUND`]); `false` (unit tests) corrects them as the dynamic
     /// mode does, every round solved to the full tolerance.
     loose_states: bool,
-    /// Quasi-static mode: the solves hold their contacts' geometry
-    /// linearised (see [`Linearised`]); `false` (unit tests) solves every
+    /// Quasi-static mode, below `SLIP_COUPLING_MU` and not frictionless:
+    /// the solves hold their contacts' geometry linearised (see
+    /// [`Linearised`]); `false` (unit tests) solves every
     /// iterate on the exact geometry, as the dynamic mode does.
     linear_geometry: bool,
     /// The grains' contact-free increments `du_free` of the step, one
@@ -1357,9 +1358,7 @@ impl StepSolver {
         let low_friction = params.contact.friction < SLIP_COUPLING_MU;
         // Quasi-static, below SLIP_COUPLING_MU but not frictionless: the
         // contacts' geometry linearised (see Linearised), until a tight
-        // solve's states hold. Frictionless, every iterate is on the exact
-        // geometry (version 26: with no stick/slip states to settle, the
-        // linearised phase cost 39 peanuts 3.4 times the iterations).
+        // solve's states hold.
         let frictionless = params.contact.friction == 0.0;
         let mut held = Held {
             geometry: (self.linear_geometry && !dynamic && low_friction && !frictionless).then(Vec::new),
@@ -2228,10 +2227,10 @@ struct Held {
 /// contact forces. At and above `SLIP_COUPLING_MU` (an increment one
 /// backward-Euler step of the friction law) it moved five grains' `G` by
 /// 1.4 % at `mu_p = 0.5`, and the geometry is exact there. Frictionless
-/// (version 26) it is exact too: there the linearised phase settles no
-/// stick/slip state, and 39 peanuts (seed 1) took 23 050 + 19 874
-/// iterations with it against 9985 + 2775 without (113.9 against 31.9 s
-/// side by side), 39 donuts 12 458 + 6514 against 9204 + 2627.
+/// it is exact too (version 26, measured in the model versions' log at
+/// [`crate::experiment::DYNAMIC_MODEL_VERSION`]): there the linearised
+/// phase settles no stick/slip state and cost 39 peanuts 3.4 times the
+/// iterations.
 #[derive(Clone, Copy)]
 struct Linearised {
     contact: Contact,
