@@ -137,6 +137,17 @@ fn simulate_writes_the_documented_json_and_csv() {
     ]);
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("MPa"), "{out}");
+    // stderr is a pipe here, not a terminal: progress comes as lines, one
+    // as each stage starts and one at the end of the shear.
+    let lines: Vec<&str> = err.lines().collect();
+    assert!(lines.first().is_some_and(|l| l.starts_with("compression ")), "{err}");
+    assert!(lines.iter().any(|l| l.starts_with("shear ")), "{err}");
+    assert!(
+        lines
+            .last()
+            .is_some_and(|l| l.starts_with("shear       100.0 % (gamma 3.000 %)") && l.contains("Newton iterations")),
+        "{err}"
+    );
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     for key in [
         "G_pa",

@@ -213,6 +213,7 @@ pub fn simulate_cmd(a: SimulateArgs) -> Result<()> {
     } else {
         None
     };
+    let mut log = bar.is_none().then(ProgressLog::new);
     let mut snapshots = match &a.vtu_dir {
         Some(dir) => Some(crate::report::snapshot::SnapshotWriter::new(dir)?),
         None => None,
@@ -230,6 +231,9 @@ pub fn simulate_cmd(a: SimulateArgs) -> Result<()> {
         if let Some(b) = &bar {
             b.set_message(pr.stage);
             b.set_position((pr.fraction * 1000.0) as u64);
+        }
+        if let Some(l) = log.as_mut() {
+            l.report(&pr);
         }
         if let Some(w) = snapshots.as_mut() {
             let last = pr.stage == "shear" && pr.fraction >= 1.0;
@@ -296,6 +300,52 @@ pub fn simulate_cmd(a: SimulateArgs) -> Result<()> {
         write_atomic(p, s.as_bytes())?;
     }
     Ok(())
+}
+
+/// The longest a run whose stderr is no terminal goes without a progress line.
+const LOG_EVERY: std::time::Duration = std::time::Duration::from_secs(30);
+
+/// Progress where stderr is no terminal (a log file, a pipe, a batch
+/// job's output) and a bar would not show: a line when a stage starts, at
+/// most [`LOG_EVERY`] apart within it, and when the shear ends.
+struct ProgressLog {
+    start: std::time::Instant,
+    /// The stage of the last line and when it was written.
+    last: Option<(&'static str, std::time::Instant)>,
+}
+
+impl ProgressLog {
+    fn new() -> Self {
+        ProgressLog {
+            start: std::time::Instant::now(),
+            last: None,
+        }
+    }
+
+    fn report(&mut self, pr: &crate::experiment::Progress) {
+        let now = std::time::Instant::now();
+        let end = pr.stage == "shear" && pr.fraction >= 1.0;
+        let due = self
+            .last
+            .is_none_or(|(stage, at)| stage != pr.stage || now - at >= LOG_EVERY || end);
+        if !due {
+            return;
+        }
+        let strain = if pr.stage == "shear" {
+            format!(" (gamma {:.3} %)", 100.0 * pr.gamma)
+        } else {
+            String::new()
+        };
+        eprintln!(
+            "{:<11} {:5.1} %{strain}, step {}, {} Newton iterations, {:.1} s",
+            pr.stage,
+            100.0 * pr.fraction,
+            pr.steps,
+            pr.newton_iterations,
+            (now - self.start).as_secs_f64()
+        );
+        self.last = Some((pr.stage, now));
+    }
 }
 
 fn print_summary(p: &SimulationParams, o: &Outcome) {

@@ -250,6 +250,9 @@ pub struct Progress<'a> {
     pub fraction: f64,
     /// Steps done so far.
     pub steps: usize,
+    /// Newton iterations made so far, those of attempts that failed and
+    /// were made again included ([`StepSolver::newton_iterations_made`]).
+    pub newton_iterations: usize,
     /// Time (s; dynamic mode) or load fraction (quasi-static compression).
     pub t: f64,
     /// Shear strain.
@@ -397,6 +400,7 @@ pub fn run_with(
             stage: "shear",
             fraction: k as f64 / n_shear as f64,
             steps,
+            newton_iterations: solver.newton_iterations_made(),
             t,
             gamma,
             scene: &scene,
@@ -514,6 +518,7 @@ pub fn compress(
             stage: "compression",
             fraction,
             steps,
+            newton_iterations: solver.newton_iterations_made(),
             t,
             gamma: 0.0,
             scene,
