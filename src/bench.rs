@@ -278,18 +278,38 @@ pub struct SimulateRow {
     pub skipped: Option<String>,
 }
 
+/// One run of the simulation benchmark as it ends (for progress: a
+/// direct run of 39 or 137 grains takes hours).
+pub struct SimulateRun<'a> {
+    pub grains: usize,
+    /// `dynamic` or `quasi_static`.
+    pub mode: &'a str,
+    /// `condensed` or `direct`.
+    pub solver: &'a str,
+    /// This run's number, from 1, and how many the row takes.
+    pub run: usize,
+    pub runs: usize,
+    pub outcome: &'a crate::experiment::Outcome,
+}
+
 /// `metagrain simulate` at the protocol defaults for each named size in
 /// `grains` (peanuts, uniform theta = 0), in each mode (`quasi_static`
 /// adds the quasi-static mode) and with each linear solver, `repeats` runs
-/// each, the solvers' runs interleaved so that both see the same machine.
+/// each, the solvers' runs interleaved so that both see the same machine;
+/// `progress` is told of each run as it ends.
 pub fn simulate(
     grains: &[usize],
     quasi_static: bool,
     solvers: &[crate::experiment::LinearSolver],
     repeats: usize,
+    progress: &mut dyn FnMut(&SimulateRun),
 ) -> Result<Vec<SimulateRow>> {
     use crate::experiment::{simulate, LinearSolver, Mode, SimulationParams};
     use crate::geometry::CellLayout;
+    let solver_name = |s: LinearSolver| match s {
+        LinearSolver::Condensed => "condensed",
+        LinearSolver::Direct => "direct",
+    };
     let mut rows = Vec::new();
     let modes: Vec<Mode> = if quasi_static {
         vec![SimulationParams::new(Design::peanut(), 1, 1).mode, Mode::QUASI_STATIC]
@@ -308,11 +328,22 @@ pub fn simulate(
             let label = p.design.label();
             let mut runs: Vec<Vec<crate::experiment::Outcome>> = vec![Vec::new(); solvers.len()];
             let mut skipped = None;
-            'repeat: for _ in 0..repeats.max(1) {
+            let repeats = repeats.max(1);
+            'repeat: for run in 1..=repeats {
                 for (k, &solver) in solvers.iter().enumerate() {
                     p.newton.linear_solver = solver;
                     match simulate(&p, &mut |_| {}) {
-                        Ok(o) => runs[k].push(o),
+                        Ok(o) => {
+                            progress(&SimulateRun {
+                                grains: n,
+                                mode: mode_name,
+                                solver: solver_name(solver),
+                                run,
+                                runs: repeats,
+                                outcome: &o,
+                            });
+                            runs[k].push(o);
+                        }
                         // A refused size or a run that fails (with its
                         // diagnostic) is a row that says why, not the end
                         // of the benchmark.
@@ -325,10 +356,6 @@ pub fn simulate(
             }
             let mut condensed_wall = None;
             for (k, &solver) in solvers.iter().enumerate() {
-                let solver_name = match solver {
-                    LinearSolver::Condensed => "condensed",
-                    LinearSolver::Direct => "direct",
-                };
                 let mut rs = std::mem::take(&mut runs[k]);
                 rs.sort_by(|a, b| a.wall_s.total_cmp(&b.wall_s));
                 // The median run; none when the size was refused or failed.
@@ -341,7 +368,7 @@ pub fn simulate(
                     grains: n,
                     design: label.clone(),
                     mode: mode_name.into(),
-                    solver: solver_name.into(),
+                    solver: solver_name(solver).into(),
                     dofs_per_grain: o.map_or(0, |o| o.dofs_per_grain),
                     steps: o.map_or(0, |o| o.steps),
                     newton_per_step: per_step(o.map_or(0.0, |o| o.newton_iterations as f64)),
@@ -359,4 +386,37 @@ pub fn simulate(
         }
     }
     Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::LinearSolver;
+
+    /// The simulation benchmark tells of every run as it ends, in order,
+    /// and its row is the median of those runs.
+    #[test]
+    fn the_simulation_benchmark_reports_each_run() {
+        let mut seen: Vec<(usize, String, String, usize, usize, f64)> = Vec::new();
+        let rows = simulate(&[1], false, &[LinearSolver::Condensed], 3, &mut |r| {
+            seen.push((
+                r.grains,
+                r.mode.into(),
+                r.solver.into(),
+                r.run,
+                r.runs,
+                r.outcome.wall_s,
+            ));
+        })
+        .unwrap();
+        let runs: Vec<usize> = seen.iter().map(|s| s.3).collect();
+        assert_eq!(runs, [1, 2, 3]);
+        assert!(seen
+            .iter()
+            .all(|s| s.0 == 1 && s.1 == "dynamic" && s.2 == "condensed" && s.4 == 3));
+        let mut walls: Vec<f64> = seen.iter().map(|s| s.5).collect();
+        walls.sort_by(f64::total_cmp);
+        assert_eq!(rows.len(), 1);
+        assert_eq!(rows[0].wall_s, walls[1]);
+    }
 }

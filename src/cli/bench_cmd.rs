@@ -99,7 +99,23 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         );
     }
     let solvers: Vec<crate::experiment::LinearSolver> = a.solvers.iter().map(|s| s.solver()).collect();
-    let sim = crate::bench::simulate(&a.simulate, a.quasi_static, &solvers, a.repeat.min(3))?;
+    // A line on stderr as each run ends: a direct run takes hours.
+    let mut run_line = |r: &crate::bench::SimulateRun| {
+        let o = r.outcome;
+        eprintln!(
+            "bench: {} grains, {}, {}, run {} of {}: {:.1} s, {} + {} Newton iterations, G {:.6} MPa",
+            r.grains,
+            r.mode,
+            r.solver,
+            r.run,
+            r.runs,
+            o.wall_s,
+            o.newton_iterations,
+            o.discarded_newton_iterations,
+            o.g_pa * 1e-6
+        );
+    };
+    let sim = crate::bench::simulate(&a.simulate, a.quasi_static, &solvers, a.repeat.min(3), &mut run_line)?;
     if !sim.is_empty() {
         println!();
         println!(
