@@ -263,8 +263,9 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
         // 1 (31.04 against 6.50 s; 5.49 at `theta = 0`, 24.99 against
         // 4.55 s), 8.91 on 137 at `theta = 0` (366.4 against 41.1 s), as
         // a power law between them. At version 22 (session 28) they were
-        // 1.84, 6.4, 24.2 and 113.
-        Mode::QuasiStatic { .. } => power_law(&QS_FACTOR, n),
+        // 1.84, 6.4, 24.2 and 113. Scaled by the shear increments (the
+        // factors are of 60): see `qs_increments_factor`.
+        Mode::QuasiStatic { shear_increments, .. } => power_law(&QS_FACTOR, n) * qs_increments_factor(shear_increments),
     };
     let order = match p.order {
         ElementOrder::Linear => 1.0,
@@ -290,6 +291,30 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
     // fit's price for it (session 26's run: 1226.6 s against 885 s, 1.39).
     let friction = if p.contact.friction >= 0.05 { 1.39 } else { 1.0 };
     base * steps * size * friction
+}
+
+/// A quasi-static run's price with `shear_increments` against the default
+/// 60: the compression's 20 load increments take `QS_COMPRESSION_SHARE` of
+/// the default run and stay, the shear's time goes as the increments to
+/// `QS_INCREMENTS_EXPONENT` (smaller increments take fewer iterations
+/// each). Measured at `theta = 0` (session 37, version 26, one core): five
+/// peanuts with 30, 60, 120 and 240 increments 0.86, 1.20, 2.03 and 2.91 s
+/// (3.33 s in a second run), 39 peanuts with 60 and 240 27.6 and 54.4 s;
+/// the compression held 1424 of 3772 and 3849 of 10 196 Newton iterations
+/// at 60 (0.38 both), so the shear's time went as the increments to 0.89
+/// (five, 30 against 60), 0.83 (five, 240) and 0.68 (39, 240).
+fn qs_increments_factor(shear_increments: usize) -> f64 {
+    const QS_COMPRESSION_SHARE: f64 = 0.38;
+    const QS_INCREMENTS_EXPONENT: f64 = 0.8;
+    let Mode::QuasiStatic {
+        shear_increments: default,
+        ..
+    } = Mode::QUASI_STATIC
+    else {
+        unreachable!("Mode::QUASI_STATIC is quasi-static")
+    };
+    let ratio = shear_increments as f64 / default as f64;
+    QS_COMPRESSION_SHARE + (1.0 - QS_COMPRESSION_SHARE) * ratio.powf(QS_INCREMENTS_EXPONENT)
 }
 
 /// `table`'s value at `n`: a power law between its neighbouring entries
@@ -333,6 +358,28 @@ mod tests {
             dynamic.id, "5c577abb77608d1d",
             "a dynamic job's id moved: bump only with the dynamic numbers"
         );
+    }
+
+    /// A quasi-static job's price follows its shear increments: the
+    /// default's at 60, more than that and less than in proportion above.
+    #[test]
+    fn quasi_static_prices_follow_the_shear_increments() {
+        let mut p = SimulationParams::new(crate::geometry::Design::new(2, 0.16).unwrap(), 3, 13);
+        let price = |p: &SimulationParams, n: usize| {
+            let mut p = p.clone();
+            p.mode = Mode::quasi_static(n);
+            estimated_cost_s(&p, 2562)
+        };
+        let at60 = price(&p, 60);
+        p.mode = Mode::QUASI_STATIC;
+        assert_eq!(estimated_cost_s(&p, 2562), at60, "the default is 60 increments");
+        // Within what 240 against 60 measured: 39 peanuts 54.4 against
+        // 27.6 s (1.97), five peanuts 2.91 against 1.20 s (2.43).
+        let r = price(&p, 240) / at60;
+        assert!((1.97..=2.43).contains(&r), "240 increments: {r}");
+        // Five peanuts 30 against 60: 0.86 against 1.20 s (0.72).
+        let r = price(&p, 30) / at60;
+        assert!((r - 0.72).abs() < 0.03, "30 increments: {r}");
     }
 
     /// The cost tables' interpolation: the table's values at its sizes, the
