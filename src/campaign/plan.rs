@@ -299,10 +299,12 @@ pub fn estimated_cost_s(p: &SimulationParams, dofs_per_grain: usize) -> f64 {
 /// `QS_INCREMENTS_EXPONENT` (smaller increments take fewer iterations
 /// each). Measured at `theta = 0` (session 37, version 26, one core): five
 /// peanuts with 30, 60, 120 and 240 increments 0.86, 1.20, 2.03 and 2.91 s
-/// (3.33 s in a second run), 39 peanuts with 60 and 240 27.6 and 54.4 s;
-/// the compression held 1424 of 3772 and 3849 of 10 196 Newton iterations
-/// at 60 (0.38 both), so the shear's time went as the increments to 0.89
-/// (five, 30 against 60), 0.83 (five, 240) and 0.68 (39, 240).
+/// (1.34 and 3.33 s in a second pair), 39 peanuts with 60 and 240 27.6 and
+/// 54.4 s; the compression held 1424 of 3772 and 3849 of 10 196 Newton
+/// iterations at 60 (0.38 both), so the shear's time went as the
+/// increments to 0.88 (five, 30 against 60), 0.86 and 0.88 (five, 240)
+/// and 0.68 (39, 240): 0.8 prices 240 at 2.26 times 60, 7 to 9 % under
+/// five peanuts and 15 % over 39.
 fn qs_increments_factor(shear_increments: usize) -> f64 {
     const QS_COMPRESSION_SHARE: f64 = 0.38;
     const QS_INCREMENTS_EXPONENT: f64 = 0.8;
