@@ -238,7 +238,7 @@ pub fn picture(a: PictureArgs) -> Result<()> {
     let caption = crate::report::caption(&format!("job {}: ", a.job), &params);
     let mut svg = None;
     let o = crate::experiment::simulate(&params, &mut |pr| {
-        if pr.stage == "shear" && pr.fraction >= 1.0 {
+        if pr.is_last() {
             svg = Some(crate::report::network_svg(pr.scene, pr.contacts, &caption));
         }
     })?;

@@ -225,7 +225,7 @@ pub fn simulate_cmd(a: SimulateArgs) -> Result<()> {
     let mut picture: Option<String> = None;
     let caption = crate::report::caption("", &params);
     let outcome = simulate(&params, &mut |pr| {
-        if a.svg.is_some() && pr.stage == "shear" && pr.fraction >= 1.0 {
+        if a.svg.is_some() && pr.is_last() {
             picture = Some(crate::report::network_svg(pr.scene, pr.contacts, &caption));
         }
         if let Some(b) = &bar {
@@ -236,7 +236,7 @@ pub fn simulate_cmd(a: SimulateArgs) -> Result<()> {
             l.report(&pr);
         }
         if let Some(w) = snapshots.as_mut() {
-            let last = pr.stage == "shear" && pr.fraction >= 1.0;
+            let last = pr.is_last();
             if snapshot_error.is_none() && (pr.steps % a.every == 0 || last) {
                 snapshot_error = w.write(pr.scene, pr.contacts, pr.steps, pr.t).err();
             }
@@ -324,10 +324,9 @@ impl ProgressLog {
 
     fn report(&mut self, pr: &crate::experiment::Progress) {
         let now = std::time::Instant::now();
-        let end = pr.stage == "shear" && pr.fraction >= 1.0;
         let due = self
             .last
-            .is_none_or(|(stage, at)| stage != pr.stage || now - at >= LOG_EVERY || end);
+            .is_none_or(|(stage, at)| stage != pr.stage || now - at >= LOG_EVERY || pr.is_last());
         if !due {
             return;
         }

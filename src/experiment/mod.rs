@@ -263,6 +263,13 @@ pub struct Progress<'a> {
     pub contacts: &'a [ContactForce],
 }
 
+impl Progress<'_> {
+    /// Whether this is the run's last report: the end of the shear.
+    pub fn is_last(&self) -> bool {
+        self.stage == "shear" && self.fraction >= 1.0
+    }
+}
+
 /// Runs one simulation: builds the design's model (mesh, assembly,
 /// factorisation, condensation), then compresses and shears.
 pub fn simulate(params: &SimulationParams, progress: &mut dyn FnMut(Progress)) -> Result<Outcome> {
